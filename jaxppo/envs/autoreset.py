@@ -1,0 +1,108 @@
+"""Auto-reset and vectorisation wrappers for training.
+
+On the step that ends an episode (terminated or truncated) the wrapper returns the observation
+and state of a *freshly sampled* reset, and reports the observation the step really reached in
+`info.final_obs`, so that a learner can bootstrap from V(final_obs) at a truncation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxppo.envs.environment import Environment
+from jaxppo.envs.spaces import Box
+
+
+@struct.dataclass
+class AutoResetInfo:
+    """What the auto-reset step knows about the episode that may just have ended.
+
+    Indexable by name too (`info["final_obs"]`), like gymnasium's info dicts.
+    """
+
+    final_obs: jax.Array  # [*obs_shape] float32: the observation the step reached (pre-reset)
+    terminated: jax.Array  # [] bool
+    truncated: jax.Array  # [] bool
+
+    def __getitem__(self, name: str) -> jax.Array:
+        return getattr(self, name)
+
+
+@dataclasses.dataclass(frozen=True)
+class AutoReset(Environment):
+    """Wraps one environment so that `step` starts a new episode when the current one ends."""
+
+    env: Environment
+
+    @property
+    def id(self) -> str:  # type: ignore[override]
+        return self.env.id
+
+    @property
+    def default_params(self) -> Any:
+        return self.env.default_params
+
+    @property
+    def observation_space(self) -> Box:
+        return self.env.observation_space
+
+    @property
+    def action_space(self) -> Box:
+        return self.env.action_space
+
+    def reset(self, key: jax.Array, params: Any) -> tuple[jax.Array, Any]:
+        return self.env.reset(key, params)
+
+    def step(self, key: jax.Array, state: Any, action: jax.Array, params: Any):
+        """Steps; on `terminated | truncated` replaces obs and state by a new reset.
+
+        The reward, `terminated` and `truncated` are those of the step itself.
+        """
+        key_step, key_reset = jax.random.split(key)
+        obs, state, reward, terminated, truncated, _ = self.env.step(
+            key_step, state, action, params
+        )
+        done = jnp.logical_or(terminated, truncated)
+        # Under vmap `cond` lowers to a select, so a batch computes the reset for every env;
+        # for an unbatched call it skips the reset on the 199 steps out of 200 that need none.
+        next_obs, next_state = jax.lax.cond(
+            done,
+            lambda: self.env.reset(key_reset, params),
+            lambda: (obs, state),
+        )
+        info = AutoResetInfo(final_obs=obs, terminated=terminated, truncated=truncated)
+        return next_obs, next_state, reward, terminated, truncated, info
+
+
+@dataclasses.dataclass(frozen=True)
+class VecEnv:
+    """`num_envs` copies of an auto-resetting environment, batched with `vmap`.
+
+    All copies share one `params` (not batched); each gets its own key.
+    Observations are `[num_envs, *obs_shape]`, rewards and flags `[num_envs]`.
+    """
+
+    env: Environment
+    num_envs: int
+
+    def __post_init__(self):
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {self.num_envs}")
+
+    @property
+    def single_env(self) -> AutoReset:
+        return AutoReset(self.env)
+
+    def reset(self, key: jax.Array, params: Any) -> tuple[jax.Array, Any]:
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self.env.reset, in_axes=(0, None))(keys, params)
+
+    def step(self, key: jax.Array, state: Any, action: jax.Array, params: Any):
+        """`action` is `[num_envs, *action_shape]`; returns batched auto-reset step outputs."""
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self.single_env.step, in_axes=(0, 0, 0, None))(keys, state, action, params)

@@ -1,0 +1,159 @@
+"""Pendulum-v1 as pure JAX functions, matching `gymnasium/envs/classic_control/pendulum.py`.
+
+The arithmetic follows gymnasium's operation by operation, including its dtypes under numpy 2:
+the action stays in its own dtype (float32 for gymnasium's action space), so the torque term
+`3 / (m l^2) * u` and the cost `0.001 * u^2` are float32 products that are then added to the
+float64 terms. Under `JAX_ENABLE_X64=1` this reproduces gymnasium's next state bit for bit.
+
+One known, documented gap: gymnasium squares numpy *scalars* (`u**2`, `thdot**2`,
+`angle_normalize(th)**2`), which calls libm's `pow`/`powf`; those are not correctly rounded in
+near-tie cases (about 1 in 1,000 inputs, one ulp). jaxppo squares by multiplication, which is
+correctly rounded, so the reward can differ from gymnasium's by at most a few 1e-12. The state
+and the observation never depend on those squares.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxppo.envs.environment import Environment
+from jaxppo.envs.spaces import Box, float_dtype
+
+
+@struct.dataclass
+class PendulumParams:
+    """Physics constants and reset bounds (gymnasium's defaults). A pytree: vmappable."""
+
+    max_speed: float = 8.0
+    max_torque: float = 2.0
+    dt: float = 0.05
+    g: float = 10.0
+    m: float = 1.0
+    l: float = 1.0  # noqa: E741 -- gymnasium's name for the rod length
+    max_episode_steps: int = 200
+    # gymnasium's `reset(options={"x_init": ..., "y_init": ...})`: theta ~ U(-x_init, x_init),
+    # theta_dot ~ U(-y_init, y_init).
+    x_init: float = float(np.pi)
+    y_init: float = 1.0
+
+
+@struct.dataclass
+class PendulumState:
+    """The full simulator state; inject any state with `state.replace(theta=..., ...)`."""
+
+    theta: jax.Array  # [] float, never wrapped (gymnasium does not wrap it either)
+    theta_dot: jax.Array  # [] float, in [-max_speed, max_speed] after any step
+    time: jax.Array  # [] int32, steps taken since the last reset
+
+
+def _rounded(x: jax.Array) -> jax.Array:
+    """Makes XLA round the product `x` before it is added to anything (float64 only).
+
+    XLA's CPU compiler always lets LLVM contract a multiply followed by an add into one fused
+    multiply-add, which skips the product's rounding; numpy rounds every operation. Neither
+    `optimization_barrier` nor `reduce_precision` survives XLA's simplifier, but
+    `copysign(|x|, x)` (an identity for every x, NaN, ±0 and ±inf included) does, and it stands
+    between the multiply and the add. Under x64, where jaxppo promises bit-for-bit parity with
+    gymnasium, that is worth two cheap ops; in float32 the fused form is kept (faster, and no
+    less accurate). The x64 parity tests fail if a future XLA sees through this.
+    """
+    if x.dtype == jnp.float64:
+        return jnp.copysign(jnp.abs(x), x)
+    return x
+
+
+def angle_normalize(x: jax.Array) -> jax.Array:
+    """Maps an angle to [-pi, pi) exactly as gymnasium does (floored modulo, like numpy's `%`)."""
+    return jnp.remainder(x + jnp.pi, 2 * jnp.pi) - jnp.pi
+
+
+@dataclasses.dataclass(frozen=True)
+class Pendulum(Environment[PendulumState, PendulumParams]):
+    """Gymnasium's Pendulum-v1 with its 200-step time limit built in as `truncated`."""
+
+    id: str = "Pendulum-v1"
+
+    @property
+    def default_params(self) -> PendulumParams:
+        return PendulumParams()
+
+    @property
+    def observation_space(self) -> Box:
+        high = np.array([1.0, 1.0, 8.0], dtype=np.float32)
+        return Box(low=-high, high=high, dtype=np.float32)
+
+    @property
+    def action_space(self) -> Box:
+        return Box(low=np.full((1,), -2.0), high=np.full((1,), 2.0), dtype=np.float32)
+
+    def reset(self, key: jax.Array, params: PendulumParams) -> tuple[jax.Array, PendulumState]:
+        dtype = float_dtype()
+        key_theta, key_theta_dot = jax.random.split(key)
+        x_init = jnp.asarray(params.x_init, dtype)
+        y_init = jnp.asarray(params.y_init, dtype)
+        theta = jax.random.uniform(key_theta, (), dtype, minval=-x_init, maxval=x_init)
+        theta_dot = jax.random.uniform(key_theta_dot, (), dtype, minval=-y_init, maxval=y_init)
+        state = PendulumState(theta=theta, theta_dot=theta_dot, time=jnp.zeros((), jnp.int32))
+        return self.observe(state), state
+
+    def step(
+        self,
+        key: jax.Array,
+        state: PendulumState,
+        action: jax.Array,
+        params: PendulumParams,
+    ) -> tuple[jax.Array, PendulumState, jax.Array, jax.Array, jax.Array, dict]:
+        """One step of gymnasium's `PendulumEnv.step` plus the `TimeLimit` wrapper.
+
+        Args:
+          key: unused (the dynamics are deterministic); kept for the common interface.
+          state: the state before the step.
+          action: `[1]` torque (a scalar is accepted too); it keeps its float dtype, like numpy.
+          params: physics constants.
+
+        Returns:
+          `(obs [3] float32, state, reward [], terminated [] bool, truncated [] bool, {})`.
+        """
+        del key
+        dtype = float_dtype()
+        action = jnp.asarray(action)
+        u_dtype = action.dtype if jnp.issubdtype(action.dtype, jnp.floating) else jnp.float32
+        th = jnp.asarray(state.theta, dtype)
+        thdot = jnp.asarray(state.theta_dot, dtype)
+        g, m, l, dt = (jnp.asarray(p, dtype) for p in (params.g, params.m, params.l, params.dt))
+        max_torque = jnp.asarray(params.max_torque, u_dtype)
+        max_speed = jnp.asarray(params.max_speed, dtype)
+
+        u = jnp.clip(jnp.reshape(action.astype(u_dtype), (-1,))[0], -max_torque, max_torque)
+        # Python-float constants meet a float32 `u` as weak scalars under numpy 2: the product
+        # is rounded to float32 before it joins the float64 sum.
+        torque_cost = jnp.asarray(0.001, u_dtype) * (u * u)
+        torque_accel = (3.0 / (m * l * l)).astype(u_dtype) * u
+        th_norm = angle_normalize(th)
+        costs = (
+            _rounded(th_norm * th_norm)
+            + _rounded(0.1 * (thdot * thdot))
+            + torque_cost.astype(dtype)
+        )
+
+        gravity_accel = _rounded(3.0 * g / (2.0 * l) * jnp.sin(th))
+        accel_dt = _rounded((gravity_accel + torque_accel.astype(dtype)) * dt)
+        new_thdot = jnp.clip(thdot + accel_dt, -max_speed, max_speed)
+        new_th = th + _rounded(new_thdot * dt)
+        time = state.time + 1
+
+        new_state = PendulumState(theta=new_th, theta_dot=new_thdot, time=time)
+        terminated = jnp.zeros((), jnp.bool_)
+        truncated = time >= params.max_episode_steps
+        return self.observe(new_state), new_state, -costs, terminated, truncated, {}
+
+    @staticmethod
+    def observe(state: PendulumState) -> jax.Array:
+        """`[cos θ, sin θ, θ̇]`, computed in the state's precision, returned as float32."""
+        obs = jnp.stack([jnp.cos(state.theta), jnp.sin(state.theta), state.theta_dot])
+        return obs.astype(jnp.float32)
