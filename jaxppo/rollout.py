@@ -1,0 +1,100 @@
+"""Collecting a `[T, B]` batch of transitions with `lax.scan` over a vmapped env step."""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxppo.distributions import gaussian_log_prob
+from jaxppo.envs import VecEnv
+from jaxppo.networks import Network
+from jaxppo.normalization import RunningStats, normalize
+
+
+class Transition(NamedTuple):
+    """What one step of `B` environments records; the rollout stacks it to `[T, B, ...]`."""
+
+    obs: jax.Array  # [B, O] raw observation the action was chosen from
+    action: jax.Array  # [B, A] unclipped Gaussian sample (the env clips it)
+    log_prob: jax.Array  # [B] log π_old(action | obs)
+    value: jax.Array  # [B] V(obs)
+    reward: jax.Array  # [B]
+    terminated: jax.Array  # [B] bool
+    truncated: jax.Array  # [B] bool
+    final_obs: jax.Array  # [B, O] raw observation the step reached (before any auto-reset)
+    episode_return: jax.Array  # [B] undiscounted return of the episode that ended here, else 0
+
+
+class EnvCarry(NamedTuple):
+    """The environments between steps (and between updates)."""
+
+    env_state: Any  # batched env state, leaves [B]
+    obs: jax.Array  # [B, O] current raw observations
+    episode_return: jax.Array  # [B] return accumulated in the running episodes
+
+
+def policy_inputs(stats: RunningStats | None, obs: jax.Array) -> jax.Array:
+    """The network's view of raw observations (normalised when `stats` is given)."""
+    return obs if stats is None else normalize(stats, obs)
+
+
+def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, params, stats):
+    noise, key = inputs
+    out = network.apply(params, policy_inputs(stats, carry.obs))
+    action = out.mean + jnp.exp(out.log_std) * noise
+    log_prob = gaussian_log_prob(action, out.mean, out.log_std)
+    next_obs, env_state, reward, terminated, truncated, info = vec_env.step(
+        key, carry.env_state, action, env_params
+    )
+    reward = reward.astype(jnp.float32)
+    running = carry.episode_return + reward
+    done = jnp.logical_or(terminated, truncated)
+    transition = Transition(
+        obs=carry.obs,
+        action=action,
+        log_prob=log_prob,
+        value=out.value,
+        reward=reward,
+        terminated=terminated,
+        truncated=truncated,
+        final_obs=info.final_obs,
+        episode_return=jnp.where(done, running, 0.0),
+    )
+    next_carry = EnvCarry(env_state, next_obs, jnp.where(done, 0.0, running))
+    return next_carry, transition
+
+
+def rollout(
+    key: jax.Array,
+    carry: EnvCarry,
+    params: jax.Array,
+    stats: RunningStats | None,
+    *,
+    vec_env: VecEnv,
+    env_params: Any,
+    network: Network,
+    num_steps: int,
+) -> tuple[EnvCarry, Transition]:
+    """Runs the current policy for `num_steps` steps in every environment.
+
+    The Gaussian noise for the whole rollout is drawn in one call before the scan.
+
+    Returns:
+      `(carry after the rollout, Transition with leaves [T, B, ...])`.
+    """
+    noise_key, env_key = jax.random.split(key)
+    action_dim = vec_env.env.action_space.shape[0]
+    noise = jax.random.normal(noise_key, (num_steps, vec_env.num_envs, action_dim))
+    env_keys = jax.random.split(env_key, num_steps)
+    step = functools.partial(
+        _rollout_step,
+        vec_env=vec_env,
+        env_params=env_params,
+        network=network,
+        params=params,
+        stats=stats,
+    )
+    return jax.lax.scan(step, carry, (noise, env_keys))

@@ -1,0 +1,286 @@
+"""One PPO update as one pure function: rollout → GAE → epochs of clipped-loss minibatch steps.
+
+`make_update(config)` closes over the static configuration and returns `update(state) ->
+(state, metrics)`; `make_train(config)` returns `train(key, hparams)`, the whole run as one
+function, so `jit(vmap(train))` trains many seeds or hyperparameter settings in one compile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxppo import envs
+from jaxppo.config import Config, HyperParams
+from jaxppo.gae import gae
+from jaxppo.losses import LossTerms, Minibatch, ppo_loss
+from jaxppo.networks import Network, make_network
+from jaxppo.normalization import RunningStats, init_stats, update_stats
+from jaxppo.rollout import EnvCarry, Transition, policy_inputs, rollout
+
+ADAM_EPS = 1e-5
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a run carries from one update to the next (and what a checkpoint holds)."""
+
+    params: jax.Array  # [P] flat network parameters
+    opt_state: Any  # optax state over the flat parameters
+    obs_stats: RunningStats  # observation normaliser (left unused when not normalising)
+    env: EnvCarry  # environments' state, current observations, running episode returns
+    key: jax.Array  # PRNG key (typed)
+    update_step: jax.Array  # [] int32, updates done so far
+    hparams: HyperParams  # traced hyperparameters (leaves may be batched under vmap)
+
+
+class UpdateMetrics(NamedTuple):
+    """Per-update diagnostics (scalars; `[U]` when stacked over updates)."""
+
+    env_steps: jax.Array  # environment steps taken so far, after this update
+    episode_return: (
+        jax.Array
+    )  # mean return of the episodes that ended in this rollout (NaN if none)
+    episodes: jax.Array  # how many episodes ended in this rollout
+    policy_loss: jax.Array
+    value_loss: jax.Array
+    entropy: jax.Array
+    approx_kl: jax.Array
+    clip_frac: jax.Array
+    explained_variance: jax.Array
+    learning_rate: jax.Array  # the rate used by this update's last gradient step
+    grad_norm: jax.Array  # global gradient norm before clipping, averaged over steps
+    params_finite: jax.Array  # bool: every parameter is finite after the update
+
+
+@dataclasses.dataclass(frozen=True)
+class Components:
+    """The static pieces a config determines, built once per config."""
+
+    config: Config
+    env: envs.Environment
+    env_params: Any
+    vec_env: envs.VecEnv
+    network: Network
+
+
+@functools.lru_cache(maxsize=32)
+def make_components(config: Config) -> Components:
+    config.validate()
+    env = envs.make(config.env)
+    network = make_network(
+        obs_dim=env.observation_space.shape[0],
+        action_dim=env.action_space.shape[0],
+        hidden_sizes=config.hidden_sizes,
+        activation=config.activation,
+        shared_backbone=config.shared_backbone,
+    )
+    return Components(config, env, env.default_params, envs.VecEnv(env, config.num_envs), network)
+
+
+def acting_stats(config: Config, state: TrainState) -> RunningStats | None:
+    """The normaliser statistics the policy acts with (None when not normalising)."""
+    return state.obs_stats if config.normalize_obs else None
+
+
+def grad_steps_per_update(config: Config) -> int:
+    return config.num_epochs * config.num_minibatches
+
+
+def learning_rate(config: Config, hparams: HyperParams, grad_step: jax.Array) -> jax.Array:
+    """The learning rate at a gradient step: constant, or linear from `lr` to 0 over the run."""
+    if not config.anneal_lr:
+        return jnp.asarray(hparams.lr, jnp.float32)
+    total = config.num_updates * grad_steps_per_update(config)
+    return hparams.lr * jnp.maximum(0.0, 1.0 - grad_step / total)
+
+
+def make_optimizer(config: Config, hparams: HyperParams) -> optax.GradientTransformation:
+    """Global-norm clipping, then Adam (eps 1e-5) with the run's learning-rate schedule.
+
+    Built from (possibly traced) hyperparameters each time it is needed; its state layout
+    does not depend on their values.
+    """
+    return optax.chain(
+        optax.clip_by_global_norm(hparams.max_grad_norm),
+        optax.scale_by_adam(eps=ADAM_EPS),
+        optax.scale_by_learning_rate(lambda step: learning_rate(config, hparams, step)),
+    )
+
+
+def make_init(config: Config) -> Callable[[jax.Array, HyperParams], TrainState]:
+    """Returns `init(key, hparams) -> TrainState`: fresh network, optimizer and environments."""
+    parts = make_components(config)
+
+    def init(key: jax.Array, hparams: HyperParams) -> TrainState:
+        key, net_key, env_key = jax.random.split(key, 3)
+        params = parts.network.init(net_key)
+        obs, env_state = parts.vec_env.reset(env_key, parts.env_params)
+        return TrainState(
+            params=params,
+            opt_state=make_optimizer(config, hparams).init(params),
+            obs_stats=init_stats(parts.network.obs_dim),
+            env=EnvCarry(env_state, obs, jnp.zeros((config.num_envs,), jnp.float32)),
+            key=key,
+            update_step=jnp.zeros((), jnp.int32),
+            hparams=hparams,
+        )
+
+    return init
+
+
+def _bootstrap_values(parts: Components, params, stats, traj: Transition, last_value):
+    """`next_value_t`: V(s_{t+1}) inside episodes, V(final obs) where a time limit cut in."""
+    next_value = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
+    if not parts.config.bootstrap_truncation:
+        return next_value  # truncation is then treated as termination by the caller
+    final_value = parts.network.apply(params, policy_inputs(stats, traj.final_obs)).value
+    return jnp.where(traj.truncated, final_value, next_value)
+
+
+def _minibatch_step(carry, batch: Minibatch, *, parts: Components, hparams: HyperParams):
+    params, opt_state = carry
+    grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
+    (_, terms), grads = grad_fn(params, parts.network, batch, hparams)
+    tx = make_optimizer(parts.config, hparams)
+    updates, opt_state = tx.update(grads, opt_state, params)
+    params = optax.apply_updates(params, updates)
+    return (params, opt_state), (terms, optax.tree.norm(grads))
+
+
+def _epoch(carry, key, *, parts: Components, hparams: HyperParams, samples: Minibatch):
+    config = parts.config
+    # One permutation and one gather per epoch, then a scan over contiguous minibatches.
+    perm = jax.random.permutation(key, config.batch_size)
+    shuffled = jax.tree_util.tree_map(
+        lambda x: jnp.take(x, perm, axis=0).reshape(
+            (config.num_minibatches, config.minibatch_size) + x.shape[1:]
+        ),
+        samples,
+    )
+    step = functools.partial(_minibatch_step, parts=parts, hparams=hparams)
+    return jax.lax.scan(step, carry, shuffled)
+
+
+def _explained_variance(values: jax.Array, targets: jax.Array) -> jax.Array:
+    return 1.0 - jnp.var(targets - values) / (jnp.var(targets) + 1e-8)
+
+
+def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, UpdateMetrics]]:
+    """Returns the pure `update(state) -> (state, UpdateMetrics)` for this config."""
+    parts = make_components(config)
+
+    def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+        hp = state.hparams
+        stats = state.obs_stats if config.normalize_obs else None
+        key, rollout_key, epochs_key = jax.random.split(state.key, 3)
+
+        env_carry, traj = rollout(
+            rollout_key,
+            state.env,
+            state.params,
+            stats,
+            vec_env=parts.vec_env,
+            env_params=parts.env_params,
+            network=parts.network,
+            num_steps=config.num_steps,
+        )
+        last_value = parts.network.apply(state.params, policy_inputs(stats, env_carry.obs)).value
+        next_value = _bootstrap_values(parts, state.params, stats, traj, last_value)
+        done = jnp.logical_or(traj.terminated, traj.truncated)
+        no_bootstrap = traj.terminated if config.bootstrap_truncation else done
+        adv = gae(
+            traj.reward * hp.reward_scale,
+            traj.value,
+            next_value,
+            no_bootstrap,
+            done,
+            hp.gamma,
+            hp.gae_lambda,
+        )
+
+        flat = lambda x: x.reshape((config.batch_size,) + x.shape[2:])  # noqa: E731
+        samples = Minibatch(
+            obs=flat(policy_inputs(stats, traj.obs)),
+            action=flat(traj.action),
+            log_prob=flat(traj.log_prob),
+            advantage=flat(adv.advantages),
+            target=flat(adv.targets),
+        )
+        epoch = functools.partial(_epoch, parts=parts, hparams=hp, samples=samples)
+        (params, opt_state), (terms, grad_norms) = jax.lax.scan(
+            epoch, (state.params, state.opt_state), jax.random.split(epochs_key, config.num_epochs)
+        )
+
+        obs_stats = (
+            update_stats(state.obs_stats, traj.obs) if config.normalize_obs else state.obs_stats
+        )
+        update_step = state.update_step + 1
+        episodes = done.sum()
+        terms = LossTerms(*(x.mean() for x in terms))
+        metrics = UpdateMetrics(
+            env_steps=update_step * config.batch_size,
+            episode_return=jnp.where(episodes > 0, traj.episode_return.sum() / episodes, jnp.nan),
+            episodes=episodes,
+            **terms._asdict(),
+            explained_variance=_explained_variance(
+                samples.target - samples.advantage, samples.target
+            ),
+            learning_rate=learning_rate(
+                config, hp, update_step * grad_steps_per_update(config) - 1
+            ),
+            grad_norm=grad_norms.mean(),
+            params_finite=jnp.all(jnp.isfinite(params)),
+        )
+        new_state = TrainState(
+            params=params,
+            opt_state=opt_state,
+            obs_stats=obs_stats,
+            env=env_carry,
+            key=key,
+            update_step=update_step,
+            hparams=hp,
+        )
+        return new_state, metrics
+
+    return update
+
+
+def make_run_updates(
+    config: Config,
+) -> Callable[[TrainState, int], tuple[TrainState, UpdateMetrics]]:
+    """Returns `run(state, num_updates) -> (state, metrics [num_updates])`, a scan of updates
+    (`num_updates` must be static under jit)."""
+    update = make_update(config)
+
+    def run(state: TrainState, num_updates: int):
+        return jax.lax.scan(lambda s, _: update(s), state, None, length=num_updates)
+
+    return run
+
+
+def make_train(
+    config: Config,
+) -> Callable[[jax.Array, HyperParams], tuple[TrainState, UpdateMetrics]]:
+    """Returns `train(key, hparams) -> (final TrainState, UpdateMetrics [num_updates])`.
+
+    Pure and jittable; vmappable over `key` and over `hparams` (one compile for all values):
+
+        train = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))
+        states, metrics = train(jax.random.split(jax.random.key(0), 8), HyperParams())
+    """
+    config.validate()
+    init = make_init(config)
+    run = make_run_updates(config)
+
+    def train(key: jax.Array, hparams: HyperParams) -> tuple[TrainState, UpdateMetrics]:
+        return run(init(key, hparams), config.num_updates)
+
+    return train

@@ -1,0 +1,47 @@
+"""Learning happens: a short default-preset run beats a random policy by a wide margin."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from jaxppo import envs
+from jaxppo.config import PRESETS
+from jaxppo.evaluate import evaluate_gymnasium, evaluate_jax, make_act
+from jaxppo.update import acting_stats, make_components, make_train
+
+
+def _random_policy_return(env, episodes=100):
+    def act(params, stats, obs, key):
+        return jax.random.uniform(key, (1,), minval=-2.0, maxval=2.0)
+
+    return evaluate_jax(act, None, None, env, episodes, seed=5).mean
+
+
+def test_short_default_run_beats_random_policy():
+    preset = PRESETS["fast"]
+    config = dataclasses.replace(preset.config, total_steps=300_000)
+    state, metrics = jax.jit(make_train(config))(jax.random.key(0), preset.hparams)
+    parts = make_components(config)
+    act = make_act(parts.network, parts.env.action_space)
+    trained = evaluate_jax(
+        act, state.params, acting_stats(config, state), parts.env, 100, seed=5
+    ).mean
+    random = _random_policy_return(envs.make("Pendulum-v1"))
+    print(f"trained {trained:.1f} vs random {random:.1f}")
+    assert random < -1000
+    assert trained > random + 400
+
+
+@pytest.mark.slow
+def test_default_preset_solves_pendulum_in_gymnasium():
+    preset = PRESETS["fast"]
+    state, _ = jax.jit(make_train(preset.config))(jax.random.key(0), preset.hparams)
+    parts = make_components(preset.config)
+    act = make_act(parts.network, parts.env.action_space)
+    result = evaluate_gymnasium(
+        act, state.params, acting_stats(preset.config, state), "Pendulum-v1", 100, seed=0
+    )
+    print(f"gymnasium mean return {result.mean:.1f} ± {result.std:.1f}")
+    assert np.isfinite(result.mean) and result.mean >= -200

@@ -1,0 +1,101 @@
+"""The update: one trace, jit == eager, vmap over seeds == separate runs, determinism."""
+
+import dataclasses
+
+import chex
+import jax
+import numpy as np
+import pytest
+
+from jaxppo.config import Config, HyperParams, stack_hparams
+from jaxppo.update import make_init, make_train, make_update
+
+TINY = Config(
+    total_steps=3 * 128,
+    num_envs=4,
+    num_steps=32,
+    minibatch_size=32,
+    num_epochs=2,
+    hidden_sizes=(16, 16),
+)
+
+
+def _leaves_equal(a, b):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_update_traces_once_for_any_hyperparameters():
+    update = chex.assert_max_traces(make_update(TINY), n=1)
+    jitted = jax.jit(update)
+    init = jax.jit(make_init(TINY))
+    for lr, gamma in [(3e-4, 0.99), (1e-3, 0.9), (5e-3, 0.5)]:
+        state = init(jax.random.key(0), HyperParams(lr=lr, gamma=gamma))
+        state, metrics = jitted(state)
+        state, metrics = jitted(state)
+        assert int(state.update_step) == 2
+
+
+def test_jit_and_eager_agree():
+    init, update = make_init(TINY), make_update(TINY)
+    state = jax.jit(init)(jax.random.key(1), HyperParams())
+    jit_state, jit_metrics = jax.jit(update)(state)
+    eager_state, eager_metrics = update(state)
+    np.testing.assert_allclose(jit_state.params, eager_state.params, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(jit_metrics.value_loss, eager_metrics.value_loss, rtol=1e-4)
+    np.testing.assert_array_equal(jit_metrics.episodes, eager_metrics.episodes)
+
+
+def test_vmap_over_seeds_equals_separate_runs():
+    train = make_train(TINY)
+    keys = jax.random.split(jax.random.key(7), 3)
+    states, metrics = jax.jit(jax.vmap(train, in_axes=(0, None)))(keys, HyperParams())
+    single = jax.jit(train)
+    for i in range(3):
+        state_i, metrics_i = single(keys[i], HyperParams())
+        np.testing.assert_allclose(states.params[i], state_i.params, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(metrics.value_loss[i], metrics_i.value_loss, rtol=1e-4)
+
+
+def test_vmap_over_hyperparameters_needs_one_compile():
+    train = chex.assert_max_traces(make_train(TINY), n=1)
+    hps = stack_hparams([HyperParams(lr=1e-4, gamma=0.9), HyperParams(lr=1e-3, gamma=0.99)])
+    assert hps.lr.shape == (2,) and hps.clip_eps.shape == (2,)
+    states, metrics = jax.jit(jax.vmap(train, in_axes=(None, 0)))(jax.random.key(0), hps)
+    assert states.params.shape[0] == 2
+    assert not np.allclose(states.params[0], states.params[1])
+
+
+def test_same_seed_is_bit_identical_and_different_seeds_differ():
+    train = jax.jit(make_train(TINY))
+    a, ma = train(jax.random.key(3), HyperParams())
+    b, mb = train(jax.random.key(3), HyperParams())
+    c, _ = train(jax.random.key(4), HyperParams())
+    _leaves_equal(a, b)
+    _leaves_equal(ma, mb)
+    assert not np.array_equal(np.asarray(a.params), np.asarray(c.params))
+
+
+def test_metrics_are_sane():
+    _, metrics = jax.jit(make_train(dataclasses.replace(TINY, total_steps=8 * 128)))(
+        jax.random.key(0), HyperParams()
+    )
+    assert metrics.env_steps.tolist() == [128 * (i + 1) for i in range(8)]
+    assert int(metrics.episodes.sum()) == 4 * (8 * 32 // 200)  # every env truncates at 200
+    finite = np.asarray(metrics.episode_return)[np.isfinite(metrics.episode_return)]
+    assert finite.size and np.all(finite < 0) and np.all(finite > -16.3 * 200)
+    assert np.all(np.asarray(metrics.params_finite))
+    assert np.all(np.asarray(metrics.learning_rate) == pytest.approx(3e-4))
+
+
+def test_bootstrap_switch_changes_targets_only_at_truncations():
+    base = dataclasses.replace(TINY, num_steps=200, total_steps=800, num_epochs=1)
+    hp = HyperParams()
+    a, _ = jax.jit(make_train(base))(jax.random.key(0), hp)
+    b, _ = jax.jit(make_train(dataclasses.replace(base, bootstrap_truncation=False)))(
+        jax.random.key(0), hp
+    )
+    # Same rollouts, different value targets at the truncation step -> different parameters.
+    assert not np.allclose(a.params, b.params)
