@@ -1,6 +1,56 @@
-"""jaxppo: PPO for continuous control in pure JAX, fast on a CPU."""
+"""jaxppo: PPO for continuous control in pure JAX, fast on a CPU.
 
-from jaxppo import envs
+The public API, imported lazily so that `jaxppo --help` does not pay for JAX's start-up:
+
+- `Config`, `HyperParams`, `PRESETS`: what a run is (static shapes vs traced floats).
+- `make_train(config) -> train(key, hparams)`: the whole run as one pure, vmappable function.
+- `make_update(config)`, `make_init(config)`: its pieces.
+- `train(config, hparams, seed, out_dir)`: the host driver (progress, metrics, checkpoints).
+- `load_policy(run_dir)`: a trained policy as a numpy function.
+- `envs`: the jittable environments.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from jaxppo._version import __version__
 
-__all__ = ["__version__", "envs"]
+_EXPORTS = {
+    "Config": "jaxppo.config",
+    "HyperParams": "jaxppo.config",
+    "PRESETS": "jaxppo.config",
+    "ConfigError": "jaxppo.config",
+    "stack_hparams": "jaxppo.config",
+    "make_train": "jaxppo.update",
+    "make_update": "jaxppo.update",
+    "make_init": "jaxppo.update",
+    "TrainState": "jaxppo.update",
+    "UpdateMetrics": "jaxppo.update",
+    "train": "jaxppo.trainer",
+    "TrainResult": "jaxppo.trainer",
+    "TrainingDiverged": "jaxppo.trainer",
+    "load_policy": "jaxppo.policy",
+    "Policy": "jaxppo.policy",
+    "CheckpointError": "jaxppo.checkpoint",
+}
+_SUBMODULES = {"envs"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f"jaxppo.{name}")
+    else:
+        raise AttributeError(f"module 'jaxppo' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS, *_SUBMODULES])
+
+
+__all__ = ["__version__", *_EXPORTS, *_SUBMODULES]

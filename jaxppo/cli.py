@@ -142,8 +142,10 @@ def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from jaxppo.train import train
+    from jaxppo import compile_cache
+    from jaxppo.trainer import train
 
+    compile_cache.enable()
     overrides = _train_overrides(args)
     if args.resume is not None:
         if overrides or args.preset or args.config or args.seed is not None or args.out:
@@ -168,8 +170,11 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
+    from jaxppo import compile_cache
     from jaxppo.evaluate import evaluate_gymnasium, evaluate_jax
     from jaxppo.policy import Policy, load_run
+
+    compile_cache.enable()
 
     if args.episodes < 1:
         raise ConfigError(f"episodes must be a positive integer, got {args.episodes}")
@@ -220,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     except Exception as e:  # noqa: BLE001 -- a diverged run is reported, not dumped
-        from jaxppo.train import TrainingDiverged
+        from jaxppo.trainer import TrainingDiverged
 
         if isinstance(e, TrainingDiverged):
             print(f"jaxppo: error: {e}", file=sys.stderr)

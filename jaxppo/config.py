@@ -158,15 +158,19 @@ PRESETS: dict[str, Preset] = {
         "the article's workload: 1 env x 2048 steps, 64-sample minibatches, 10 epochs, 1M steps",
     ),
     "fast": Preset(
+        # Tuned on a 2-core CPU: 64 x 64 keeps every update one large batch; 4 epochs of
+        # 512-sample minibatches halve the gradient FLOPs of the article's 10 x 64; a smaller
+        # discount, scaled rewards and normalised observations make the critic easy to fit.
         Config(
-            total_steps=1_000_000,
+            total_steps=500_000,
             num_envs=64,
             num_steps=64,
-            minibatch_size=1024,
-            num_epochs=10,
+            minibatch_size=512,
+            num_epochs=4,
             anneal_lr=True,
+            normalize_obs=True,
         ),
-        HyperParams(lr=1e-3, gamma=0.95, ent_coef=0.0, reward_scale=0.1),
+        HyperParams(lr=2e-3, gamma=0.95, ent_coef=0.0, reward_scale=0.1),
         "solve Pendulum-v1 in the least wall time on a CPU",
     ),
 }

@@ -11,7 +11,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import envs
-from jaxppo.distributions import gaussian_log_prob  # noqa: F401  (re-exported for callers)
 from jaxppo.networks import Network
 from jaxppo.normalization import RunningStats
 from jaxppo.rollout import policy_inputs

@@ -1,7 +1,12 @@
 """Test options: `--runslow` runs the `slow` tests; `x64` tests run only under JAX_ENABLE_X64=1."""
 
+import os
+
 import jax
 import pytest
+
+# Tests compile from scratch (hermetic); test_cli checks the cache explicitly.
+os.environ.setdefault("JAXPPO_COMPILE_CACHE", "0")
 
 
 def pytest_addoption(parser):

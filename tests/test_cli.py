@@ -1,6 +1,7 @@
 """The command line: help, version, errors as one line with exit 2, train -> eval round trip."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -25,9 +26,13 @@ SMALL_FLAGS = [
 ]
 
 
-def _run(*args):
+def _run(*args, env=None):
     return subprocess.run(
-        [sys.executable, "-m", "jaxppo.cli", *args], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "jaxppo.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
     )
 
 
@@ -101,7 +106,7 @@ def test_flags_override_file_override_preset(tmp_path, monkeypatch):
         captured.update(config=config, hparams=hparams, seed=seed)
         raise SystemExit(0)
 
-    monkeypatch.setattr("jaxppo.train.train", fake_train)
+    monkeypatch.setattr("jaxppo.trainer.train", fake_train)
     path = tmp_path / "c.toml"
     path.write_text("num_envs = 8\nlr = 0.005\nhidden_sizes = [32, 32]\n")
     with pytest.raises(SystemExit):
@@ -131,3 +136,14 @@ def test_train_then_eval_subprocess(tmp_path):
     # The same folder again without --resume is refused rather than overwritten.
     proc = _run("train", *SMALL_FLAGS, "--out", str(out))
     assert proc.returncode == 2 and "--resume" in proc.stderr
+
+
+def test_compile_cache_is_written_and_reused(tmp_path):
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(tmp_path / "cache")}
+    first = _run("train", *SMALL_FLAGS, "--out", str(tmp_path / "a"), env=env)
+    assert first.returncode == 0, first.stderr
+    entries = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert entries  # compiled programs were stored
+    second = _run("train", *SMALL_FLAGS, "--out", str(tmp_path / "b"), env=env)
+    assert second.returncode == 0, second.stderr
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == entries  # all hits

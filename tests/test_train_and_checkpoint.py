@@ -11,7 +11,7 @@ import pytest
 from jaxppo import checkpoint
 from jaxppo.config import Config, ConfigError, HyperParams
 from jaxppo.policy import load_policy, load_run
-from jaxppo.train import TrainingDiverged, chunk_length, train
+from jaxppo.trainer import TrainingDiverged, chunk_length, train
 
 SMALL = Config(
     total_steps=20 * 256,

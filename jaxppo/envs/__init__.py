@@ -29,6 +29,13 @@ def make(env_id: str) -> Environment:
     return env_cls()
 
 
+def to_brax(env: Environment, params=None):
+    """`env` as a brax `Env` (needs the `brax` extra); brax's wrappers add the time limit."""
+    from jaxppo.envs.brax_adapter import BraxAdapter
+
+    return BraxAdapter(env, params)
+
+
 __all__ = [
     "AutoReset",
     "AutoResetInfo",
@@ -41,4 +48,5 @@ __all__ = [
     "angle_normalize",
     "make",
     "registered_ids",
+    "to_brax",
 ]

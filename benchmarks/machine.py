@@ -1,0 +1,36 @@
+"""What every benchmark row records: versions, XLA flags, CPU, cores, date."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_info() -> dict[str, str]:
+    import jax
+    import jaxlib
+
+    return {
+        "date": datetime.date.today().isoformat(),
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "xla_flags": os.environ.get("XLA_FLAGS", "") or "(none)",
+        "cpu": cpu_model(),
+        "cores": str(os.cpu_count()),
+    }
+
+
+def markdown_header(info: dict[str, str]) -> str:
+    return "Machine: " + "; ".join(f"{k} {v}" for k, v in info.items()) + "\n"
