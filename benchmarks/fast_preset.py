@@ -16,13 +16,11 @@ import json
 import os
 import re
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent))
-from machine import machine_info, markdown_header  # noqa: E402
+from jaxppo.bench.machine import describe, machine_info
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -94,7 +92,8 @@ def main() -> None:
     lines = [
         f"# `jaxppo train --preset {args.preset}`: whole-process time and gymnasium return",
         "",
-        markdown_header(machine_info()),
+        "Machine: " + describe(machine_info()),
+        "",
         f'Deterministic policy, `gymnasium.make("Pendulum-v1")`, {args.episodes} episodes '
         "(reset seeds 0..99).",
         "",

@@ -17,6 +17,7 @@ from typing import Any
 import flax
 import jax
 import msgpack
+import numpy as np
 from flax import serialization
 
 from jaxppo._version import __version__
@@ -65,6 +66,11 @@ def _from_host(restored: Any, target: Any) -> Any:
         target,
         is_leaf=_is_key,
     )
+
+
+def _same_kind(a, b) -> bool:
+    a, b = np.dtype(a), np.dtype(b)
+    return a == b or (a.kind == b.kind == "f")
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -136,8 +142,14 @@ def load(run_dir: str | Path, target: Any, config: dict | None = None) -> tuple[
         restored = serialization.from_state_dict(host_target, state_dict)
         shapes_ok = jax.tree_util.tree_all(
             jax.tree_util.tree_map(
-                lambda r, t: r.shape == t.shape and r.dtype == t.dtype, restored, host_target
+                lambda r, t: r.shape == t.shape and _same_kind(r.dtype, t.dtype),
+                restored,
+                host_target,
             )
+        )
+        # A float32 run read under x64 (or back): same values, the precision JAX runs in.
+        restored = jax.tree_util.tree_map(
+            lambda r, t: np.asarray(r, t.dtype), restored, host_target
         )
     except (ValueError, KeyError, TypeError, AttributeError) as e:
         raise CheckpointError(

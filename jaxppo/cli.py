@@ -130,7 +130,83 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     ev.add_argument("--json", action="store_true", help="print the result as JSON")
+    bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
+    size = bench.add_mutually_exclusive_group()
+    size.add_argument(
+        "--quick",
+        action="store_const",
+        const="quick",
+        dest="mode",
+        help="small sizes, no peers, about two minutes (default)",
+    )
+    size.add_argument(
+        "--full",
+        action="store_const",
+        const="full",
+        dest="mode",
+        help="the article's 1M-step workload, with every installed peer",
+    )
+    bench.add_argument(
+        "--out",
+        type=Path,
+        default=Path("benchmarks/results"),
+        metavar="DIR",
+        help="where tables, JSON and plots go (default benchmarks/results)",
+    )
+    bench.add_argument(
+        "--peers-json",
+        type=Path,
+        metavar="FILE",
+        help="reuse peer rows saved by benchmarks/run_peers.py",
+    )
+    check = sub.add_parser("check", help="verify parity with gymnasium (report + plots)")
+    size = check.add_mutually_exclusive_group()
+    size.add_argument(
+        "--quick",
+        action="store_const",
+        const="quick",
+        dest="mode",
+        help="small learning budget, about three minutes",
+    )
+    size.add_argument(
+        "--full", action="store_const", const="full", dest="mode", help="the full check (default)"
+    )
+    check.add_argument(
+        "--run",
+        type=Path,
+        metavar="RUN_DIR",
+        help="the policy to check (default: train the fast preset first)",
+    )
+    check.add_argument(
+        "--out",
+        type=Path,
+        default=Path("check"),
+        metavar="DIR",
+        help="where report.md and the plots go (default check/)",
+    )
     return parser
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from jaxppo import check, compile_cache
+
+    compile_cache.enable()
+    if args.run is not None:
+        from jaxppo.policy import load_run
+
+        load_run(args.run)  # a missing or corrupt run is a one-line error, before any work
+    passed, summary = check.run(args.mode or "full", args.out, args.run)
+    print(summary)
+    return 0 if passed else 1
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from jaxppo.bench import suite
+
+    if args.peers_json is not None and not args.peers_json.is_file():
+        raise ConfigError(f"peers JSON {str(args.peers_json)!r} does not exist")
+    print(suite.run(args.mode or "quick", args.out, args.peers_json))
+    return 0
 
 
 def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -210,7 +286,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help()
             return 0
-        return {"train": run_train, "eval": run_eval}[args.command](args)
+        return {
+            "train": run_train,
+            "eval": run_eval,
+            "bench": run_bench,
+            "check": run_check,
+        }[args.command](args)
     except UsageError as e:
         print(e, file=sys.stderr)
         return EXIT_USAGE

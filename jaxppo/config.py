@@ -52,7 +52,14 @@ class Config:
     bootstrap_truncation: bool = _field(
         True, "bootstrap from V(final obs) at time limits (False: treat them as termination)"
     )
-    env_backend: str = _field("jax", "where rollouts run", choices=("jax",))
+    env_backend: str = _field(
+        "jax",
+        "where rollouts run: jaxppo's jitted env, or gymnasium's own vector env (the reference)",
+        choices=("jax", "gymnasium"),
+    )
+    scan_unroll: int = _field(
+        1, "loop iterations XLA unrolls in the rollout, GAE and minibatch scans"
+    )
 
     @property
     def batch_size(self) -> int:
@@ -69,7 +76,14 @@ class Config:
 
     def validate(self) -> Config:
         """Raises `ConfigError` naming the first invalid field; returns `self` otherwise."""
-        for name in ("total_steps", "num_envs", "num_steps", "minibatch_size", "num_epochs"):
+        for name in (
+            "total_steps",
+            "num_envs",
+            "num_steps",
+            "minibatch_size",
+            "num_epochs",
+            "scan_unroll",
+        ):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")

@@ -32,6 +32,7 @@ def gae(
     done_t: jax.Array,
     gamma: jax.Array | float,
     gae_lambda: jax.Array | float,
+    unroll: int = 1,
 ) -> GAEOutput:
     """GAE: `A_t = δ_t + γλ(1 − done_t) A_{t+1}`, `δ_t = r_t + γ(1 − term_t) V'_{t+1} − V_t`.
 
@@ -44,6 +45,7 @@ def gae(
       done_t: `[T, B]` true where the episode ended (terminated or truncated): the advantage
         recursion does not cross it.
       gamma, gae_lambda: scalars (may be traced).
+      unroll: loop iterations XLA unrolls (a speed knob; the result is the same).
 
     Returns:
       `GAEOutput(advantages [T, B], targets [T, B])`.
@@ -57,5 +59,7 @@ def gae(
     done_t = done_t.astype(dtype)
     delta_t = reward_t + gamma * (1.0 - terminated_t) * next_value_t - value_t
     step = lambda c, x: _gae_step(c, x, gamma, gae_lambda)  # noqa: E731
-    _, advantages = jax.lax.scan(step, jnp.zeros_like(value_t[0]), (delta_t, done_t), reverse=True)
+    _, advantages = jax.lax.scan(
+        step, jnp.zeros_like(value_t[0]), (delta_t, done_t), reverse=True, unroll=unroll
+    )
     return GAEOutput(advantages=advantages, targets=advantages + value_t)

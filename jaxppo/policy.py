@@ -12,7 +12,7 @@ import numpy as np
 from jaxppo import checkpoint
 from jaxppo.config import Config, HyperParams, from_dict
 from jaxppo.evaluate import make_act
-from jaxppo.update import TrainState, acting_stats, make_components, make_init
+from jaxppo.update import TrainState, acting_stats, checkpoint_template, make_components
 
 
 class Policy:
@@ -59,8 +59,7 @@ def load_run(run_dir: str | Path) -> tuple[Config, HyperParams, dict, TrainState
     except json.JSONDecodeError as e:
         raise checkpoint.CheckpointError(f"{str(path)!r} is not valid JSON ({e})") from None
     config, hparams = from_dict({k: v for k, v in flat.items() if k != "seed"})
-    target = jax.jit(make_init(config))(jax.random.key(0), hparams)
-    state, _ = checkpoint.load(run_dir, target, flat)
+    state, _ = checkpoint.load(run_dir, checkpoint_template(config, hparams), flat)
     return config, hparams, flat, state
 
 

@@ -77,6 +77,7 @@ def rollout(
     env_params: Any,
     network: Network,
     num_steps: int,
+    unroll: int = 1,
 ) -> tuple[EnvCarry, Transition]:
     """Runs the current policy for `num_steps` steps in every environment.
 
@@ -88,7 +89,8 @@ def rollout(
     noise_key, env_key = jax.random.split(key)
     action_dim = vec_env.env.action_space.shape[0]
     noise = jax.random.normal(noise_key, (num_steps, vec_env.num_envs, action_dim))
-    env_keys = jax.random.split(env_key, num_steps)
+    # One call draws every env's key for every step: [T, B] keys, no split inside the loop.
+    env_keys = jax.random.split(env_key, (num_steps, vec_env.num_envs))
     step = functools.partial(
         _rollout_step,
         vec_env=vec_env,
@@ -97,4 +99,4 @@ def rollout(
         params=params,
         stats=stats,
     )
-    return jax.lax.scan(step, carry, (noise, env_keys))
+    return jax.lax.scan(step, carry, (noise, env_keys), unroll=unroll)

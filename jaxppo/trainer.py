@@ -16,12 +16,23 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import checkpoint
 from jaxppo.config import Config, ConfigError, HyperParams, from_dict, to_dict
+from jaxppo.gym_rollout import GymnasiumRollout
 from jaxppo.plotting import plot_learning_curve
-from jaxppo.update import TrainState, UpdateMetrics, make_init, make_run_updates
+from jaxppo.rollout import Transition
+from jaxppo.update import (
+    TrainState,
+    UpdateMetrics,
+    acting_stats,
+    make_components,
+    make_init,
+    make_learn,
+    make_run_updates,
+)
 
 METRIC_COLUMNS = ("update", "env_steps", "wall_s", *UpdateMetrics._fields[1:-1])
 TARGET_CHUNKS = 25  # progress/checkpoint granularity: about this many chunks per run
@@ -97,7 +108,7 @@ def _append_metrics(path: Path, rows: list[dict]) -> None:
 
 def _first_bad_update(metrics: UpdateMetrics) -> int | None:
     """Index (within the chunk) of the first update with a non-finite loss or parameter."""
-    losses = np.stack([metrics.policy_loss, metrics.value_loss, metrics.entropy, metrics.grad_norm])
+    losses = np.stack([metrics.policy_loss, metrics.value_loss, metrics.entropy, metrics.approx_kl])
     bad = ~np.all(np.isfinite(losses), axis=0) | ~np.asarray(metrics.params_finite)
     idx = np.flatnonzero(bad)
     return int(idx[0]) if idx.size else None
@@ -161,6 +172,10 @@ def train(
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(flat_config, indent=2) + "\n")
 
+    if resume and config.env_backend != "jax":
+        raise ConfigError(
+            "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
+        )
     init = jax.jit(make_init(config))
     state = init(jax.random.key(seed), hparams)
     if resume:
@@ -168,8 +183,7 @@ def train(
 
     num_updates = config.num_updates
     length = chunk_length(num_updates)
-    run_chunk = jax.jit(make_run_updates(config), static_argnums=1, donate_argnums=0)
-    compiled = run_chunk.lower(state, length).compile()
+    run_chunk, state, close = _chunk_runner(config, state, length, seed)
     # Everything before the first update: tracing and compiling init and the chunk, mostly.
     compile_s = time.perf_counter() - start
 
@@ -190,7 +204,7 @@ def train(
     try:
         while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
             last_good = checkpoint._to_host(state)
-            state, metrics = compiled(state)
+            state, metrics = run_chunk(state)
             metrics = jax.device_get(metrics)
             bad = _first_bad_update(metrics)
             if bad is not None:
@@ -213,6 +227,7 @@ def train(
             bar.update(length * config.batch_size)
     finally:
         bar.close()
+        close()
     run_s = time.perf_counter() - run_start
 
     columns = {name: np.asarray([float(r[name]) for r in rows]) for name in METRIC_COLUMNS}
@@ -231,6 +246,51 @@ def train(
         steady_sps=updates_this_call * config.batch_size / run_s if run_s > 0 else math.nan,
         final_return=_final_return(columns["episode_return"]),
     )
+
+
+def _chunk_runner(config: Config, state: TrainState, length: int, seed: int):
+    """Returns `(run(state) -> (state, metrics [length]), state, close)`, compiled up front.
+
+    The jax backend compiles `length` updates into one scan (buffers donated). The gymnasium
+    backend steps gymnasium's vector env from Python and compiles only `learn`.
+    """
+    if config.env_backend == "jax":
+        run = jax.jit(make_run_updates(config), static_argnums=1, donate_argnums=0)
+        return run.lower(state, length).compile(), state, lambda: None
+
+    parts = make_components(config)
+    gym = GymnasiumRollout(config.env, config.num_envs, parts.network, seed)
+    state = state.replace(env=gym.initial_carry())
+    learn = jax.jit(make_learn(config), donate_argnums=0)
+    example = _example_transition(config, parts)
+    learn = learn.lower(state, example, state.env, state.key).compile()
+
+    def run(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+        rows = []
+        for _ in range(length):
+            key, rollout_key, epochs_key = jax.random.split(state.key, 3)
+            carry, traj = gym.collect(
+                rollout_key,
+                state.env,
+                state.params,
+                acting_stats(config, state),
+                config.num_steps,
+            )
+            state, metrics = learn(state.replace(key=key), traj, carry, epochs_key)
+            rows.append(metrics)
+        return state, jax.tree_util.tree_map(lambda *xs: np.stack(xs), *jax.device_get(rows))
+
+    return run, state, gym.close
+
+
+def _example_transition(config: Config, parts) -> Transition:
+    """Zeros shaped like one rollout, `[T, B, ...]` (to compile `learn` ahead of time)."""
+    shape = (config.num_steps, config.num_envs)
+    obs = jnp.zeros(shape + parts.env.observation_space.shape, jnp.float32)
+    scalar = jnp.zeros(shape, jnp.float32)
+    flag = jnp.zeros(shape, bool)
+    action = jnp.zeros(shape + parts.env.action_space.shape, jnp.float32)
+    return Transition(obs, action, scalar, scalar, scalar, flag, flag, obs, scalar)
 
 
 def _load_run_config(run_dir: Path) -> dict:

@@ -18,9 +18,9 @@ import optax
 from flax import struct
 
 from jaxppo import envs
-from jaxppo.config import Config, HyperParams
+from jaxppo.config import Config, ConfigError, HyperParams
 from jaxppo.gae import gae
-from jaxppo.losses import LossTerms, Minibatch, ppo_loss
+from jaxppo.losses import Minibatch, ppo_loss
 from jaxppo.networks import Network, make_network
 from jaxppo.normalization import RunningStats, init_stats, update_stats
 from jaxppo.rollout import EnvCarry, Transition, policy_inputs, rollout
@@ -42,7 +42,11 @@ class TrainState:
 
 
 class UpdateMetrics(NamedTuple):
-    """Per-update diagnostics (scalars; `[U]` when stacked over updates)."""
+    """Per-update diagnostics (scalars; `[U]` when stacked over updates).
+
+    The loss terms are those of the parameters after the update's epochs, on the whole
+    rollout batch: `approx_kl` and `clip_frac` measure how far the update moved the policy.
+    """
 
     env_steps: jax.Array  # environment steps taken so far, after this update
     episode_return: (
@@ -56,7 +60,6 @@ class UpdateMetrics(NamedTuple):
     clip_frac: jax.Array
     explained_variance: jax.Array
     learning_rate: jax.Array  # the rate used by this update's last gradient step
-    grad_norm: jax.Array  # global gradient norm before clipping, averaged over steps
     params_finite: jax.Array  # bool: every parameter is finite after the update
 
 
@@ -136,6 +139,18 @@ def make_init(config: Config) -> Callable[[jax.Array, HyperParams], TrainState]:
     return init
 
 
+def checkpoint_template(config: Config, hparams: HyperParams) -> TrainState:
+    """A state with the structure a checkpoint of `config` holds (to restore into).
+
+    With the gymnasium backend the environments live in gymnasium, so `env.env_state` is
+    empty and only the current observations and episode returns are kept.
+    """
+    state = jax.jit(make_init(config))(jax.random.key(0), hparams)
+    if config.env_backend != "jax":
+        state = state.replace(env=state.env._replace(env_state=()))
+    return state
+
+
 def _bootstrap_values(parts: Components, params, stats, traj: Transition, last_value):
     """`next_value_t`: V(s_{t+1}) inside episodes, V(final obs) where a time limit cut in."""
     next_value = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
@@ -147,51 +162,53 @@ def _bootstrap_values(parts: Components, params, stats, traj: Transition, last_v
 
 def _minibatch_step(carry, batch: Minibatch, *, parts: Components, hparams: HyperParams):
     params, opt_state = carry
-    grad_fn = jax.value_and_grad(ppo_loss, has_aux=True)
-    (_, terms), grads = grad_fn(params, parts.network, batch, hparams)
+    # Only the gradient leaves the step: per-step diagnostics stacked by the scan cost about
+    # a third of a 64-sample step on a CPU, so they are measured once per update instead.
+    grads, _ = jax.grad(ppo_loss, has_aux=True)(params, parts.network, batch, hparams)
     tx = make_optimizer(parts.config, hparams)
     updates, opt_state = tx.update(grads, opt_state, params)
-    params = optax.apply_updates(params, updates)
-    return (params, opt_state), (terms, optax.tree.norm(grads))
+    return (optax.apply_updates(params, updates), opt_state), None
 
 
-def _epoch(carry, key, *, parts: Components, hparams: HyperParams, samples: Minibatch):
-    config = parts.config
-    # One permutation and one gather per epoch, then a scan over contiguous minibatches.
-    perm = jax.random.permutation(key, config.batch_size)
-    shuffled = jax.tree_util.tree_map(
-        lambda x: jnp.take(x, perm, axis=0).reshape(
-            (config.num_minibatches, config.minibatch_size) + x.shape[1:]
-        ),
+def _epoch_minibatches(key: jax.Array, samples: Minibatch, config: Config) -> Minibatch:
+    """Every epoch's minibatches, `[num_epochs * num_minibatches, minibatch_size, ...]`.
+
+    One permutation per epoch, all drawn in one batched call, and one gather for the lot: on
+    a CPU the per-epoch sort and gather were a tenth of the update when done epoch by epoch.
+    """
+    keys = jax.random.split(key, config.num_epochs)
+    perms = jax.vmap(lambda k: jax.random.permutation(k, config.batch_size))(keys)
+    order = perms.reshape(-1)  # epoch-major: epoch e's minibatches are contiguous
+    steps = config.num_epochs * config.num_minibatches
+    return jax.tree_util.tree_map(
+        lambda x: jnp.take(x, order, axis=0).reshape((steps, config.minibatch_size) + x.shape[1:]),
         samples,
     )
-    step = functools.partial(_minibatch_step, parts=parts, hparams=hparams)
-    return jax.lax.scan(step, carry, shuffled)
 
 
 def _explained_variance(values: jax.Array, targets: jax.Array) -> jax.Array:
     return 1.0 - jnp.var(targets - values) / (jnp.var(targets) + 1e-8)
 
 
-def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, UpdateMetrics]]:
-    """Returns the pure `update(state) -> (state, UpdateMetrics)` for this config."""
+LearnFn = Callable[[TrainState, Transition, EnvCarry, jax.Array], tuple[TrainState, UpdateMetrics]]
+
+
+def make_learn(config: Config) -> LearnFn:
+    """Returns `learn(state, traj, env_carry, key) -> (state, UpdateMetrics)`: everything an
+    update does after its rollout (GAE, the epochs, the normaliser, the metrics).
+
+    Args of `learn`:
+      state: the state the rollout started from.
+      traj: the rollout, `Transition` with leaves `[T, B, ...]` (from `rollout` or from
+        gymnasium's own vector env).
+      env_carry: the environments after the rollout (its `obs` gives the last bootstrap value).
+      key: PRNG key for the epochs' minibatch permutations.
+    """
     parts = make_components(config)
 
-    def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+    def learn(state: TrainState, traj: Transition, env_carry: EnvCarry, key: jax.Array):
         hp = state.hparams
-        stats = state.obs_stats if config.normalize_obs else None
-        key, rollout_key, epochs_key = jax.random.split(state.key, 3)
-
-        env_carry, traj = rollout(
-            rollout_key,
-            state.env,
-            state.params,
-            stats,
-            vec_env=parts.vec_env,
-            env_params=parts.env_params,
-            network=parts.network,
-            num_steps=config.num_steps,
-        )
+        stats = acting_stats(config, state)
         last_value = parts.network.apply(state.params, policy_inputs(stats, env_carry.obs)).value
         next_value = _bootstrap_values(parts, state.params, stats, traj, last_value)
         done = jnp.logical_or(traj.terminated, traj.truncated)
@@ -204,6 +221,7 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
             done,
             hp.gamma,
             hp.gae_lambda,
+            unroll=config.scan_unroll,
         )
 
         flat = lambda x: x.reshape((config.batch_size,) + x.shape[2:])  # noqa: E731
@@ -214,17 +232,22 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
             advantage=flat(adv.advantages),
             target=flat(adv.targets),
         )
-        epoch = functools.partial(_epoch, parts=parts, hparams=hp, samples=samples)
-        (params, opt_state), (terms, grad_norms) = jax.lax.scan(
-            epoch, (state.params, state.opt_state), jax.random.split(epochs_key, config.num_epochs)
+        step = functools.partial(_minibatch_step, parts=parts, hparams=hp)
+        (params, opt_state), _ = jax.lax.scan(
+            step,
+            (state.params, state.opt_state),
+            _epoch_minibatches(key, samples, config),
+            unroll=config.scan_unroll,
         )
+        # Diagnostics of the update as a whole: the loss terms of the new parameters on the
+        # whole batch (so approx_kl and clip_frac compare the new policy with the old one).
+        _, terms = ppo_loss(params, parts.network, samples, hp)
 
         obs_stats = (
             update_stats(state.obs_stats, traj.obs) if config.normalize_obs else state.obs_stats
         )
         update_step = state.update_step + 1
         episodes = done.sum()
-        terms = LossTerms(*(x.mean() for x in terms))
         metrics = UpdateMetrics(
             env_steps=update_step * config.batch_size,
             episode_return=jnp.where(episodes > 0, traj.episode_return.sum() / episodes, jnp.nan),
@@ -236,19 +259,40 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
             learning_rate=learning_rate(
                 config, hp, update_step * grad_steps_per_update(config) - 1
             ),
-            grad_norm=grad_norms.mean(),
             params_finite=jnp.all(jnp.isfinite(params)),
         )
-        new_state = TrainState(
+        new_state = state.replace(
             params=params,
             opt_state=opt_state,
             obs_stats=obs_stats,
             env=env_carry,
-            key=key,
             update_step=update_step,
-            hparams=hp,
         )
         return new_state, metrics
+
+    return learn
+
+
+def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, UpdateMetrics]]:
+    """Returns the pure `update(state) -> (state, UpdateMetrics)` for this config: a rollout of
+    `num_steps` in every environment, then `learn` on it."""
+    parts = make_components(config)
+    learn = make_learn(config)
+
+    def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+        key, rollout_key, epochs_key = jax.random.split(state.key, 3)
+        env_carry, traj = rollout(
+            rollout_key,
+            state.env,
+            state.params,
+            acting_stats(config, state),
+            vec_env=parts.vec_env,
+            env_params=parts.env_params,
+            network=parts.network,
+            num_steps=config.num_steps,
+            unroll=config.scan_unroll,
+        )
+        return learn(state.replace(key=key), traj, env_carry, epochs_key)
 
     return update
 
@@ -277,6 +321,11 @@ def make_train(
         states, metrics = train(jax.random.split(jax.random.key(0), 8), HyperParams())
     """
     config.validate()
+    if config.env_backend != "jax":
+        raise ConfigError(
+            "make_train needs env_backend='jax'; gymnasium rollouts run from the host driver "
+            "jaxppo.train"
+        )
     init = make_init(config)
     run = make_run_updates(config)
 

@@ -33,19 +33,35 @@ def main():
     start = time.perf_counter()
     env = make_vec_env("Pendulum-v1", n_envs=args.num_envs, seed=args.seed)
     model = PPO(
-        "MlpPolicy", env, n_steps=args.num_steps, batch_size=64, n_epochs=10,
-        learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.01,
-        vf_coef=0.5, max_grad_norm=0.5, policy_kwargs={"net_arch": [64, 64],
-                                                        "activation_fn": torch.nn.Tanh},
-        seed=args.seed, device="cpu", verbose=0,
+        "MlpPolicy",
+        env,
+        n_steps=args.num_steps,
+        batch_size=64,
+        n_epochs=10,
+        learning_rate=3e-4,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        ent_coef=0.01,
+        vf_coef=0.5,
+        max_grad_norm=0.5,
+        policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh},
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
     )
     setup_s = time.perf_counter() - start
     model.learn(total_timesteps=args.total_steps)
     train_s = time.perf_counter() - start - setup_s
     steps = model.num_timesteps
-    out = {"system": "Stable-Baselines3 PPO (1 thread)",
-           "layout": f"{args.num_envs} env x {args.num_steps}", "steps": steps,
-           "compile_s": setup_s, "train_s": train_s, "steady_sps": steps / train_s}
+    out = {
+        "system": "Stable-Baselines3 PPO (1 thread)",
+        "layout": f"{args.num_envs} env x {args.num_steps}",
+        "steps": steps,
+        "compile_s": setup_s,
+        "train_s": train_s,
+        "steady_sps": steps / train_s,
+    }
     if args.eval:
         eval_env = gym.make("Pendulum-v1")
         totals = []

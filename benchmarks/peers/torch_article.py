@@ -32,8 +32,10 @@ class ActorCritic(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: int = 64):
         super().__init__()
         self.torso = nn.Sequential(
-            orthogonal(nn.Linear(obs_dim, hidden), np.sqrt(2)), nn.Tanh(),
-            orthogonal(nn.Linear(hidden, hidden), np.sqrt(2)), nn.Tanh(),
+            orthogonal(nn.Linear(obs_dim, hidden), np.sqrt(2)),
+            nn.Tanh(),
+            orthogonal(nn.Linear(hidden, hidden), np.sqrt(2)),
+            nn.Tanh(),
         )
         self.mean = orthogonal(nn.Linear(hidden, act_dim), 0.01)
         self.log_std = nn.Parameter(torch.zeros(1, act_dim))
@@ -85,13 +87,30 @@ class Buffer:
     def minibatches(self, size):
         order = torch.randperm(self.size)
         for start in range(0, self.size, size):
-            idx = order[start:start + size]
-            yield (self.obs[idx], self.actions[idx], self.log_probs[idx], self.returns[idx],
-                   self.advantages[idx])
+            idx = order[start : start + size]
+            yield (
+                self.obs[idx],
+                self.actions[idx],
+                self.log_probs[idx],
+                self.returns[idx],
+                self.advantages[idx],
+            )
 
 
-def train(total_steps: int, seed: int, num_steps=2048, minibatch=64, epochs=10, lr=3e-4,
-          gamma=0.99, lam=0.95, clip=0.2, ent=0.01, vf=0.5, max_norm=0.5):
+def train(
+    total_steps: int,
+    seed: int,
+    num_steps=2048,
+    minibatch=64,
+    epochs=10,
+    lr=3e-4,
+    gamma=0.99,
+    lam=0.95,
+    clip=0.2,
+    ent=0.01,
+    vf=0.5,
+    max_norm=0.5,
+):
     torch.manual_seed(seed)
     env = gym.make("Pendulum-v1")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
@@ -99,8 +118,9 @@ def train(total_steps: int, seed: int, num_steps=2048, minibatch=64, epochs=10, 
     opt = torch.optim.Adam(agent.parameters(), lr=lr, eps=1e-5)
     buf = Buffer(num_steps, obs_dim, act_dim)
     obs, _ = env.reset(seed=seed)
-    returns, running = [], 0.0
-    for _ in range(total_steps // num_steps):
+    returns, running, curve = [], 0.0, []
+    for update in range(total_steps // num_steps):
+        ended_before = len(returns)
         for _ in range(num_steps):
             obs_t = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
             with torch.no_grad():
@@ -114,6 +134,8 @@ def train(total_steps: int, seed: int, num_steps=2048, minibatch=64, epochs=10, 
                 obs, _ = env.reset()
                 returns.append(running)
                 running = 0.0
+        if len(returns) > ended_before:
+            curve.append(((update + 1) * num_steps, float(np.mean(returns[ended_before:]))))
         with torch.no_grad():
             last = agent.value_of(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))
         buf.finish(last, gamma, lam)
@@ -129,7 +151,7 @@ def train(total_steps: int, seed: int, num_steps=2048, minibatch=64, epochs=10, 
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), max_norm)
                 opt.step()
-    return agent, returns
+    return agent, returns, curve
 
 
 def evaluate(agent, episodes=100):
@@ -153,17 +175,28 @@ def main():
     parser.add_argument("--total-steps", type=int, default=1_048_576)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval", action="store_true")
+    parser.add_argument("--curve", help="write env_steps,episode_return per update to this CSV")
     args = parser.parse_args()
     torch.set_num_threads(1)
     start = time.perf_counter()
-    agent, returns = train(args.total_steps, args.seed)
+    agent, returns, curve = train(args.total_steps, args.seed)
     train_s = time.perf_counter() - start
     steps = (args.total_steps // 2048) * 2048
-    out = {"system": "article PyTorch (1 thread)", "layout": "1 env x 2048", "steps": steps,
-           "compile_s": 0.0, "train_s": train_s, "steady_sps": steps / train_s,
-           "final_train_return": float(np.mean(returns[-10:])) if returns else None}
+    out = {
+        "system": "article PyTorch (1 thread)",
+        "layout": "1 env x 2048",
+        "steps": steps,
+        "compile_s": 0.0,
+        "train_s": train_s,
+        "steady_sps": steps / train_s,
+        "final_train_return": float(np.mean(returns[-10:])) if returns else None,
+    }
     if args.eval:
         out["eval_mean"], out["eval_std"] = evaluate(agent)
+    if args.curve:
+        with open(args.curve, "w") as f:
+            f.write("env_steps,episode_return\n")
+            f.writelines(f"{steps},{ret}\n" for steps, ret in curve)
     print(json.dumps(out))
 
 

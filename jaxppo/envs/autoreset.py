@@ -103,6 +103,9 @@ class VecEnv:
         return jax.vmap(self.env.reset, in_axes=(0, None))(keys, params)
 
     def step(self, key: jax.Array, state: Any, action: jax.Array, params: Any):
-        """`action` is `[num_envs, *action_shape]`; returns batched auto-reset step outputs."""
-        keys = jax.random.split(key, self.num_envs)
+        """`action` is `[num_envs, *action_shape]`; returns batched auto-reset step outputs.
+
+        `key` is one key (split here into one per env) or already `[num_envs]` keys.
+        """
+        keys = key if key.shape == (self.num_envs,) else jax.random.split(key, self.num_envs)
         return jax.vmap(self.single_env.step, in_axes=(0, 0, 0, None))(keys, state, action, params)

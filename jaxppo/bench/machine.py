@@ -1,4 +1,4 @@
-"""What every benchmark row records: versions, XLA flags, CPU, cores, date."""
+"""What every benchmark row records: versions, XLA flags, CPU model, cores, date."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def machine_info() -> dict[str, str]:
     import jaxlib
 
     return {
-        "date": datetime.date.today().isoformat(),
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "jax": jax.__version__,
         "jaxlib": jaxlib.__version__,
         "xla_flags": os.environ.get("XLA_FLAGS", "") or "(none)",
@@ -32,5 +32,5 @@ def machine_info() -> dict[str, str]:
     }
 
 
-def markdown_header(info: dict[str, str]) -> str:
-    return "Machine: " + "; ".join(f"{k} {v}" for k, v in info.items()) + "\n"
+def describe(info: dict[str, str]) -> str:
+    return "; ".join(f"{k} {v}" for k, v in info.items())

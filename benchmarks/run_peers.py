@@ -1,0 +1,32 @@
+"""Runs every peer once (the slow part of `jaxppo bench --full`) and saves the rows.
+
+    python benchmarks/run_peers.py [--total-steps 1048576]
+
+Writes `benchmarks/results/peers.json`; `jaxppo bench --full` runs the same peers itself,
+and `jaxppo bench --peers-json benchmarks/results/peers.json` reuses rows measured earlier.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+from jaxppo.bench.machine import machine_info
+from jaxppo.bench.peers import find_peers_dir, peer_runs, run_peer
+
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--total-steps", type=int, default=1_048_576)
+parser.add_argument("--only", nargs="*", default=None, help="peer names to run")
+args = parser.parse_args()
+peers_dir = find_peers_dir()
+out = Path(__file__).parent / "results" / "peers.json"
+# Re-running some peers keeps the others' rows from the earlier run.
+rows = [r for r in json.loads(out.read_text())] if out.is_file() and args.only else []
+rows = [r for r in rows if r.get("peer") not in (args.only or [])]
+for run in peer_runs(args.total_steps):
+    if args.only and run.name not in args.only:
+        continue
+    row = {**run_peer(peers_dir, run), "peer": run.name, "machine": machine_info()}
+    print(json.dumps(row), flush=True)
+    rows.append(row)
+out.parent.mkdir(exist_ok=True)
+out.write_text(json.dumps(rows, indent=1) + "\n")

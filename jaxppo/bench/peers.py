@@ -1,0 +1,67 @@
+"""Running the peer trainers (scripts in `benchmarks/peers/`, each in its own venv).
+
+The peers are not importable from jaxppo (their pins clash); each runs as a subprocess of its
+venv's Python and prints one JSON line. The whole-process wall time is measured here.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+
+class PeerRun(NamedTuple):
+    name: str  # venv folder and script stem
+    script: str
+    args: tuple[str, ...]
+
+
+def peer_runs(total_steps: int) -> list[PeerRun]:
+    steps = ("--total-steps", str(total_steps))
+    return [
+        PeerRun("torch", "torch_article.py", steps),
+        PeerRun("rejax", "rejax_ppo.py", ("--num-envs", "1", "--num-steps", "2048", *steps)),
+        PeerRun("rejax", "rejax_ppo.py", ("--num-envs", "16", "--num-steps", "128", *steps)),
+        PeerRun("brax", "brax_ppo.py", ("--num-envs", "1", *steps)),
+        PeerRun("brax", "brax_ppo.py", ("--num-envs", "16", *steps)),
+        PeerRun("sb3", "sb3_ppo.py", ("--num-envs", "1", "--num-steps", "2048", *steps)),
+        PeerRun("sb3", "sb3_ppo.py", ("--num-envs", "16", "--num-steps", "128", *steps)),
+    ]
+
+
+def find_peers_dir(start: Path | None = None) -> Path | None:
+    """`benchmarks/peers` of the source checkout (or under the current folder)."""
+    candidates = [
+        Path.cwd() / "benchmarks" / "peers",
+        Path(__file__).resolve().parents[2] / "benchmarks" / "peers",
+    ]
+    if start is not None:
+        candidates.insert(0, start)
+    return next((c for c in candidates if (c / "setup.sh").is_file()), None)
+
+
+def run_peer(peers_dir: Path, run: PeerRun, timeout_s: float = 3600) -> dict:
+    """Runs one peer; returns its JSON row plus `process_s`, or a row with `error`."""
+    python = peers_dir / ".venvs" / run.name / "bin" / "python"
+    row = {"system": run.name, "layout": " ".join(run.args)}
+    if not python.is_file():
+        return {**row, "error": f"no venv (run bash {peers_dir / 'setup.sh'} {run.name})"}
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(
+            [str(python), str(peers_dir / run.script), *run.args],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+        )
+    except subprocess.TimeoutExpired:
+        return {**row, "error": f"timed out after {timeout_s:.0f} s"}
+    process_s = time.perf_counter() - start
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+        return {**row, "error": f"exit {proc.returncode}: {tail[0][:200]}"}
+    return {**json.loads(lines[-1]), "process_s": process_s}

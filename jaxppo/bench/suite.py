@@ -1,0 +1,255 @@
+"""`jaxppo bench`: the whole benchmark, as tables on stdout and files in a results folder.
+
+`--quick` (about two minutes) measures small sizes and skips the peers; `--full` runs the
+article's workload (1,048,576 steps) for jaxppo and for every peer whose venv exists.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+from typing import NamedTuple
+
+from jaxppo.bench import env_only, peers, report, training
+from jaxppo.bench.machine import describe, machine_info
+from jaxppo.config import PRESETS
+
+
+class Plan(NamedTuple):
+    total_steps: int  # whole-process training runs
+    measure_updates: int  # updates per in-process timing
+    seeds: tuple[int, ...]
+    num_envs_sweep: tuple[int, ...]
+    env_num_envs: tuple[int, ...]
+    env_steps: int
+    gym_steps: int
+    run_peers: bool
+
+
+PLANS = {
+    "quick": Plan(65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False),
+    "full": Plan(
+        1_048_576, 16, (1, 4, 16, 64), (1, 4, 16, 64, 256), (1, 16, 256, 4096), 2048, 64, True
+    ),
+}
+LAYOUTS = ((1, 2048), (16, 128))
+
+
+def _say(text: str, progress: bool) -> None:
+    if progress:
+        print(text, flush=True)
+
+
+def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool = True) -> str:
+    plan = PLANS[mode]
+    info = machine_info()
+    article = PRESETS["article"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results: dict = {"mode": mode, "machine": info}
+
+    # Training: the article's workload in both layouts, as a user runs it and in-process.
+    rows = []
+    cache = tempfile.mkdtemp(prefix="jaxppo-bench-cache-")
+    for num_envs, num_steps in LAYOUTS:
+        layout = f"{num_envs} env x {num_steps}"
+        _say(f"training, {layout} ...", progress)
+        args = [
+            "--preset",
+            "article",
+            "--num-envs",
+            str(num_envs),
+            "--num-steps",
+            str(num_steps),
+            "--total-steps",
+            str(plan.total_steps),
+        ]
+        cold = training.whole_process(args, cache_dir=f"{cache}/{num_envs}")
+        warm = training.whole_process(args, cache_dir=f"{cache}/{num_envs}")
+        config = dataclasses.replace(article.config, num_envs=num_envs, num_steps=num_steps)
+        inproc = training.measure(config, article.hparams, 1, plan.measure_updates)
+        rows.append(
+            {
+                "system": "jaxppo",
+                "layout": layout,
+                "steps": cold["steps"],
+                "process_s": cold["process_s"],
+                "warm_process_s": warm["process_s"],
+                "compile_s": inproc["compile_s"],
+                "steady_sps": cold["steady_sps"],
+            }
+        )
+    peer_rows = []
+    if peers_json is not None:
+        peer_rows = json.loads(peers_json.read_text())
+    elif plan.run_peers:
+        peers_dir = peers.find_peers_dir()
+        for run_spec in peers.peer_runs(plan.total_steps) if peers_dir else []:
+            _say(f"peer {run_spec.name} {' '.join(run_spec.args)} ...", progress)
+            peer_rows.append(peers.run_peer(peers_dir, run_spec))
+    for row in peer_rows:
+        if "error" not in row:
+            rows.append(row)
+    baseline = {r["layout"]: r["process_s"] for r in rows if r["system"] == "jaxppo"}
+    for row in rows:
+        ours = baseline.get(row["layout"]) or baseline.get("1 env x 2048")
+        row["jaxppo_speedup"] = row["process_s"] / ours if ours else None
+    results["training"] = rows
+    results["peer_errors"] = [r for r in peer_rows if "error" in r]
+
+    # Scaling: vmapped seeds, and num_envs at a fixed 2048-step batch.
+    _say("scaling ...", progress)
+    seed_rows = [
+        training.measure(
+            dataclasses.replace(article.config, num_envs=16, num_steps=128),
+            article.hparams,
+            n,
+            plan.measure_updates,
+        )
+        for n in plan.seeds
+    ]
+    for row in seed_rows:
+        row["vs_one_seed"] = row["steady_sps"] / seed_rows[0]["steady_sps"]
+    env_rows = [
+        training.measure(
+            dataclasses.replace(article.config, num_envs=n, num_steps=2048 // n),
+            article.hparams,
+            1,
+            plan.measure_updates,
+        )
+        for n in plan.num_envs_sweep
+    ]
+    results["seeds"], results["num_envs"] = seed_rows, env_rows
+
+    _say("env-only ...", progress)
+    results["env_only"] = env_only.env_only_rows(plan.env_num_envs, plan.env_steps, plan.gym_steps)
+
+    text = _render(results)
+    (out_dir / f"bench_{mode}.md").write_text(text)
+    (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
+    _plots(results, out_dir, mode)
+    return text
+
+
+def _render(results: dict) -> str:
+    parts = [
+        f"# jaxppo bench --{results['mode']}",
+        "",
+        "Machine: " + describe(results["machine"]),
+        "",
+        "## Training: the article's workload (10 epochs of 64-sample minibatches, 64-64 tanh)",
+        "",
+        report.table(
+            results["training"],
+            [
+                ("system", "system"),
+                ("layout", "layout"),
+                ("steps", "env steps"),
+                ("process_s", "whole process s"),
+                ("warm_process_s", "warm cache s"),
+                ("compile_s", "compile s"),
+                ("steady_sps", "steady SPS"),
+                ("jaxppo_speedup", "jaxppo is x faster"),
+            ],
+        ),
+    ]
+    if results["peer_errors"]:
+        parts += [
+            "",
+            "Peers not run: "
+            + "; ".join(
+                f"{r['system']} {r['layout']}: {r['error']}" for r in results["peer_errors"]
+            ),
+        ]
+    parts += [
+        "",
+        "## Seeds (vmapped, 16 envs x 128 steps each)",
+        "",
+        report.table(
+            results["seeds"],
+            [
+                ("num_seeds", "seeds"),
+                ("steady_sps", "aggregate SPS"),
+                ("per_seed_sps", "per-seed SPS"),
+                ("vs_one_seed", "x one seed"),
+                ("compile_s", "compile s"),
+            ],
+        ),
+        "",
+        "## num_envs at a 2048-step batch (one seed)",
+        "",
+        report.table(
+            results["num_envs"],
+            [
+                ("num_envs", "num_envs"),
+                ("num_steps", "num_steps"),
+                ("steady_sps", "steady SPS"),
+                ("compile_s", "compile s"),
+            ],
+        ),
+        "",
+        "## Env only (random actions, auto-reset)",
+        "",
+        report.table(
+            results["env_only"],
+            [
+                ("num_envs", "num_envs"),
+                ("jaxppo_sps", "jaxppo SPS"),
+                ("gymnax_sps", "gymnax SPS"),
+                ("gymnasium_sps", "gymnasium vector SPS"),
+                ("vs_gymnax", "x gymnax"),
+                ("vs_gymnasium", "x gymnasium"),
+            ],
+        ),
+        "",
+    ]
+    return "\n".join(parts)
+
+
+def _plots(results: dict, out_dir: Path, mode: str) -> None:
+    rows = results["training"]
+    labels = [f"{r['system']} ({r['layout']})" for r in rows]
+    report.bar_chart(
+        labels,
+        [r["steps"] / r["process_s"] for r in rows],
+        out_dir / f"training_sps_{mode}.png",
+        "Article workload: env steps per second of the whole process",
+        "steps / s (process wall, compile included)",
+    )
+    seeds = results["seeds"]
+    envs = results["num_envs"]
+    report.line_chart(
+        {
+            "aggregate": ([r["num_seeds"] for r in seeds], [r["steady_sps"] for r in seeds]),
+            "per seed": ([r["num_seeds"] for r in seeds], [r["per_seed_sps"] for r in seeds]),
+        },
+        out_dir / f"scaling_seeds_{mode}.png",
+        "Vmapped seeds (16 envs x 128)",
+        "seeds",
+        "steady SPS",
+    )
+    report.line_chart(
+        {"jaxppo": ([r["num_envs"] for r in envs], [r["steady_sps"] for r in envs])},
+        out_dir / f"scaling_envs_{mode}.png",
+        "num_envs at a 2048-step batch",
+        "num_envs",
+        "steady SPS",
+    )
+    env_rows = results["env_only"]
+    series = {
+        "jaxppo": ([r["num_envs"] for r in env_rows], [r["jaxppo_sps"] for r in env_rows]),
+        "gymnasium vector env": (
+            [r["num_envs"] for r in env_rows],
+            [r["gymnasium_sps"] for r in env_rows],
+        ),
+    }
+    if all(r["gymnax_sps"] for r in env_rows):
+        series["gymnax"] = ([r["num_envs"] for r in env_rows], [r["gymnax_sps"] for r in env_rows])
+    report.line_chart(
+        series,
+        out_dir / f"env_only_{mode}.png",
+        "Pendulum-v1, env steps only",
+        "num_envs",
+        "steps / s",
+    )

@@ -1,0 +1,243 @@
+"""`jaxppo check`: is a fast jaxppo result the same result gymnasium would give?
+
+Four sections, each PASS or FAIL with its figures: dynamics parity (float32 here, x64 in a
+subprocess), the reset distribution, evaluation parity of one trained policy, and learning
+parity of the same config trained on jaxppo's env and on gymnasium's. Writes
+`<out>/report.md` and plots; the exit status is 0 only if every section passes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from jaxppo import parity
+from jaxppo.bench.machine import describe, machine_info
+from jaxppo.bench.peers import find_peers_dir
+from jaxppo.config import PRESETS, Config, HyperParams
+from jaxppo.parity import Section
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckPlan:
+    num_cases: int
+    num_episodes: int
+    num_resets: int
+    injected_starts: int
+    eval_episodes: int
+    learn_steps: int | None  # None: the preset's own budget
+    seeds: int
+    final_eval_episodes: int
+    torch_curve: bool
+
+
+PLANS = {
+    "quick": CheckPlan(10_000, 50, 20_000, 100, 1000, 100_000, 5, 20, False),
+    "full": CheckPlan(10_000, 50, 100_000, 100, 1000, None, 5, 100, True),
+}
+
+
+def _x64_sections(run_dir: Path | None, quick: bool) -> list[Section]:
+    env = {**os.environ, "JAX_ENABLE_X64": "1"}
+    cmd = [sys.executable, "-m", "jaxppo.parity", *([str(run_dir)] if run_dir else [])]
+    if quick:
+        cmd.append("--quick")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
+        return [Section("x64 parity", False, {"error": tail[0]})]
+    return [Section(**d) for d in json.loads(proc.stdout.strip().splitlines()[-1])]
+
+
+def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
+    from jaxppo.trainer import train
+
+    curves, finals = [], []
+    for seed in range(seeds):
+        result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
+        curves.append((result.metrics["env_steps"], result.metrics["episode_return"]))
+        act, _ = parity.policy_functions(str(result.run_dir))
+        finals.append(float(parity.gymnasium_returns(act, None, None, eval_eps, 10_000).mean()))
+    return curves, np.asarray(finals)
+
+
+def _torch_curve(steps: int) -> tuple[np.ndarray, np.ndarray] | None:
+    peers_dir = find_peers_dir()
+    python = peers_dir / ".venvs" / "torch" / "bin" / "python" if peers_dir else None
+    if python is None or not python.is_file():
+        return None
+    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"jaxppo-torch-curve-{os.getpid()}.csv"
+    subprocess.run(
+        [
+            str(python),
+            str(peers_dir / "torch_article.py"),
+            "--total-steps",
+            str(steps),
+            "--curve",
+            str(out),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    data = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
+    return data[:, 0], data[:, 1]
+
+
+def _mean_std(values: np.ndarray) -> str:
+    return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
+
+
+def learning_parity(plan: CheckPlan, out: Path) -> tuple[Section, dict]:
+    preset = PRESETS["fast"]
+    config = preset.config
+    if plan.learn_steps is not None:
+        config = dataclasses.replace(config, total_steps=plan.learn_steps)
+    jax_curves, jax_final = _train_seeds(
+        config, preset.hparams, plan.seeds, out / "runs-jax", plan.final_eval_episodes
+    )
+    gym_config = dataclasses.replace(config, env_backend="gymnasium")
+    gym_curves, gym_final = _train_seeds(
+        gym_config, preset.hparams, plan.seeds, out / "runs-gymnasium", plan.final_eval_episodes
+    )
+    welch = stats.ttest_ind(jax_final, gym_final, equal_var=False)
+    diff = float(jax_final.mean() - gym_final.mean())
+    va, vb = jax_final.var(ddof=1) / len(jax_final), gym_final.var(ddof=1) / len(gym_final)
+    dof = (va + vb) ** 2 / (va**2 / (len(jax_final) - 1) + vb**2 / (len(gym_final) - 1))
+    half = float(stats.t.ppf(0.975, dof) * math.sqrt(va + vb))
+    section = Section(
+        "Learning parity (jax vs gymnasium backend)",
+        bool(welch.pvalue > 0.01),
+        {
+            "config": f"fast preset, {config.total_steps:,} steps",
+            "seeds": plan.seeds,
+            "final return, jax (mean ± std)": _mean_std(jax_final),
+            "final return, gymnasium (mean ± std)": _mean_std(gym_final),
+            "difference of means": diff,
+            "95% CI": f"[{diff - half:.1f}, {diff + half:.1f}]",
+            "Welch t": float(welch.statistic),
+            "Welch p": float(welch.pvalue),
+        },
+        f"final return: deterministic policy, {plan.final_eval_episodes} gymnasium episodes "
+        "per seed; PASS when Welch p > 0.01",
+    )
+    curves = {"jaxppo (jax env)": jax_curves, "jaxppo (gymnasium env)": gym_curves}
+    if plan.torch_curve:
+        torch = _torch_curve(1_048_576)
+        if torch is not None:
+            curves["article PyTorch trainer (1 seed)"] = [torch]
+    return section, curves
+
+
+def _plot_curves(curves: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for name, runs in curves.items():
+        grid = np.asarray(runs[0][0], float)
+        ys = []
+        for steps, returns in runs:
+            keep = np.isfinite(returns)
+            ys.append(np.interp(grid, np.asarray(steps)[keep], np.asarray(returns)[keep]))
+        ys = np.asarray(ys)
+        mean, std = ys.mean(axis=0), ys.std(axis=0)
+        ax.plot(grid, mean, label=f"{name}, n={len(runs)}")
+        ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
+    ax.axhline(-200, color="grey", ls="--", lw=1)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("mean episode return (training)")
+    ax.set_title("Learning parity: mean ± std over seeds")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _plot_eval(data: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4), dpi=120)
+    bins = np.linspace(min(v.min() for v in data.values()), 0, 40)
+    for name, values in data.items():
+        ax.hist(values, bins=bins, alpha=0.5, label=f"{name} (mean {values.mean():.1f})")
+    ax.set_xlabel("episode return (deterministic policy)")
+    ax.set_ylabel("episodes")
+    ax.set_title("Evaluation parity: returns from each env's own resets")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _render(sections: list[Section], mode: str, elapsed: float, run_dir: Path) -> str:
+    lines = [
+        f"# jaxppo check --{mode}",
+        "",
+        "Machine: " + describe(machine_info()),
+        "",
+        f"Policy under test: `{run_dir}`. Wall time {elapsed:.0f} s.",
+        "",
+    ]
+    for s in sections:
+        lines += [f"## {s.line()}", ""]
+        lines += [
+            f"- {k}: {v:.6g}" if isinstance(v, float) else f"- {k}: {v}"
+            for k, v in s.figures.items()
+        ]
+        if s.notes:
+            lines += ["", f"Criterion: {s.notes}"]
+        lines.append("")
+    verdict = "PASS" if all(s.passed for s in sections) else "FAIL"
+    lines += [
+        f"Overall: {verdict}",
+        "",
+        "![learning parity](learning_parity.png)",
+        "",
+        "![evaluation parity](eval_parity.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def run(mode: str, out: Path, run_dir: Path | None = None) -> tuple[bool, str]:
+    from jaxppo.trainer import train
+
+    plan = PLANS[mode]
+    start = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    if run_dir is None:
+        run_dir = out / "policy-run"
+        if not (run_dir / "checkpoint.msgpack").exists():
+            preset = PRESETS["fast"]
+            train(preset.config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
+    act, act_jax = parity.policy_functions(str(run_dir))
+    sections = [parity.dynamics(plan.num_cases, plan.num_episodes)]
+    x64 = _x64_sections(run_dir, quick=mode == "quick")
+    sections.append(x64[0])
+    sections.append(parity.reset_distribution(plan.num_resets))
+    evaluation = parity.evaluation_parity(act, act_jax, plan.injected_starts, plan.eval_episodes)
+    sections.append(evaluation)
+    sections += x64[1:]
+    learning, curves = learning_parity(plan, out)
+    sections.append(learning)
+    _plot_curves(curves, out / "learning_parity.png")
+    _plot_eval(evaluation.data, out / "eval_parity.png")
+    text = _render(sections, mode, time.perf_counter() - start, run_dir)
+    (out / "report.md").write_text(text)
+    summary = "\n".join(s.line() for s in sections)
+    return all(s.passed for s in sections), summary + f"\nreport: {out / 'report.md'}"

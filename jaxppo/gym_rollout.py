@@ -1,0 +1,115 @@
+"""Rollouts from gymnasium's own vector env, feeding the same jitted `learn` as the jax backend.
+
+This is the reference backend (`env_backend="gymnasium"`): gymnasium's Pendulum-v1 with its own
+RNG, float64 state and `TimeLimit`, stepped from Python. The vector env runs in gymnasium's
+SAME_STEP auto-reset mode, so every stored transition is a real one and the observation a
+truncating step reached arrives in `info["final_obs"]`, exactly the contract of jaxppo's
+`VecEnv`: a truncation still bootstraps from V(final obs).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxppo.distributions import gaussian_log_prob
+from jaxppo.networks import Network
+from jaxppo.normalization import RunningStats
+from jaxppo.rollout import EnvCarry, Transition, policy_inputs
+
+
+def _act(network: Network, params, stats, obs, noise):
+    """Action `[B, A]` (unclipped sample), its log-probability `[B]` and V(obs) `[B]`."""
+    out = network.apply(params, policy_inputs(stats, obs))
+    action = out.mean + jnp.exp(out.log_std) * noise
+    return action, gaussian_log_prob(action, out.mean, out.log_std), out.value
+
+
+class GymnasiumRollout:
+    """`num_envs` gymnasium environments and a jitted policy, collecting `[T, B]` batches."""
+
+    def __init__(self, env_id: str, num_envs: int, network: Network, seed: int):
+        self.env = gymnasium.make_vec(
+            env_id,
+            num_envs=num_envs,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP},
+        )
+        self.num_envs = num_envs
+        self.action_dim = int(np.prod(self.env.single_action_space.shape))
+        self._act = jax.jit(functools.partial(_act, network))
+        obs, _ = self.env.reset(seed=seed)
+        self._first_obs = obs.astype(np.float32)
+
+    def initial_carry(self) -> EnvCarry:
+        """The carry to start training from: the first reset's observations."""
+        return EnvCarry(
+            env_state=(),
+            obs=jnp.asarray(self._first_obs),
+            episode_return=jnp.zeros((self.num_envs,), jnp.float32),
+        )
+
+    def collect(
+        self,
+        key: jax.Array,
+        carry: EnvCarry,
+        params: jax.Array,
+        stats: RunningStats | None,
+        num_steps: int,
+    ) -> tuple[EnvCarry, Transition]:
+        """Steps every environment `num_steps` times with the current policy.
+
+        The action noise is drawn exactly as the jax backend draws it (one normal batch from
+        the rollout key's first split); the environments' randomness is gymnasium's own.
+        """
+        noise_key, _ = jax.random.split(key)
+        noise = np.asarray(
+            jax.random.normal(noise_key, (num_steps, self.num_envs, self.action_dim))
+        )
+        obs = np.asarray(carry.obs, np.float32)
+        running = np.asarray(carry.episode_return, np.float32).copy()
+        rows = {name: [] for name in Transition._fields}
+        for t in range(num_steps):
+            action, log_prob, value = (
+                np.asarray(x) for x in self._act(params, stats, obs, noise[t])
+            )
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
+            reward = reward.astype(np.float32)
+            final_obs = next_obs.astype(np.float32).copy()
+            ended = np.flatnonzero(info.get("_final_obs", np.zeros(self.num_envs, bool)))
+            for i in ended:
+                final_obs[i] = info["final_obs"][i]
+            running += reward
+            done = terminated | truncated
+            for name, value_t in (
+                ("obs", obs),
+                ("action", action),
+                ("log_prob", log_prob),
+                ("value", value),
+                ("reward", reward),
+                ("terminated", terminated),
+                ("truncated", truncated),
+                ("final_obs", final_obs),
+                ("episode_return", np.where(done, running, 0.0)),
+            ):
+                rows[name].append(value_t)
+            running = np.where(done, 0.0, running).astype(np.float32)
+            obs = next_obs.astype(np.float32)
+        traj = Transition(
+            **{
+                name: jnp.asarray(
+                    np.stack(values).astype(
+                        bool if name in ("terminated", "truncated") else np.float32
+                    )
+                )
+                for name, values in rows.items()
+            }
+        )
+        return EnvCarry((), jnp.asarray(obs), jnp.asarray(running)), traj
+
+    def close(self) -> None:
+        self.env.close()

@@ -1,0 +1,77 @@
+"""A smoke test of the benchmark code at tiny sizes (no timing is asserted)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxppo.bench import env_only, peers, report, suite, training
+from jaxppo.config import PRESETS
+
+
+def test_env_only_throughputs_are_positive():
+    assert env_only.jaxppo_steps_per_second(4, 8, repeats=1) > 0
+    assert env_only.gymnasium_steps_per_second(2, 4) > 0
+    gymnax = env_only.gymnax_steps_per_second(4, 8, repeats=1)
+    assert gymnax is None or gymnax > 0
+
+
+def test_measure_training_reports_compile_and_sps():
+    import dataclasses
+
+    config = dataclasses.replace(
+        PRESETS["article"].config, num_envs=4, num_steps=64, hidden_sizes=(8, 8), num_epochs=1
+    )
+    row = training.measure(config, PRESETS["article"].hparams, num_seeds=2, updates=2)
+    assert row["compile_s"] > 0 and row["steady_sps"] > 0
+    assert row["per_seed_sps"] == pytest.approx(row["steady_sps"] / 2)
+
+
+def test_missing_peer_venv_is_reported_not_raised(tmp_path):
+    (tmp_path / "setup.sh").write_text("")
+    row = peers.run_peer(tmp_path, peers.PeerRun("torch", "torch_article.py", ()))
+    assert "no venv" in row["error"]
+
+
+def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
+    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False)
+    monkeypatch.setitem(suite.PLANS, "quick", tiny)
+    peers_json = tmp_path / "peers.json"
+    peers_json.write_text(
+        json.dumps(
+            [
+                {
+                    "system": "article PyTorch (1 thread)",
+                    "layout": "1 env x 2048",
+                    "steps": 2048,
+                    "process_s": 10.0,
+                    "compile_s": 0.0,
+                    "steady_sps": 300.0,
+                },
+                {"system": "rejax", "layout": "x", "error": "no venv"},
+            ]
+        )
+    )
+    text = suite.run("quick", tmp_path / "out", peers_json=peers_json, progress=False)
+    assert "| jaxppo | 1 env x 2048 |" in text and "article PyTorch" in text
+    assert "Peers not run: rejax" in text
+    for name in (
+        "bench_quick.md",
+        "bench_quick.json",
+        "training_sps_quick.png",
+        "scaling_seeds_quick.png",
+        "scaling_envs_quick.png",
+        "env_only_quick.png",
+    ):
+        assert (tmp_path / "out" / name).is_file(), name
+    saved = json.loads((tmp_path / "out" / "bench_quick.json").read_text())
+    assert saved["machine"]["cores"] and saved["machine"]["jax"]
+    speedups = [r["jaxppo_speedup"] for r in saved["training"]]
+    assert all(np.isfinite(s) for s in speedups)
+
+
+def test_table_formats_numbers():
+    text = report.table(
+        [{"a": 12345.6, "b": 1.234, "c": None}], [("a", "A"), ("b", "B"), ("c", "C")]
+    )
+    assert "12,346" in text and "1.2" in text and "—" in text

@@ -1,0 +1,67 @@
+"""`jaxppo check`'s numbers: they pass on the real env and fail on a perturbed one."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxppo import parity
+from jaxppo.config import PRESETS
+from jaxppo.envs import PendulumParams
+from jaxppo.evaluate import make_act
+from jaxppo.update import acting_stats, make_components, make_train
+
+
+@pytest.fixture(scope="module")
+def policy():
+    preset = PRESETS["fast"]
+    config = dataclasses.replace(preset.config, total_steps=150_000)
+    state, _ = jax.jit(make_train(config))(jax.random.key(0), preset.hparams)
+    parts = make_components(config)
+    act = jax.jit(make_act(parts.network, parts.env.action_space))
+    stats = acting_stats(config, state)
+    act_jax = lambda obs: act(state.params, stats, obs, jax.random.key(0))  # noqa: E731
+    return (lambda obs: np.asarray(act_jax(jnp.asarray(obs, jnp.float32)))), act_jax
+
+
+def test_evaluation_parity_passes_on_the_real_env(policy):
+    section = parity.evaluation_parity(*policy, num_injected=30, num_episodes=300)
+    assert section.passed, section.figures
+    assert section.figures["max |return difference|"] <= 1e-3
+
+
+def test_evaluation_parity_detects_a_perturbed_env(policy):
+    section = parity.evaluation_parity(
+        *policy, num_injected=30, num_episodes=300, params=PendulumParams(g=10.5)
+    )
+    assert not section.passed
+    assert section.figures["max |return difference|"] > 1.0
+
+
+def test_dynamics_and_reset_sections_pass():
+    assert parity.dynamics(num_random=500, num_episodes=3).passed
+    section = parity.reset_distribution(5_000)
+    assert section.passed, section.figures
+
+
+def test_reset_section_detects_wrong_bounds():
+    assert not parity.reset_distribution(5_000, params=PendulumParams(y_init=1.3)).passed
+
+
+@pytest.mark.slow
+def test_jaxppo_check_quick_passes(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxppo.cli", "check", "--quick", "--out", str(tmp_path / "check")],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert (tmp_path / "check" / "report.md").is_file()
+    assert (tmp_path / "check" / "learning_parity.png").is_file()
+    assert "FAIL" not in proc.stdout
