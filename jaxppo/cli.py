@@ -90,6 +90,13 @@ def _add_field_flags(parser: argparse.ArgumentParser) -> None:
             )
 
 
+def _add_size_flags(parser: argparse.ArgumentParser, quick: str, full: str) -> None:
+    """`--quick` / `--full`, exclusive, stored as `args.mode` (None when neither is given)."""
+    size = parser.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_const", const="quick", dest="mode", help=quick)
+    size.add_argument("--full", action="store_const", const="full", dest="mode", help=full)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="jaxppo", description="PPO for continuous control in pure JAX, fast on a CPU."
@@ -131,20 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     ev.add_argument("--json", action="store_true", help="print the result as JSON")
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
-    size = bench.add_mutually_exclusive_group()
-    size.add_argument(
-        "--quick",
-        action="store_const",
-        const="quick",
-        dest="mode",
-        help="small sizes, no peers, about two minutes (default)",
-    )
-    size.add_argument(
-        "--full",
-        action="store_const",
-        const="full",
-        dest="mode",
-        help="the article's 1M-step workload, with every installed peer",
+    _add_size_flags(
+        bench,
+        quick="small sizes, no peers, about two minutes (default)",
+        full="the article's 1M-step workload, with every installed peer",
     )
     bench.add_argument(
         "--out",
@@ -160,16 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="reuse peer rows saved by benchmarks/run_peers.py",
     )
     check = sub.add_parser("check", help="verify parity with gymnasium (report + plots)")
-    size = check.add_mutually_exclusive_group()
-    size.add_argument(
-        "--quick",
-        action="store_const",
-        const="quick",
-        dest="mode",
-        help="small learning budget, about three minutes",
-    )
-    size.add_argument(
-        "--full", action="store_const", const="full", dest="mode", help="the full check (default)"
+    _add_size_flags(
+        check,
+        quick="small learning budget, about three minutes",
+        full="the full check (default)",
     )
     check.add_argument(
         "--run",

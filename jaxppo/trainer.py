@@ -13,6 +13,7 @@ import datetime
 import json
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -176,14 +177,11 @@ def train(
         raise ConfigError(
             "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
         )
-    init = jax.jit(make_init(config))
-    state = init(jax.random.key(seed), hparams)
-    if resume:
-        state, _ = checkpoint.load(run_dir, state, flat_config)
-
     num_updates = config.num_updates
     length = chunk_length(num_updates)
-    run_chunk, state, close = _chunk_runner(config, state, length, seed)
+    state, run_chunk, close = _compile(config, hparams, seed, length)
+    if resume:
+        state, _ = checkpoint.load(run_dir, state, flat_config)
     # Everything before the first update: tracing and compiling init and the chunk, mostly.
     compile_s = time.perf_counter() - start
 
@@ -248,16 +246,24 @@ def train(
     )
 
 
-def _chunk_runner(config: Config, state: TrainState, length: int, seed: int):
-    """Returns `(run(state) -> (state, metrics [length]), state, close)`, compiled up front.
+def _compile(config: Config, hparams: HyperParams, seed: int, length: int):
+    """Returns `(initial state, run(state) -> (state, metrics [length]), close)`.
 
-    The jax backend compiles `length` updates into one scan (buffers donated). The gymnasium
-    backend steps gymnasium's vector env from Python and compiles only `learn`.
+    The jax backend compiles `length` updates into one scan (buffers donated), traced from
+    the state's shapes alone so that XLA compiles `init` on a second thread meanwhile. The
+    gymnasium backend steps gymnasium's vector env from Python and compiles only `learn`.
     """
+    init = make_init(config)
+    key = jax.random.key(seed)
     if config.env_backend == "jax":
         run = jax.jit(make_run_updates(config), static_argnums=1, donate_argnums=0)
-        return run.lower(state, length).compile(), state, lambda: None
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            init_compiled = pool.submit(lambda: jax.jit(init).lower(key, hparams).compile())
+            run_compiled = run.lower(jax.eval_shape(init, key, hparams), length).compile()
+            state = init_compiled.result()(key, hparams)
+        return state, run_compiled, lambda: None
 
+    state = jax.jit(init)(key, hparams)
     parts = make_components(config)
     gym = GymnasiumRollout(config.env, config.num_envs, parts.network, seed)
     state = state.replace(env=gym.initial_carry())
@@ -280,7 +286,7 @@ def _chunk_runner(config: Config, state: TrainState, length: int, seed: int):
             rows.append(metrics)
         return state, jax.tree_util.tree_map(lambda *xs: np.stack(xs), *jax.device_get(rows))
 
-    return run, state, gym.close
+    return state, run, gym.close
 
 
 def _example_transition(config: Config, parts) -> Transition:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import tempfile
 from pathlib import Path
 from typing import NamedTuple
@@ -109,6 +110,13 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
         )
         for n in plan.seeds
     ]
+    seed_config = dataclasses.replace(article.config, num_envs=16, num_steps=128)
+    for row in seed_rows:
+        row["layout"] = "vmap, 1 device"
+    for n in plan.seeds:
+        if n % (os.cpu_count() or 1) == 0:
+            row = training.measure_sharded(seed_config, article.hparams, n, plan.measure_updates)
+            seed_rows.append({**row, "layout": f"vmap, sharded over {row['devices']} CPU devices"})
     for row in seed_rows:
         row["vs_one_seed"] = row["steady_sps"] / seed_rows[0]["steady_sps"]
     env_rows = [

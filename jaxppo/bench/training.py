@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import re
 import subprocess
@@ -47,6 +48,51 @@ def measure(config: Config, hparams: HyperParams, num_seeds: int = 1, updates: i
     }
 
 
+def measure_sharded(config: Config, hparams: HyperParams, num_seeds: int, updates: int) -> dict:
+    """`measure` for seeds sharded over one CPU device per core (`jaxppo.multiseed`).
+
+    Runs in a subprocess: the device count is fixed when JAX starts.
+    """
+    from jaxppo.config import to_dict
+    from jaxppo.multiseed import cpu_device_flags
+
+    env = {**os.environ, "XLA_FLAGS": cpu_device_flags()}
+    spec = json.dumps({"config": to_dict(config, hparams), "seeds": num_seeds, "updates": updates})
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxppo.bench.training", spec],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _measure_sharded_here(spec: dict) -> dict:
+    from jaxppo.config import from_dict
+    from jaxppo.multiseed import make_train_seeds, seed_keys
+
+    config, hparams = from_dict(spec["config"])
+    updates, num_seeds = spec["updates"], spec["seeds"]
+    config = dataclasses.replace(config, total_steps=updates * config.batch_size)
+    train = make_train_seeds(config)
+    keys = seed_keys(num_seeds)
+    start = time.perf_counter()
+    jax.block_until_ready(train(keys, hparams))
+    first = time.perf_counter() - start
+    start = time.perf_counter()
+    jax.block_until_ready(train(keys, hparams))
+    elapsed = time.perf_counter() - start
+    steps = num_seeds * updates * config.batch_size
+    return {
+        "num_seeds": num_seeds,
+        "devices": len(jax.local_devices()),
+        "compile_s": first - elapsed,
+        "steady_sps": steps / elapsed,
+        "per_seed_sps": steps / elapsed / num_seeds,
+    }
+
+
 def whole_process(args: list[str], cache_dir: str | None) -> dict:
     """Runs `jaxppo train ARGS` as a user would and parses its summary line."""
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": cache_dir or "0"}
@@ -78,3 +124,7 @@ def whole_process(args: list[str], cache_dir: str | None) -> dict:
         "steady_sps": number(r"steady ([\d,]+) SPS"),
         "final_return": number(r"final return (-?[\d.]+|nan)"),
     }
+
+
+if __name__ == "__main__":
+    print(json.dumps(_measure_sharded_here(json.loads(sys.argv[1]))))

@@ -81,10 +81,14 @@ class AutoReset(Environment):
 
 @dataclasses.dataclass(frozen=True)
 class VecEnv:
-    """`num_envs` copies of an auto-resetting environment, batched with `vmap`.
+    """`num_envs` copies of an environment, batched with `vmap`, auto-resetting.
 
-    All copies share one `params` (not batched); each gets its own key.
-    Observations are `[num_envs, *obs_shape]`, rewards and flags `[num_envs]`.
+    All copies share one `params` (not batched); each gets its own key. Observations are
+    `[num_envs, *obs_shape]`, rewards and flags `[num_envs]`, `info` an `AutoResetInfo`.
+
+    The reset is computed only on steps where some environment ended (a `cond` on the whole
+    batch): Pendulum's environments end together every 200 steps, so the other 199 steps pay
+    nothing for it. (Under an outer `vmap` the `cond` becomes a select, which is still right.)
     """
 
     env: Environment
@@ -108,4 +112,23 @@ class VecEnv:
         `key` is one key (split here into one per env) or already `[num_envs]` keys.
         """
         keys = key if key.shape == (self.num_envs,) else jax.random.split(key, self.num_envs)
-        return jax.vmap(self.single_env.step, in_axes=(0, 0, 0, None))(keys, state, action, params)
+        if self.env.deterministic_step:
+            step_keys = reset_keys = keys  # the step draws nothing: the key is the reset's
+        else:
+            split = jax.vmap(jax.random.split)(keys)
+            step_keys, reset_keys = split[:, 0], split[:, 1]
+        obs, state, reward, terminated, truncated, _ = jax.vmap(
+            self.env.step, in_axes=(0, 0, 0, None)
+        )(step_keys, state, action, params)
+        done = jnp.logical_or(terminated, truncated)
+
+        def reset_ended():
+            new_obs, new_state = jax.vmap(self.env.reset, in_axes=(0, None))(reset_keys, params)
+            pick = lambda new, old: jnp.where(  # noqa: E731
+                done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old
+            )
+            return pick(new_obs, obs), jax.tree_util.tree_map(pick, new_state, state)
+
+        next_obs, next_state = jax.lax.cond(jnp.any(done), reset_ended, lambda: (obs, state))
+        info = AutoResetInfo(final_obs=obs, terminated=terminated, truncated=truncated)
+        return next_obs, next_state, reward, terminated, truncated, info

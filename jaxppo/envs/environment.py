@@ -21,6 +21,9 @@ class Environment(Generic[TState, TParams]):
     """
 
     id: str
+    # True when `step` ignores its key (the dynamics draw no randomness): wrappers may then
+    # spend that key elsewhere (the auto-reset uses it for the next episode's start).
+    deterministic_step = False
 
     @property
     def default_params(self) -> TParams:

@@ -77,6 +77,7 @@ class Pendulum(Environment[PendulumState, PendulumParams]):
     """Gymnasium's Pendulum-v1 with its 200-step time limit built in as `truncated`."""
 
     id: str = "Pendulum-v1"
+    deterministic_step = True  # class attribute, not a field: the dynamics draw nothing
 
     @property
     def default_params(self) -> PendulumParams:
@@ -93,11 +94,9 @@ class Pendulum(Environment[PendulumState, PendulumParams]):
 
     def reset(self, key: jax.Array, params: PendulumParams) -> tuple[jax.Array, PendulumState]:
         dtype = float_dtype()
-        key_theta, key_theta_dot = jax.random.split(key)
-        x_init = jnp.asarray(params.x_init, dtype)
-        y_init = jnp.asarray(params.y_init, dtype)
-        theta = jax.random.uniform(key_theta, (), dtype, minval=-x_init, maxval=x_init)
-        theta_dot = jax.random.uniform(key_theta_dot, (), dtype, minval=-y_init, maxval=y_init)
+        # One draw of two uniforms (one PRNG hash), scaled to gymnasium's symmetric bounds.
+        high = jnp.stack([jnp.asarray(params.x_init, dtype), jnp.asarray(params.y_init, dtype)])
+        theta, theta_dot = jax.random.uniform(key, (2,), dtype, minval=-high, maxval=high)
         state = PendulumState(theta=theta, theta_dot=theta_dot, time=jnp.zeros((), jnp.int32))
         return self.observe(state), state
 
