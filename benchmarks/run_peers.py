@@ -11,17 +11,24 @@ import json
 from pathlib import Path
 
 from jaxppo.bench.machine import machine_info
-from jaxppo.bench.peers import find_peers_dir, peer_runs, run_peer
+from jaxppo.bench.peers import find_peers_dir, peer_runs, peer_versions, run_peer
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--total-steps", type=int, default=1_048_576)
 parser.add_argument("--only", nargs="*", default=None, help="peer names to run")
 args = parser.parse_args()
 peers_dir = find_peers_dir()
+if peers_dir is None:
+    raise SystemExit("no benchmarks/peers/setup.sh found: run from the repository root")
 out = Path(__file__).parent / "results" / "peers.json"
 # Re-running some peers keeps the others' rows from the earlier run.
 rows = [r for r in json.loads(out.read_text())] if out.is_file() and args.only else []
-rows = [r for r in rows if r.get("peer") not in (args.only or [])]
+SYSTEM_TO_PEER = {"article PyTorch (1 thread)": "torch", "rejax PPO": "rejax",
+                  "brax PPO": "brax", "Stable-Baselines3 PPO (1 thread)": "sb3"}
+for r in rows:
+    r.setdefault("peer", SYSTEM_TO_PEER.get(r["system"], r["system"]))
+    r.setdefault("versions", peer_versions(peers_dir, r["peer"]))
+rows = [r for r in rows if r["peer"] not in (args.only or [])]
 for run in peer_runs(args.total_steps):
     if args.only and run.name not in args.only:
         continue

@@ -102,11 +102,11 @@ def learning_parity(plan: CheckPlan, out: Path) -> tuple[Section, dict]:
     if plan.learn_steps is not None:
         config = dataclasses.replace(config, total_steps=plan.learn_steps)
     jax_curves, jax_final = _train_seeds(
-        config, preset.hparams, plan.seeds, out / "runs-jax", plan.final_eval_episodes
+        config, preset.hparams, plan.seeds, out / "runs" / "jax", plan.final_eval_episodes
     )
     gym_config = dataclasses.replace(config, env_backend="gymnasium")
     gym_curves, gym_final = _train_seeds(
-        gym_config, preset.hparams, plan.seeds, out / "runs-gymnasium", plan.final_eval_episodes
+        gym_config, preset.hparams, plan.seeds, out / "runs" / "gymnasium", plan.final_eval_episodes
     )
     welch = stats.ttest_ind(jax_final, gym_final, equal_var=False)
     diff = float(jax_final.mean() - gym_final.mean())
@@ -221,7 +221,7 @@ def run(mode: str, out: Path, run_dir: Path | None = None) -> tuple[bool, str]:
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     if run_dir is None:
-        run_dir = out / "policy-run"
+        run_dir = out / "runs" / "policy"
         if not (run_dir / "checkpoint.msgpack").exists():
             preset = PRESETS["fast"]
             train(preset.config, preset.hparams, seed=0, out_dir=run_dir, progress=False)

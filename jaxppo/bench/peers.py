@@ -64,4 +64,34 @@ def run_peer(peers_dir: Path, run: PeerRun, timeout_s: float = 3600) -> dict:
     if proc.returncode != 0 or not lines:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
         return {**row, "error": f"exit {proc.returncode}: {tail[0][:200]}"}
-    return {**json.loads(lines[-1]), "process_s": process_s}
+    return {
+        **json.loads(lines[-1]),
+        "process_s": process_s,
+        "versions": peer_versions(peers_dir, run.name),
+    }
+
+
+_KEY_PACKAGES = (
+    "torch",
+    "stable_baselines3",
+    "stable-baselines3",
+    "rejax",
+    "gymnax",
+    "brax",
+    "jax",
+    "jaxlib",
+    "flax",
+    "optax",
+    "gymnasium",
+)
+
+
+def peer_versions(peers_dir: Path, name: str) -> dict[str, str]:
+    """The key package versions of a peer's venv (from the freeze file setup.sh writes)."""
+    freeze = peers_dir / ".venvs" / f"{name}.freeze.txt"
+    if not freeze.is_file():
+        return {}
+    pins = dict(
+        line.strip().split("==", 1) for line in freeze.read_text().splitlines() if "==" in line
+    )
+    return {k: v for k, v in pins.items() if k.lower() in _KEY_PACKAGES}

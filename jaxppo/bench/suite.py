@@ -92,6 +92,9 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     for row in peer_rows:
         if "error" not in row:
             rows.append(row)
+    for row in rows:
+        versions = row.get("versions") or {"jax": info["jax"]}
+        row["stack"] = ", ".join(f"{k} {v}" for k, v in versions.items() if k != "gymnasium")
     baseline = {r["layout"]: r["process_s"] for r in rows if r["system"] == "jaxppo"}
     for row in rows:
         ours = baseline.get(row["layout"]) or baseline.get("1 env x 2048")
@@ -133,6 +136,9 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     _say("env-only ...", progress)
     results["env_only"] = env_only.env_only_rows(plan.env_num_envs, plan.env_steps, plan.gym_steps)
 
+    for section in ("training", "seeds", "num_envs", "env_only"):
+        for row in results[section]:
+            row.setdefault("machine", info)  # every row says where and when it was measured
     text = _render(results)
     (out_dir / f"bench_{mode}.md").write_text(text)
     (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
@@ -159,6 +165,7 @@ def _render(results: dict) -> str:
                 ("compile_s", "compile s"),
                 ("steady_sps", "steady SPS"),
                 ("jaxppo_speedup", "jaxppo is x faster"),
+                ("stack", "versions"),
             ],
         ),
     ]
