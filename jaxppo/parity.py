@@ -75,15 +75,22 @@ def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) ->
         episode_reward = max(episode_reward, err.reward)
         obs_mismatch += err.obs_mismatches
     if _x64():
+        # gymnasium's float32 `u**2` (libm powf) may be an ulp off in near-ties.
+        reward_ok = bool(
+            np.all(np.abs(ours.reward - ref.reward) <= bridge.reward_tolerance(cases.action))
+        )
         passed = (
             wide.state <= 1e-12
-            and wide.reward <= 1e-10
+            and reward_ok
             and wide.obs_mismatches == 0
             and episode_state <= 1e-9
             and episode_reward <= 1e-9
             and obs_mismatch == 0
         )
-        bounds = "state ≤ 1e-12, reward ≤ 1e-10, obs identical; episodes ≤ 1e-9"
+        bounds = (
+            "state ≤ 1e-12, obs identical, reward within two float32 ulps of 0.001·u² "
+            "(gymnasium's powf; ≤ 9.3e-10); episodes ≤ 1e-9"
+        )
     else:
         passed = step.state <= 1e-5 and step.obs <= 1e-5 and step.reward <= 1e-4
         passed &= episode_state <= 1e-2  # 200 chaotic steps amplify float32 rounding

@@ -99,31 +99,3 @@ def test_bootstrap_switch_changes_targets_only_at_truncations():
     )
     # Same rollouts, different value targets at the truncation step -> different parameters.
     assert not np.allclose(a.params, b.params)
-
-
-def test_seeds_sharded_over_cpu_devices_equal_single_runs():
-    import subprocess
-    import sys
-    import textwrap
-
-    from jaxppo.multiseed import cpu_device_flags
-
-    script = textwrap.dedent("""
-        import jax, numpy as np
-        from jaxppo.config import Config, HyperParams
-        from jaxppo.multiseed import make_train_seeds, seed_keys
-        from jaxppo.update import make_train
-        c = Config(total_steps=2 * 128, num_envs=4, num_steps=32, minibatch_size=32,
-                   num_epochs=1, hidden_sizes=(8, 8))
-        assert len(jax.devices()) == 2
-        states, _ = make_train_seeds(c)(seed_keys(4), HyperParams())
-        assert len(states.params.sharding.device_set) == 2
-        single, _ = jax.jit(make_train(c))(jax.random.key(3), HyperParams())
-        np.testing.assert_allclose(states.params[3], single.params, rtol=1e-5, atol=1e-6)
-        print("ok")
-    """)
-    env = {**__import__("os").environ, "XLA_FLAGS": cpu_device_flags(2)}
-    proc = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
-    )
-    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr

@@ -118,8 +118,8 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
         row["layout"] = "vmap, 1 device"
     for n in plan.seeds:
         if n % (os.cpu_count() or 1) == 0:
-            row = training.measure_sharded(seed_config, article.hparams, n, plan.measure_updates)
-            seed_rows.append({**row, "layout": f"vmap, sharded over {row['devices']} CPU devices"})
+            row = training.measure_processes(seed_config, article.hparams, n, plan.measure_updates)
+            seed_rows.append({**row, "layout": f"vmap in {row['processes']} pinned processes"})
     for row in seed_rows:
         row["vs_one_seed"] = row["steady_sps"] / seed_rows[0]["steady_sps"]
     env_rows = [

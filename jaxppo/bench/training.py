@@ -48,49 +48,74 @@ def measure(config: Config, hparams: HyperParams, num_seeds: int = 1, updates: i
     }
 
 
-def measure_sharded(config: Config, hparams: HyperParams, num_seeds: int, updates: int) -> dict:
-    """`measure` for seeds sharded over one CPU device per core (`jaxppo.multiseed`).
+def measure_processes(
+    config: Config, hparams: HyperParams, num_seeds: int, updates: int, processes: int | None = None
+) -> dict:
+    """`measure` for seeds split over one process per core, each pinned to its core.
 
-    Runs in a subprocess: the device count is fixed when JAX starts.
+    One seed's training loop keeps one core busy and `vmap` alone adds little on a CPU, so
+    the second core is the lever for many seeds. The processes compile, wait for each other
+    at a barrier, then run their steady part together; aggregate SPS is all their steps over
+    the longest of their run times.
     """
     from jaxppo.config import to_dict
-    from jaxppo.multiseed import cpu_device_flags
 
-    env = {**os.environ, "XLA_FLAGS": cpu_device_flags()}
-    spec = json.dumps({"config": to_dict(config, hparams), "seeds": num_seeds, "updates": updates})
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxppo.bench.training", spec],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=True,
-    )
-    return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
-def _measure_sharded_here(spec: dict) -> dict:
-    from jaxppo.config import from_dict
-    from jaxppo.multiseed import make_train_seeds, seed_keys
-
-    config, hparams = from_dict(spec["config"])
-    updates, num_seeds = spec["updates"], spec["seeds"]
-    config = dataclasses.replace(config, total_steps=updates * config.batch_size)
-    train = make_train_seeds(config)
-    keys = seed_keys(num_seeds)
-    start = time.perf_counter()
-    jax.block_until_ready(train(keys, hparams))
-    first = time.perf_counter() - start
-    start = time.perf_counter()
-    jax.block_until_ready(train(keys, hparams))
-    elapsed = time.perf_counter() - start
+    processes = processes or os.cpu_count() or 1
+    if num_seeds % processes:
+        raise ValueError(f"{num_seeds} seeds do not split over {processes} processes")
+    with tempfile.TemporaryDirectory() as barrier:
+        spec = {
+            "config": to_dict(config, hparams),
+            "seeds": num_seeds // processes,
+            "updates": updates,
+            "barrier": barrier,
+            "processes": processes,
+        }
+        children = [
+            subprocess.Popen(
+                [sys.executable, "-m", "jaxppo.bench.training", json.dumps({**spec, "core": core})],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            for core in range(processes)
+        ]
+        rows = [
+            json.loads(child.communicate(timeout=1800)[0].strip().splitlines()[-1])
+            for child in children
+        ]
     steps = num_seeds * updates * config.batch_size
+    elapsed = max(r["elapsed_s"] for r in rows)
     return {
         "num_seeds": num_seeds,
-        "devices": len(jax.local_devices()),
-        "compile_s": first - elapsed,
+        "processes": processes,
+        "compile_s": max(r["compile_s"] for r in rows),
         "steady_sps": steps / elapsed,
         "per_seed_sps": steps / elapsed / num_seeds,
     }
+
+
+def _child(spec: dict) -> dict:
+    """One of `measure_processes`' processes: pin, compile, meet the others, run."""
+    from jaxppo.config import from_dict
+
+    os.sched_setaffinity(0, {spec["core"] % (os.cpu_count() or 1)})
+    config, hparams = from_dict(spec["config"])
+    updates, num_seeds = spec["updates"], spec["seeds"]
+    config = dataclasses.replace(config, total_steps=updates * config.batch_size)
+    init = jax.vmap(make_init(config), in_axes=(0, None))
+    run = jax.jit(jax.vmap(lambda state: make_run_updates(config)(state, updates)))
+    keys = jnp.stack([jax.random.key(spec["core"] * 1000 + s) for s in range(num_seeds)])
+    start = time.perf_counter()
+    state = jax.jit(init)(keys, hparams)
+    state, _ = jax.block_until_ready(run(state))
+    compile_s = time.perf_counter() - start
+    barrier = spec["barrier"]
+    open(os.path.join(barrier, f"ready-{spec['core']}"), "w").close()
+    while len(os.listdir(barrier)) < spec["processes"]:
+        time.sleep(0.01)
+    start = time.perf_counter()
+    jax.block_until_ready(run(state))
+    return {"compile_s": compile_s, "elapsed_s": time.perf_counter() - start}
 
 
 def whole_process(args: list[str], cache_dir: str | None) -> dict:
@@ -127,4 +152,4 @@ def whole_process(args: list[str], cache_dir: str | None) -> dict:
 
 
 if __name__ == "__main__":
-    print(json.dumps(_measure_sharded_here(json.loads(sys.argv[1]))))
+    print(json.dumps(_child(json.loads(sys.argv[1]))))

@@ -126,6 +126,20 @@ def jaxppo_steps(
     )
 
 
+def reward_tolerance(action: np.ndarray, max_torque: float = 2.0) -> np.ndarray:
+    """Per-step bound on |reward - gymnasium's reward| under x64, `[N]` for actions `[N, 1]`.
+
+    gymnasium computes `0.001 * u**2` in float32 with numpy's scalar `**` (libm `powf`), which
+    is one float32 ulp off `u²` in rare near-ties; jaxppo's square is correctly rounded. After
+    the float32 product with 0.001 the two can differ by up to two float32 ulps of `0.001·u²`
+    (≤ 9.3e-10 at |u| = 2; 1.5e-11 at |u| = 0.29), plus the float64 `pow` of the other two
+    squares (≲ 1e-14).
+    """
+    u = np.clip(np.asarray(action, np.float32)[..., 0], -max_torque, max_torque)
+    torque_cost = np.float32(0.001) * (u * u)
+    return 2.0 * np.spacing(torque_cost).astype(np.float64) + 1e-13
+
+
 def compare(ours: StepOutputs, ref: StepOutputs) -> ParityErrors:
     """Max absolute errors of `ours` against the reference `ref`."""
     state_err = max(

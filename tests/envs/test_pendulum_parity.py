@@ -40,8 +40,10 @@ def test_x64_step_matches_gymnasium(cases):
     # The state is bit-for-bit; 1e-12 is the bound, kept as the assertion.
     assert errors.state <= 1e-12
     # gymnasium squares numpy scalars with libm's powf, which is not correctly rounded in
-    # near-tie cases; jaxppo's correctly rounded square differs there by ~6e-11 at most.
-    assert errors.reward <= 1e-10
+    # near-tie cases: the reward may differ by two float32 ulps of 0.001·u², no more.
+    ours, ref = bridge.jaxppo_steps(cases), bridge.gymnasium_steps(cases)
+    assert np.all(np.abs(ours.reward - ref.reward) <= bridge.reward_tolerance(cases.action))
+    assert errors.reward <= 1e-9
     assert errors.obs_mismatches == 0
 
 
