@@ -12,6 +12,8 @@ def fmt(value, digits: int = 1) -> str:
     if isinstance(value, float):
         if abs(value) >= 1000:
             return f"{value:,.0f}"
+        if abs(value) < 10:
+            return f"{value:.2f}"
         return f"{value:.{digits}f}"
     return str(value)
 

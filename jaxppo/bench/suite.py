@@ -179,11 +179,12 @@ def _render(results: dict) -> str:
         ]
     parts += [
         "",
-        "## Seeds (vmapped, 16 envs x 128 steps each)",
+        "## Seeds (16 envs x 128 each; pinned processes: compile s includes a first run)",
         "",
         report.table(
             results["seeds"],
             [
+                ("layout", "how"),
                 ("num_seeds", "seeds"),
                 ("steady_sps", "aggregate SPS"),
                 ("per_seed_sps", "per-seed SPS"),
