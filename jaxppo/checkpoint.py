@@ -47,7 +47,7 @@ def package_versions() -> dict[str, str]:
     }
 
 
-def _to_host(state: Any) -> Any:
+def to_host(state: Any) -> Any:
     """Typed PRNG keys become their raw uint32 data; everything is pulled to numpy."""
     state = jax.tree_util.tree_map(
         lambda x: jax.random.key_data(x) if _is_key(x) else x, state, is_leaf=_is_key
@@ -95,7 +95,7 @@ def save(run_dir: str | Path, state: Any, config: dict) -> Path:
         "format": FORMAT,
         "versions": package_versions(),
         "config": json.dumps(config, sort_keys=True),
-        "state": serialization.to_state_dict(_to_host(state)),
+        "state": serialization.to_state_dict(to_host(state)),
     }
     write_atomic(path, serialization.msgpack_serialize(payload))
     return path
@@ -137,7 +137,7 @@ def load(run_dir: str | Path, target: Any, config: dict | None = None) -> tuple[
             f"checkpoint {str(path)!r} was written for another config "
             f"(fields differ: {', '.join(diff)})"
         )
-    host_target = _to_host(jax.tree_util.tree_map(lambda x: x, target))
+    host_target = to_host(jax.tree_util.tree_map(lambda x: x, target))
     try:
         restored = serialization.from_state_dict(host_target, state_dict)
         shapes_ok = jax.tree_util.tree_all(

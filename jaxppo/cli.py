@@ -247,7 +247,7 @@ def run_eval(args: argparse.Namespace) -> int:
         raise ConfigError(f"episodes must be a positive integer, got {args.episodes}")
     config, _, _, state = load_run(args.run_dir)
     policy = Policy(config, state, stochastic=args.stochastic, seed=args.seed)
-    act = policy._act
+    act = policy.act_fn
     if args.backend == "jax":
         from jaxppo.update import make_components
 

@@ -29,13 +29,14 @@ class Policy:
         self.obs_stats = acting_stats(config, state)
         self.observation_space = parts.env.observation_space
         self.action_space = parts.env.action_space
-        self._act = jax.jit(make_act(parts.network, parts.env.action_space, stochastic))
+        self.act_fn = jax.jit(make_act(parts.network, parts.env.action_space, stochastic))
+        # `act_fn(params, stats, obs, key) -> action`: the compiled policy, for evaluators.
         self._key = jax.random.key(seed)
 
     def act(self, obs: jax.Array, key: jax.Array | None = None) -> jax.Array:
         """The jittable form: JAX arrays in and out."""
         key = self._key if key is None else key
-        return self._act(self.params, self.obs_stats, obs, key)
+        return self.act_fn(self.params, self.obs_stats, obs, key)
 
     def __call__(self, obs) -> np.ndarray:
         obs = np.asarray(obs, np.float32)
@@ -45,7 +46,9 @@ class Policy:
                 f"[N, {self.observation_space.shape[0]}], got {obs.shape}"
             )
         self._key, sub = jax.random.split(self._key)
-        return np.asarray(self._act(self.params, self.obs_stats, jnp.asarray(obs), sub), np.float32)
+        return np.asarray(
+            self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub), np.float32
+        )
 
 
 def load_run(run_dir: str | Path) -> tuple[Config, HyperParams, dict, TrainState]:

@@ -201,7 +201,7 @@ def train(
     recent_return = math.nan
     try:
         while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
-            last_good = checkpoint._to_host(state)
+            last_good = checkpoint.to_host(state)
             state, metrics = run_chunk(state)
             metrics = jax.device_get(metrics)
             bad = _first_bad_update(metrics)

@@ -98,10 +98,6 @@ class VecEnv:
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {self.num_envs}")
 
-    @property
-    def single_env(self) -> AutoReset:
-        return AutoReset(self.env)
-
     def reset(self, key: jax.Array, params: Any) -> tuple[jax.Array, Any]:
         keys = jax.random.split(key, self.num_envs)
         return jax.vmap(self.env.reset, in_axes=(0, None))(keys, params)
