@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from jaxppo.bench.machine import describe, machine_info
+from jaxppo.system.machine import describe, machine_info
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -10,8 +10,8 @@ import argparse
 import json
 from pathlib import Path
 
-from jaxppo.bench.machine import machine_info
-from jaxppo.bench.peers import find_peers_dir, peer_runs, peer_versions, run_peer
+from jaxppo.system.machine import machine_info
+from jaxppo.system.peers import find_peers_dir, peer_runs, peer_versions, run_peer
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--total-steps", type=int, default=1_048_576)

@@ -179,11 +179,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from jaxppo import check, compile_cache
+    from jaxppo.check import suite as check
+    from jaxppo.system import compile_cache
 
     compile_cache.enable()
     if args.run is not None:
-        from jaxppo.policy import load_run
+        from jaxppo.runs.policy import load_run
 
         load_run(args.run)  # a missing or corrupt run is a one-line error, before any work
     passed, summary = check.run(args.mode or "full", args.out, args.run)
@@ -209,8 +210,8 @@ def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from jaxppo import compile_cache
-    from jaxppo.trainer import train
+    from jaxppo.system import compile_cache
+    from jaxppo.runs.trainer import train
 
     compile_cache.enable()
     overrides = _train_overrides(args)
@@ -237,9 +238,9 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
-    from jaxppo import compile_cache
-    from jaxppo.evaluate import evaluate_gymnasium, evaluate_jax
-    from jaxppo.policy import Policy, load_run
+    from jaxppo.system import compile_cache
+    from jaxppo.runs.evaluate import evaluate_gymnasium, evaluate_jax
+    from jaxppo.runs.policy import Policy, load_run
 
     compile_cache.enable()
 
@@ -249,7 +250,7 @@ def run_eval(args: argparse.Namespace) -> int:
     policy = Policy(config, state, stochastic=args.stochastic, seed=args.seed)
     act = policy.act_fn
     if args.backend == "jax":
-        from jaxppo.update import make_components
+        from jaxppo.ppo.update import make_components
 
         env = make_components(config).env
         result = evaluate_jax(act, policy.params, policy.obs_stats, env, args.episodes, args.seed)
@@ -269,7 +270,7 @@ def run_eval(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxppo.checkpoint import CheckpointError
+    from jaxppo.runs.checkpoint import CheckpointError
 
     parser = build_parser()
     try:
@@ -297,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     except Exception as e:  # noqa: BLE001 -- a diverged run is reported, not dumped
-        from jaxppo.trainer import TrainingDiverged
+        from jaxppo.runs.trainer import TrainingDiverged
 
         if isinstance(e, TrainingDiverged):
             print(f"jaxppo: error: {e}", file=sys.stderr)

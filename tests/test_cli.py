@@ -106,7 +106,7 @@ def test_flags_override_file_override_preset(tmp_path, monkeypatch):
         captured.update(config=config, hparams=hparams, seed=seed)
         raise SystemExit(0)
 
-    monkeypatch.setattr("jaxppo.trainer.train", fake_train)
+    monkeypatch.setattr("jaxppo.runs.trainer.train", fake_train)
     path = tmp_path / "c.toml"
     path.write_text("num_envs = 8\nlr = 0.005\nhidden_sizes = [32, 32]\n")
     with pytest.raises(SystemExit):

@@ -13,8 +13,9 @@ import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
-from jaxppo.bench import env_only, peers, report, training
-from jaxppo.bench.machine import describe, machine_info
+from jaxppo.bench import env_only, report, training
+from jaxppo.system import peers
+from jaxppo.system.machine import describe, machine_info
 from jaxppo.config import PRESETS
 
 

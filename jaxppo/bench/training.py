@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxppo.config import Config, HyperParams
-from jaxppo.update import make_init, make_run_updates
+from jaxppo.ppo.update import make_init, make_run_updates
 
 
 def measure(config: Config, hparams: HyperParams, num_seeds: int = 1, updates: int = 8) -> dict:

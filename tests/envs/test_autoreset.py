@@ -7,7 +7,7 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.envs import AutoReset, PendulumState, VecEnv
-from jaxppo.envs import gymnasium_bridge as bridge
+from jaxppo.reference import bridge
 
 
 def _run(wrapper, state, actions, params, key):

@@ -8,10 +8,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxppo import checkpoint
+from jaxppo.runs import checkpoint
 from jaxppo.config import Config, ConfigError, HyperParams
-from jaxppo.policy import load_policy, load_run
-from jaxppo.trainer import TrainingDiverged, chunk_length, train
+from jaxppo.runs.policy import load_policy, load_run
+from jaxppo.runs.trainer import TrainingDiverged, chunk_length, train
 
 SMALL = Config(
     total_steps=20 * 256,
@@ -134,7 +134,7 @@ def test_corrupt_missing_and_mismatched_checkpoints(tmp_path, finished_run):
     with pytest.raises(checkpoint.CheckpointError, match="num_envs"):
         checkpoint.load(finished_run.run_dir, state, {**flat, "num_envs": 16})
     other = jax.jit(
-        __import__("jaxppo.update", fromlist=["make_init"]).make_init(
+        __import__("jaxppo.ppo.update", fromlist=["make_init"]).make_init(
             dataclasses.replace(SMALL, hidden_sizes=(8,))
         )
     )(jax.random.key(0), HyperParams())

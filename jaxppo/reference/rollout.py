@@ -16,10 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo.distributions import gaussian_log_prob
-from jaxppo.networks import Network
-from jaxppo.normalization import RunningStats
-from jaxppo.rollout import EnvCarry, Transition, policy_inputs
+from jaxppo.ppo.distributions import gaussian_log_prob
+from jaxppo.ppo.networks import Network
+from jaxppo.ppo.normalization import RunningStats
+from jaxppo.ppo.rollout import EnvCarry, Transition, policy_inputs
 
 
 def _act(network: Network, params, stats, obs, noise):

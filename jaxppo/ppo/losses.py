@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxppo.config import HyperParams
-from jaxppo.distributions import gaussian_entropy, gaussian_log_prob
-from jaxppo.networks import Network
+from jaxppo.ppo.distributions import gaussian_entropy, gaussian_log_prob
+from jaxppo.ppo.networks import Network
 
 
 class Minibatch(NamedTuple):

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from jaxppo import parity
-from jaxppo.bench.machine import describe, machine_info
-from jaxppo.bench.peers import find_peers_dir
+from jaxppo.check import parity
+from jaxppo.system.machine import describe, machine_info
+from jaxppo.system.peers import find_peers_dir
 from jaxppo.config import PRESETS, Config, HyperParams
-from jaxppo.parity import Section
+from jaxppo.check.parity import Section
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +48,7 @@ PLANS = {
 
 def _x64_sections(run_dir: Path | None, quick: bool) -> list[Section]:
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
-    cmd = [sys.executable, "-m", "jaxppo.parity", *([str(run_dir)] if run_dir else [])]
+    cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
     if quick:
         cmd.append("--quick")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -59,7 +59,7 @@ def _x64_sections(run_dir: Path | None, quick: bool) -> list[Section]:
 
 
 def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
-    from jaxppo.trainer import train
+    from jaxppo.runs.trainer import train
 
     curves, finals = [], []
     for seed in range(seeds):
@@ -215,7 +215,7 @@ def _render(sections: list[Section], mode: str, elapsed: float, run_dir: Path) -
 
 
 def run(mode: str, out: Path, run_dir: Path | None = None) -> tuple[bool, str]:
-    from jaxppo.trainer import train
+    from jaxppo.runs.trainer import train
 
     plan = PLANS[mode]
     start = time.perf_counter()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from jaxppo.config import HyperParams
-from jaxppo.distributions import gaussian_entropy, gaussian_log_prob
-from jaxppo.losses import Minibatch, clipped_surrogate_loss, normalize_advantages, ppo_loss
-from jaxppo.networks import make_network
+from jaxppo.ppo.distributions import gaussian_entropy, gaussian_log_prob
+from jaxppo.ppo.losses import Minibatch, clipped_surrogate_loss, normalize_advantages, ppo_loss
+from jaxppo.ppo.networks import make_network
 
 EPS = 0.2
 # Ratios inside and outside [0.8, 1.2], each with a positive and a negative advantage.

@@ -1,7 +1,7 @@
 """Numbers behind `jaxppo check`: dynamics parity, reset distribution, evaluation parity.
 
 Each function returns a `Section` with a PASS/FAIL verdict and the figures behind it.
-`python -m jaxppo.parity RUN_DIR` prints the x64 dynamics (and, given a run, x64 evaluation)
+`python -m jaxppo.check.parity RUN_DIR` prints the x64 dynamics (and, given a run, x64 evaluation)
 sections as JSON; `jaxppo check` runs it under `JAX_ENABLE_X64=1` in a subprocess.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 from scipy import stats
 
 from jaxppo.envs import Pendulum, PendulumParams
-from jaxppo.envs import gymnasium_bridge as bridge
+from jaxppo.reference import bridge
 from jaxppo.envs.spaces import float_dtype
 
 
@@ -281,14 +281,14 @@ def evaluation_parity(
 
 def policy_functions(run_dir: str):
     """(numpy act, jittable act) of a run's deterministic policy."""
-    from jaxppo.policy import load_policy
+    from jaxppo.runs.policy import load_policy
 
     policy = load_policy(run_dir)
     return policy, lambda obs: policy.act(obs.astype(jnp.float32))
 
 
 def main(argv: list[str]) -> None:
-    """x64 sections as JSON (run with JAX_ENABLE_X64=1): `python -m jaxppo.parity [RUN_DIR]`."""
+    """x64 sections as JSON (run with JAX_ENABLE_X64=1): `python -m jaxppo.check.parity [RUN_DIR]`."""
     quick = "--quick" in argv
     argv = [a for a in argv if a != "--quick"]
     sections = [dynamics(2_000 if quick else 10_000, 20 if quick else 50)]

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxppo.envs import gymnasium_bridge as bridge
+from jaxppo.reference import bridge
 from jaxppo.envs.pendulum import PendulumParams
 
 NUM_RANDOM = 2_000

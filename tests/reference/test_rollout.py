@@ -8,9 +8,9 @@ import pytest
 
 from jaxppo.config import Config, ConfigError, HyperParams
 from jaxppo.envs import angle_normalize
-from jaxppo.gym_rollout import GymnasiumRollout
-from jaxppo.rollout import rollout
-from jaxppo.update import _bootstrap_values, make_components, make_init, make_train
+from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.ppo.rollout import rollout
+from jaxppo.ppo.update import _bootstrap_values, make_components, make_init, make_train
 
 CONFIG = Config(
     total_steps=2 * 4 * 250,
@@ -88,8 +88,8 @@ def test_shapes_and_dtypes_match_the_jax_backend(collected):
 
 
 def test_gymnasium_backend_trains_through_the_driver(tmp_path):
-    from jaxppo.policy import load_policy
-    from jaxppo.trainer import train
+    from jaxppo.runs.policy import load_policy
+    from jaxppo.runs.trainer import train
 
     config = dataclasses.replace(CONFIG, env_backend="gymnasium")
     result = train(config, HyperParams(), seed=0, out_dir=tmp_path / "g", progress=False)

@@ -8,10 +8,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxppo.distributions import gaussian_log_prob
+from jaxppo.ppo.distributions import gaussian_log_prob
 from jaxppo.envs import VecEnv
-from jaxppo.networks import Network
-from jaxppo.normalization import RunningStats, normalize
+from jaxppo.ppo.networks import Network
+from jaxppo.ppo.normalization import RunningStats, normalize
 
 
 class Transition(NamedTuple):

@@ -8,8 +8,8 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.config import PRESETS
-from jaxppo.evaluate import evaluate_gymnasium, evaluate_jax, make_act
-from jaxppo.update import acting_stats, make_components, make_train
+from jaxppo.runs.evaluate import evaluate_gymnasium, evaluate_jax, make_act
+from jaxppo.ppo.update import acting_stats, make_components, make_train
 
 
 def _random_policy_return(env, episodes=100):

@@ -19,11 +19,11 @@ from flax import struct
 
 from jaxppo import envs
 from jaxppo.config import Config, ConfigError, HyperParams
-from jaxppo.gae import gae
-from jaxppo.losses import Minibatch, ppo_loss
-from jaxppo.networks import Network, make_network
-from jaxppo.normalization import RunningStats, init_stats, update_stats
-from jaxppo.rollout import EnvCarry, Transition, policy_inputs, rollout
+from jaxppo.ppo.gae import gae
+from jaxppo.ppo.losses import Minibatch, ppo_loss
+from jaxppo.ppo.networks import Network, make_network
+from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
+from jaxppo.ppo.rollout import EnvCarry, Transition, policy_inputs, rollout
 
 ADAM_EPS = 1e-5
 

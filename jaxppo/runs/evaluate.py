@@ -11,9 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import envs
-from jaxppo.networks import Network
-from jaxppo.normalization import RunningStats
-from jaxppo.rollout import policy_inputs
+from jaxppo.ppo.networks import Network
+from jaxppo.ppo.normalization import RunningStats
+from jaxppo.ppo.rollout import policy_inputs
 
 BACKENDS = ("jax", "gymnasium")
 

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxppo.gae import gae
+from jaxppo.ppo.gae import gae
 
 
 def _gold_mine(gae_lambda):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxppo.config import Config, HyperParams, stack_hparams
-from jaxppo.update import make_init, make_train, make_update
+from jaxppo.ppo.update import make_init, make_train, make_update
 
 TINY = Config(
     total_steps=3 * 128,

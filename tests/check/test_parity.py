@@ -7,11 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxppo import parity
+from jaxppo.check import parity
 from jaxppo.config import PRESETS
 from jaxppo.envs import PendulumParams
-from jaxppo.evaluate import make_act
-from jaxppo.update import acting_stats, make_components, make_train
+from jaxppo.runs.evaluate import make_act
+from jaxppo.ppo.update import acting_stats, make_components, make_train
 
 
 @pytest.fixture(scope="module")

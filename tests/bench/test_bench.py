@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from jaxppo.bench import env_only, peers, report, suite, training
+from jaxppo.bench import env_only, report, suite, training
+from jaxppo.system import peers
 from jaxppo.config import PRESETS
 
 

@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo import checkpoint
+from jaxppo.runs import checkpoint
 from jaxppo.config import Config, HyperParams, from_dict
-from jaxppo.evaluate import make_act
-from jaxppo.update import TrainState, acting_stats, checkpoint_template, make_components
+from jaxppo.runs.evaluate import make_act
+from jaxppo.ppo.update import TrainState, acting_stats, checkpoint_template, make_components
 
 
 class Policy:

@@ -20,12 +20,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo import checkpoint
+from jaxppo.runs import checkpoint
 from jaxppo.config import Config, ConfigError, HyperParams, from_dict, to_dict
-from jaxppo.gym_rollout import GymnasiumRollout
-from jaxppo.plotting import plot_learning_curve
-from jaxppo.rollout import Transition
-from jaxppo.update import (
+from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.runs.plotting import plot_learning_curve
+from jaxppo.ppo.rollout import Transition
+from jaxppo.ppo.update import (
     TrainState,
     UpdateMetrics,
     acting_stats,
