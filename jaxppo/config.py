@@ -11,16 +11,23 @@ from these declarations, so a field is documented in exactly one place.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
+import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
+from jaxppo import envs
 from jaxppo.envs import registered_ids
 
+INT32_MAX = 2**31 - 1
+SEED_LAYOUTS = ("map", "vmap")
 ACTIVATIONS = ("tanh", "relu", "gelu", "elu", "silu")
 
 
@@ -32,11 +39,77 @@ def _field(default: Any, help: str, **kwargs) -> Any:
     return dataclasses.field(default=default, metadata={"help": help, **kwargs})
 
 
+EnvKwargs = tuple[tuple[str, Any], ...]
+
+
+def _parse_value(text: str) -> Any:
+    """A command-line value as int, float or bool where it reads as one, else the string."""
+    text = text.strip()
+    for parse in (int, float):
+        try:
+            return parse(text)
+        except ValueError:
+            pass
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    return text
+
+
+def parse_env_kwargs(text: str) -> EnvKwargs:
+    """`"g=9.81,max_torque=1.5"` -> `(("g", 9.81), ("max_torque", 1.5))`, sorted by name.
+
+    Values become int, float or bool where they read as one. Raises `ConfigError` (naming
+    `env_kwargs`) for a pair that is not NAME=VALUE.
+    """
+    pairs = []
+    for part in text.split(","):
+        if not part.strip():
+            continue
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        if not sep or not name.isidentifier() or not value.strip():
+            raise ConfigError(
+                f"env_kwargs must be NAME=VALUE pairs separated by commas (e.g. "
+                f"g=9.81,max_torque=1.5); got {part.strip()!r}"
+            )
+        pairs.append((name, _parse_value(value)))
+    return tuple(sorted(pairs, key=lambda kv: kv[0]))
+
+
+def _normalize_env_kwargs(value: Any) -> Any:
+    """A mapping, NAME=VALUE text or iterable of pairs as sorted `(name, value)` pairs.
+
+    Anything else is returned unchanged for `Config.validate` to reject.
+    """
+    if isinstance(value, str):
+        return parse_env_kwargs(value)
+    if isinstance(value, Mapping):
+        items = list(value.items())
+    elif isinstance(value, list | tuple) and all(
+        isinstance(kv, list | tuple) and len(kv) == 2 and isinstance(kv[0], str) for kv in value
+    ):
+        items = [tuple(kv) for kv in value]
+    else:
+        return tuple(value) if isinstance(value, list) else value
+    items = [(k, tuple(v) if isinstance(v, list) else v) for k, v in items]  # keep it hashable
+    return tuple(sorted(items, key=lambda kv: str(kv[0])))
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Static configuration: changing any field recompiles."""
 
-    env: str = _field("Pendulum-v1", "environment id", choices=registered_ids())
+    env: str = _field(
+        "Pendulum-v1",
+        "environment id (brax:<name>: brax's env <name>, needs the brax extra)",
+        choices=(*registered_ids(), f"{envs.BRAX_PREFIX}<name>"),
+    )
+    env_kwargs: EnvKwargs = _field(
+        (),
+        "environment parameters as NAME=VALUE pairs, e.g. g=9.81,max_torque=1.5",
+        kind="pairs",
+    )
     total_steps: int = _field(
         1_000_000, "environment steps to train for (rounded down to whole updates)"
     )
@@ -60,6 +133,17 @@ class Config:
     scan_unroll: int = _field(
         1, "loop iterations XLA unrolls in the rollout, GAE and minibatch scans"
     )
+    seed_layout: str = _field(
+        "map",
+        "how the seeds one process trains share its program: map runs them one after another "
+        "inside it (each seed's results bit-identical however many seeds run together; as "
+        "fast as vmap on a CPU core), vmap batches them",
+        choices=SEED_LAYOUTS,
+    )
+
+    def __post_init__(self):
+        # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs.
+        object.__setattr__(self, "env_kwargs", _normalize_env_kwargs(self.env_kwargs))
 
     @property
     def batch_size(self) -> int:
@@ -87,21 +171,29 @@ class Config:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if not self.hidden_sizes or any(
-            not isinstance(h, int) or isinstance(h, bool) or h < 1 for h in self.hidden_sizes
+        if (
+            not isinstance(self.hidden_sizes, tuple)
+            or not self.hidden_sizes
+            or any(
+                not isinstance(h, int) or isinstance(h, bool) or h < 1 for h in self.hidden_sizes
+            )
         ):
             raise ConfigError(
                 f"hidden_sizes must be one or more positive integers, got {self.hidden_sizes!r}"
             )
         for f in dataclasses.fields(self):
             choices = f.metadata.get("choices")
+            if f.name == "env" and envs.is_env_id(self.env):
+                continue  # a brax:<name> id is checked by envs.make with the env kwargs
             if choices and getattr(self, f.name) not in choices:
                 raise ConfigError(
                     f"{f.name} must be one of {', '.join(choices)}; got {getattr(self, f.name)!r}"
                 )
+        types = typing.get_type_hints(Config)  # the annotations are strings here
         for f in dataclasses.fields(self):
-            if f.type == "bool" and not isinstance(getattr(self, f.name), bool):
+            if types[f.name] is bool and not isinstance(getattr(self, f.name), bool):
                 raise ConfigError(f"{f.name} must be true or false, got {getattr(self, f.name)!r}")
+        self._validate_env_kwargs()
         if self.batch_size % self.minibatch_size:
             raise ConfigError(
                 f"minibatch_size must divide num_envs * num_steps = {self.batch_size}; "
@@ -112,7 +204,38 @@ class Config:
                 f"total_steps must be at least num_envs * num_steps = {self.batch_size} "
                 f"(one update); got {self.total_steps}"
             )
+        # The step and gradient-step counters are int32 inside the compiled program; a run
+        # beyond them could neither finish nor count (2^31 steps is hours even here).
+        if self.total_steps > INT32_MAX:
+            raise ConfigError(
+                f"total_steps must be at most {INT32_MAX:,}; got {self.total_steps:,}"
+            )
+        grad_steps = self.num_updates * self.num_epochs * self.num_minibatches
+        if grad_steps > INT32_MAX or self.num_epochs * self.batch_size > INT32_MAX:
+            raise ConfigError(
+                f"num_epochs x minibatches x updates = {grad_steps:,} gradient steps exceeds "
+                f"{INT32_MAX:,}; lower num_epochs (got {self.num_epochs:,}) or total_steps"
+            )
+        if self.scan_unroll > 64:
+            raise ConfigError(f"scan_unroll must be at most 64, got {self.scan_unroll}")
         return self
+
+    def _validate_env_kwargs(self) -> None:
+        kwargs = self.env_kwargs
+        if not isinstance(kwargs, tuple) or not all(
+            isinstance(kv, tuple) and len(kv) == 2 and isinstance(kv[0], str) for kv in kwargs
+        ):
+            raise ConfigError(
+                f"env_kwargs must be NAME=VALUE pairs (a table of names), got {kwargs!r}"
+            )
+        names = [name for name, _ in kwargs]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"env_kwargs names a parameter twice: {', '.join(names)}")
+        try:
+            envs.make(self.env, **dict(kwargs))
+        except ValueError as e:
+            # brax's messages name the env id themselves (a missing extra is not a kwarg's fault).
+            raise ConfigError(str(e) if envs.is_brax_id(self.env) else f"env_kwargs: {e}") from None
 
 
 @struct.dataclass
@@ -142,12 +265,16 @@ class HyperParams:
         }
         for name, (ok, allowed) in rules.items():
             value = getattr(self, name)
+            # A stacked sweep holds arrays; a config file or flag must give one plain number
+            # (a TOML list, `true` or a string is a mistake, not a batch).
+            if isinstance(value, bool | str | list | tuple | dict) or value is None:
+                raise ConfigError(f"{name} must be a number {allowed}, got {value!r}")
             try:
-                values = [float(v) for v in jnp.ravel(jnp.asarray(value))]
+                values = [float(v) for v in np.ravel(np.asarray(value, dtype=float))]
             except (TypeError, ValueError):
                 raise ConfigError(f"{name} must be a number {allowed}, got {value!r}") from None
-            if not values or not all(ok(v) for v in values):
-                raise ConfigError(f"{name} must be {allowed}, got {value!r}")
+            if not values or not all(math.isfinite(v) and ok(v) for v in values):
+                raise ConfigError(f"{name} must be a finite number {allowed}, got {value!r}")
         return self
 
 
@@ -221,7 +348,8 @@ def apply_overrides(
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Reads a flat TOML table of field names; raises `ConfigError` when unreadable."""
+    """Reads a flat TOML table of field names (plus an `[env_kwargs]` table of env parameters);
+    raises `ConfigError` when unreadable."""
     path = Path(path)
     try:
         with path.open("rb") as f:
@@ -237,6 +365,7 @@ def to_dict(config: Config, hparams: HyperParams) -> dict[str, Any]:
     """A flat, JSON-ready view of both (the format of `config.json` and config files)."""
     out = dataclasses.asdict(config)
     out["hidden_sizes"] = list(config.hidden_sizes)
+    out["env_kwargs"] = dict(config.env_kwargs)
     out.update({name: float(getattr(hparams, name)) for name in HPARAM_FIELDS})
     return out
 

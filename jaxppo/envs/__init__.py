@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from jaxppo.envs.autoreset import AutoReset, AutoResetInfo, VecEnv
+from jaxppo.envs.autoreset import AutoResetInfo, VecEnv
+from jaxppo.envs.brax_env import PREFIX as BRAX_PREFIX
+from jaxppo.envs.brax_env import is_brax_id
 from jaxppo.envs.environment import Environment
 from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState, angle_normalize
 from jaxppo.envs.spaces import Box
@@ -11,22 +13,46 @@ _REGISTRY: dict[str, type[Environment]] = {"Pendulum-v1": Pendulum}
 
 
 def registered_ids() -> tuple[str, ...]:
-    """The environment ids `make` knows."""
+    """The environment ids `make` knows (besides `brax:<name>`, any of brax's envs)."""
     return tuple(sorted(_REGISTRY))
 
 
-def make(env_id: str) -> Environment:
+def is_env_id(env_id) -> bool:
+    """Whether `env_id` names a registered env or has the `brax:` prefix (checked by `make`)."""
+    return env_id in _REGISTRY or is_brax_id(env_id)
+
+
+def make(env_id: str, **kwargs) -> Environment:
     """Returns the environment registered as `env_id` (e.g. `"Pendulum-v1"`).
 
+    `kwargs` are its parameters, as `gymnasium.make` takes them (`make("Pendulum-v1", g=9.81,
+    max_episode_steps=500)`); they become the environment's `default_params`.
+
+    `"brax:<name>"` adapts brax's env `name` (needs the `brax` extra; see `envs.brax_env`):
+    `episode_length` (default 1000) and `backend` (brax's physics pipeline) are read here,
+    every other kwarg goes to `brax.envs.get_environment`.
+
     Raises:
-      ValueError: for an unknown id; the message lists the known ones.
+      ValueError: for an unknown id, an unknown parameter (the message lists the known ones)
+        or a bad value; for a brax id without brax installed.
     """
+    if is_brax_id(env_id):
+        from jaxppo.envs.brax_env import make_brax
+
+        return make_brax(env_id, **kwargs)
     try:
         env_cls = _REGISTRY[env_id]
     except (KeyError, TypeError):
         known = ", ".join(registered_ids())
         raise ValueError(f"unknown env id {env_id!r}; known ids: {known}") from None
-    return env_cls()
+    return env_cls.from_kwargs(**kwargs)
+
+
+def dims(env_id: str, **kwargs) -> tuple[int, int]:
+    """`(obs_dim, action_dim)` of `make(env_id, **kwargs)`, without building a network (a brax
+    env is built once per process, its shapes read by `jax.eval_shape`)."""
+    env = make(env_id, **kwargs)
+    return int(env.observation_space.shape[0]), int(env.action_space.shape[0])
 
 
 def to_brax(env: Environment, params=None):
@@ -37,7 +63,7 @@ def to_brax(env: Environment, params=None):
 
 
 __all__ = [
-    "AutoReset",
+    "BRAX_PREFIX",
     "AutoResetInfo",
     "Box",
     "Environment",
@@ -46,6 +72,9 @@ __all__ = [
     "PendulumState",
     "VecEnv",
     "angle_normalize",
+    "dims",
+    "is_brax_id",
+    "is_env_id",
     "make",
     "registered_ids",
     "to_brax",

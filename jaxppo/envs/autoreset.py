@@ -1,4 +1,4 @@
-"""Auto-reset and vectorisation wrappers for training.
+"""The vectorised, auto-resetting wrapper training steps its environments with (`VecEnv`).
 
 On the step that ends an episode (terminated or truncated) the wrapper returns the observation
 and state of a *freshly sampled* reset, and reports the observation the step really reached in
@@ -15,7 +15,6 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxppo.envs.environment import Environment
-from jaxppo.envs.spaces import Box
 
 
 @struct.dataclass
@@ -25,58 +24,12 @@ class AutoResetInfo:
     Indexable by name too (`info["final_obs"]`), like gymnasium's info dicts.
     """
 
-    final_obs: jax.Array  # [*obs_shape] float32: the observation the step reached (pre-reset)
-    terminated: jax.Array  # [] bool
-    truncated: jax.Array  # [] bool
+    final_obs: jax.Array  # [B, *obs_shape] float32: the observation the step reached (pre-reset)
+    terminated: jax.Array  # [B] bool
+    truncated: jax.Array  # [B] bool
 
     def __getitem__(self, name: str) -> jax.Array:
         return getattr(self, name)
-
-
-@dataclasses.dataclass(frozen=True)
-class AutoReset(Environment):
-    """Wraps one environment so that `step` starts a new episode when the current one ends."""
-
-    env: Environment
-
-    @property
-    def id(self) -> str:  # type: ignore[override]
-        return self.env.id
-
-    @property
-    def default_params(self) -> Any:
-        return self.env.default_params
-
-    @property
-    def observation_space(self) -> Box:
-        return self.env.observation_space
-
-    @property
-    def action_space(self) -> Box:
-        return self.env.action_space
-
-    def reset(self, key: jax.Array, params: Any) -> tuple[jax.Array, Any]:
-        return self.env.reset(key, params)
-
-    def step(self, key: jax.Array, state: Any, action: jax.Array, params: Any):
-        """Steps; on `terminated | truncated` replaces obs and state by a new reset.
-
-        The reward, `terminated` and `truncated` are those of the step itself.
-        """
-        key_step, key_reset = jax.random.split(key)
-        obs, state, reward, terminated, truncated, _ = self.env.step(
-            key_step, state, action, params
-        )
-        done = jnp.logical_or(terminated, truncated)
-        # Under vmap `cond` lowers to a select, so a batch computes the reset for every env;
-        # for an unbatched call it skips the reset on the 199 steps out of 200 that need none.
-        next_obs, next_state = jax.lax.cond(
-            done,
-            lambda: self.env.reset(key_reset, params),
-            lambda: (obs, state),
-        )
-        info = AutoResetInfo(final_obs=obs, terminated=terminated, truncated=truncated)
-        return next_obs, next_state, reward, terminated, truncated, info
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,6 +25,13 @@ class Environment(Generic[TState, TParams]):
     # spend that key elsewhere (the auto-reset uses it for the next episode's start).
     deterministic_step = False
 
+    @classmethod
+    def from_kwargs(cls, **kwargs):
+        """The environment with constructor parameters (gymnasium's make kwargs) applied."""
+        if kwargs:
+            raise ValueError(f"{cls.__name__} takes no parameters; got {', '.join(kwargs)}")
+        return cls()
+
     @property
     def default_params(self) -> TParams:
         raise NotImplementedError

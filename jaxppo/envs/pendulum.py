@@ -8,13 +8,18 @@ float64 terms. Under `JAX_ENABLE_X64=1` this reproduces gymnasium's next state b
 One known, documented gap: gymnasium squares numpy *scalars* (`u**2`, `thdot**2`,
 `angle_normalize(th)**2`), which calls libm's `pow`/`powf`; those are not correctly rounded in
 near-tie cases (about 1 in 1,000 inputs, one ulp). jaxppo squares by multiplication, which is
-correctly rounded, so the reward can differ from gymnasium's by at most a few 1e-12. The state
-and the observation never depend on those squares.
+correctly rounded, so under x64 the reward can differ from gymnasium's by up to two float32 ulps
+of `0.001·u²` per step (≤ 9.3e-10 at |u| = 2; 4.7e-10 seen over `jaxppo check`'s 11,071 cases).
+The state and the observation never depend on those squares.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
+from collections.abc import Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -72,25 +77,82 @@ def angle_normalize(x: jax.Array) -> jax.Array:
     return jnp.remainder(x + jnp.pi, 2 * jnp.pi) - jnp.pi
 
 
+PARAM_NAMES = tuple(sorted(f.name for f in dataclasses.fields(PendulumParams)))
+_DEFAULTS = PendulumParams()
+_POSITIVE = ("dt", "l", "m")  # > 0
+_NON_NEGATIVE = ("max_speed", "max_torque", "x_init", "y_init")  # >= 0 (bounds of boxes)
+
+
+def _checked_value(env_id: str, name: str, value: Any) -> float | int:
+    """`value` as the Python number `PendulumParams.<name>` holds; ValueError when it is not one."""
+    if name == "max_episode_steps":
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise ValueError(f"{env_id}: {name} must be a positive integer, got {value!r}")
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{env_id}: {name} must be a finite number, got {value!r}")
+    if name in _POSITIVE and value <= 0:
+        raise ValueError(f"{env_id}: {name} must be > 0, got {value!r}")
+    if name in _NON_NEGATIVE and value < 0:
+        raise ValueError(f"{env_id}: {name} must be >= 0, got {value!r}")
+    return float(value)
+
+
+def param_overrides(env_id: str, kwargs: Mapping[str, Any] | Any) -> tuple[tuple[str, Any], ...]:
+    """Checked, canonical overrides of `PendulumParams`: sorted `(name, value)` pairs.
+
+    `kwargs` is a mapping or an iterable of pairs. Values equal to gymnasium's default are
+    dropped, so equal physics means an equal (and equally hashed) environment.
+
+    Raises:
+      ValueError: for an unknown name (the message lists the known ones) or a bad value.
+    """
+    items = list(kwargs.items() if isinstance(kwargs, Mapping) else kwargs)
+    out = {}
+    for name, value in items:
+        if name not in PARAM_NAMES:
+            raise ValueError(
+                f"{env_id}: unknown parameter {name!r}; known parameters: {', '.join(PARAM_NAMES)}"
+            )
+        if name in out:
+            raise ValueError(f"{env_id}: parameter {name!r} is given twice")
+        out[name] = _checked_value(env_id, name, value)
+    return tuple(sorted((k, v) for k, v in out.items() if v != getattr(_DEFAULTS, k)))
+
+
 @dataclasses.dataclass(frozen=True)
 class Pendulum(Environment[PendulumState, PendulumParams]):
-    """Gymnasium's Pendulum-v1 with its 200-step time limit built in as `truncated`."""
+    """Gymnasium's Pendulum-v1 with its 200-step time limit built in as `truncated`.
+
+    `overrides` holds the constructor's parameters (gymnasium's make kwargs, e.g. `g=9.81`) as
+    sorted `(name, value)` pairs, so the environment stays hashable and a valid static argument
+    of `jit`; `default_params` and both spaces follow them.
+    """
 
     id: str = "Pendulum-v1"
+    overrides: tuple[tuple[str, Any], ...] = ()
     deterministic_step = True  # class attribute, not a field: the dynamics draw nothing
+
+    def __post_init__(self):
+        object.__setattr__(self, "overrides", param_overrides(self.id, self.overrides))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> Pendulum:
+        return cls(overrides=tuple(kwargs.items()))
 
     @property
     def default_params(self) -> PendulumParams:
-        return PendulumParams()
+        return PendulumParams(**dict(self.overrides))
 
     @property
     def observation_space(self) -> Box:
-        high = np.array([1.0, 1.0, 8.0], dtype=np.float32)
+        high = np.array([1.0, 1.0, self.default_params.max_speed], dtype=np.float32)
         return Box(low=-high, high=high, dtype=np.float32)
 
     @property
     def action_space(self) -> Box:
-        return Box(low=np.full((1,), -2.0), high=np.full((1,), 2.0), dtype=np.float32)
+        max_torque = self.default_params.max_torque
+        return Box(low=np.full((1,), -max_torque), high=np.full((1,), max_torque), dtype=np.float32)
 
     def reset(self, key: jax.Array, params: PendulumParams) -> tuple[jax.Array, PendulumState]:
         dtype = float_dtype()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -35,12 +34,6 @@ class Box:
     @property
     def shape(self) -> tuple[int, ...]:
         return self.low.shape
-
-    def sample(self, key: jax.Array) -> jax.Array:
-        """Uniform sample of shape `self.shape` (bounds must be finite)."""
-        return jax.random.uniform(
-            key, self.shape, dtype=self.dtype, minval=self.low, maxval=self.high
-        )
 
     def contains(self, x) -> bool:
         """Host-side membership test with gymnasium's semantics (shape and bounds)."""

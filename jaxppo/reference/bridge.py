@@ -86,9 +86,11 @@ def injected_cases(num_random: int, seed: int = 0) -> InjectedCases:
     )
 
 
-def gymnasium_steps(cases: InjectedCases, params: PendulumParams | None = None) -> StepOutputs:
-    """One gymnasium step from each injected case."""
-    env = make_reference(params)
+def gymnasium_steps(
+    cases: InjectedCases, params: PendulumParams | None = None, env: gymnasium.Env | None = None
+) -> StepOutputs:
+    """One gymnasium step from each injected case, in `env` (default `make_reference(params)`)."""
+    env = env if env is not None else make_reference(params)
     env.reset(seed=0)
     base = env.unwrapped
     n = len(cases.theta)
@@ -166,11 +168,18 @@ class EpisodeTrace(NamedTuple):
 
 
 def gymnasium_episode(
-    theta0: float, theta_dot0: float, actions: np.ndarray, params: PendulumParams | None = None
+    theta0: float,
+    theta_dot0: float,
+    actions: np.ndarray,
+    params: PendulumParams | None = None,
+    env: gymnasium.Env | None = None,
 ) -> EpisodeTrace:
     """Runs `actions` ([T, 1] float32) through gymnasium from an injected start state,
-    with the `TimeLimit` wrapper in place (so `truncated` is gymnasium's own)."""
-    env = make_reference(params)
+    with the `TimeLimit` wrapper in place (so `truncated` is gymnasium's own).
+
+    `env` is a `gymnasium.make` env to use (and reuse: it is reset first); by default
+    `make_reference(params)`."""
+    env = env if env is not None else make_reference(params)
     env.reset(seed=0)
     env.unwrapped.state = np.array([theta0, theta_dot0])
     rows = []

@@ -1,4 +1,4 @@
-"""The auto-reset contract: a fresh reset on the ending step, the true final obs in info."""
+"""VecEnv's auto-reset contract: a fresh reset on the ending step, the true final obs in info."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
-from jaxppo.envs import AutoReset, PendulumState, VecEnv
+from jaxppo.envs import PendulumState, VecEnv
 from jaxppo.reference import bridge
 
 
@@ -25,14 +25,16 @@ def _check_final_obs_and_fresh_reset(gymnasium_atol):
     params = env.default_params
     theta0, theta_dot0 = 0.3, -0.7
     actions = np.random.default_rng(0).uniform(-2, 2, (200, 1)).astype(np.float32)
-    start = PendulumState(
-        theta=jnp.asarray(theta0, jnp.result_type(float)),
-        theta_dot=jnp.asarray(theta_dot0, jnp.result_type(float)),
-        time=jnp.zeros((), jnp.int32),
+    start = PendulumState(  # one environment: leaves [1]
+        theta=jnp.full((1,), theta0, jnp.result_type(float)),
+        theta_dot=jnp.full((1,), theta_dot0, jnp.result_type(float)),
+        time=jnp.zeros((1,), jnp.int32),
     )
     _, (obs, states, info) = _run(
-        AutoReset(env), start, jnp.asarray(actions), params, jax.random.key(1)
+        VecEnv(env, num_envs=1), start, jnp.asarray(actions[:, None]), params, jax.random.key(1)
     )
+    # Drop the env axis: [200, 1, ...] -> [200, ...].
+    obs, states, info = jax.tree_util.tree_map(lambda x: x[:, 0], (obs, states, info))
     ref = bridge.gymnasium_episode(theta0, theta_dot0, actions)
     assert ref.truncated[-1] and len(ref.reward) == 200
 

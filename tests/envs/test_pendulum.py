@@ -154,3 +154,92 @@ def test_observation_is_float32_and_theta_unwrapped(env):
 
 def test_pendulum_class_is_exported():
     assert isinstance(envs.make("Pendulum-v1"), Pendulum)
+
+
+# --- parameters as make kwargs (as `gymnasium.make("Pendulum-v1", g=9.81)`) -----------------
+
+
+def test_make_with_kwargs_sets_default_params():
+    env = envs.make("Pendulum-v1", g=9.81, max_torque=1.5, max_episode_steps=300)
+    p = env.default_params
+    assert (p.g, p.max_torque, p.max_episode_steps) == (9.81, 1.5, 300)
+    assert (p.m, p.l, p.dt, p.max_speed) == (1.0, 1.0, 0.05, 8.0)  # the rest stay defaults
+    assert isinstance(p.max_episode_steps, int) and isinstance(p.g, float)
+    assert envs.make("Pendulum-v1").default_params == PendulumParams()
+
+
+def test_make_unknown_kwarg_names_the_known_ones():
+    with pytest.raises(ValueError, match="unknown parameter 'gravity'") as e:
+        envs.make("Pendulum-v1", gravity=9.81)
+    message = str(e.value)
+    assert "\n" not in message
+    for name in ("g", "m", "l", "dt", "max_speed", "max_torque", "max_episode_steps", "x_init"):
+        assert name in message
+
+
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"g": "9.81"}, "g must be a finite number"),
+        ({"g": True}, "g must be a finite number"),
+        ({"g": float("nan")}, "g must be a finite number"),
+        ({"max_episode_steps": 0}, "max_episode_steps must be a positive integer"),
+        ({"max_episode_steps": 200.0}, "max_episode_steps must be a positive integer"),
+        ({"m": 0}, "m must be > 0"),
+        ({"max_torque": -1.0}, "max_torque must be >= 0"),
+    ],
+)
+def test_make_rejects_bad_values(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        envs.make("Pendulum-v1", **kwargs)
+
+
+def test_env_with_kwargs_is_static_and_hashable():
+    env = envs.make("Pendulum-v1", max_torque=1.5, g=9.81)
+    assert env == envs.make("Pendulum-v1", g=9.81, max_torque=1.5)  # order does not matter
+    assert hash(env) == hash(envs.make("Pendulum-v1", g=9.81, max_torque=1.5))
+    assert env != envs.make("Pendulum-v1")
+    assert env.overrides == (("g", 9.81), ("max_torque", 1.5))
+    # Defaults are dropped: the same physics is the same (static) environment.
+    assert envs.make("Pendulum-v1", g=10, max_episode_steps=200) == envs.make("Pendulum-v1")
+    with pytest.raises(ValueError, match="takes no parameters"):
+        envs.Environment.from_kwargs(g=1.0)
+
+    @jax.jit
+    def first_obs(key):
+        return env.reset(key, env.default_params)[0]
+
+    reset = jax.jit(lambda e, key: e.reset(key, e.default_params)[0], static_argnums=0)
+    np.testing.assert_array_equal(reset(env, jax.random.key(1)), first_obs(jax.random.key(1)))
+
+
+def test_spaces_follow_params():
+    env = envs.make("Pendulum-v1", max_torque=1.5, max_speed=6.0)
+    np.testing.assert_array_equal(env.action_space.low, np.float32([-1.5]))
+    np.testing.assert_array_equal(env.action_space.high, np.float32([1.5]))
+    np.testing.assert_array_equal(env.observation_space.high, np.float32([1.0, 1.0, 6.0]))
+    np.testing.assert_array_equal(env.observation_space.low, np.float32([-1.0, -1.0, -6.0]))
+    assert env.action_space.dtype == env.observation_space.dtype == np.float32
+    # As gymnasium's PendulumEnv.__init__ builds them from its max_torque and max_speed.
+    high = np.array([1.0, 1.0, 6.0], dtype=np.float32)
+    assert env.observation_space.to_gymnasium() == gymnasium.spaces.Box(-high, high)
+    assert env.action_space.to_gymnasium() == gymnasium.spaces.Box(-1.5, 1.5, (1,), np.float32)
+
+
+def test_kwargs_reach_the_dynamics_and_time_limit():
+    env = envs.make("Pendulum-v1", g=12.0, max_episode_steps=3)
+    state = PendulumState(
+        theta=jnp.asarray(1.0, jnp.result_type(float)),
+        theta_dot=jnp.asarray(0.0, jnp.result_type(float)),
+        time=jnp.zeros((), jnp.int32),
+    )
+    step = jax.jit(env.step)
+    _, fast, *_ = step(None, state, jnp.zeros(1), env.default_params)
+    _, slow, *_ = step(None, state, jnp.zeros(1), PendulumParams())
+    # θ̇' = 3g/(2l)·sin θ·dt: proportional to g.
+    assert float(fast.theta_dot) / float(slow.theta_dot) == pytest.approx(1.2, rel=1e-5)
+    truncated = []
+    for _ in range(3):
+        _, state, _, _, trunc, _ = step(None, state, jnp.zeros(1), env.default_params)
+        truncated.append(bool(trunc))
+    assert truncated == [False, False, True]

@@ -4,8 +4,8 @@ import jax
 import numpy as np
 import pytest
 
-from jaxppo.reference import bridge
 from jaxppo.envs.pendulum import PendulumParams
+from jaxppo.reference import bridge
 
 NUM_RANDOM = 2_000
 

@@ -1,0 +1,101 @@
+"""The gymnasium twin of a jaxppo environment: the same id, the same parameters, or a refusal.
+
+Every comparison with gymnasium (the gymnasium training backend, `jaxppo eval --backend
+gymnasium`, `jaxppo check`) builds its environments here, so that both sides simulate one
+system. gymnasium's Pendulum-v1 takes `g` as a make kwarg and every env takes
+`max_episode_steps`; any other parameter that differs from gymnasium's default (a different
+`max_torque`, say) has no gymnasium spelling, and is refused rather than compared against a
+different system.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+from jaxppo import envs
+from jaxppo.config import ConfigError
+
+# Parameters each env's gymnasium constructor accepts (besides `max_episode_steps`, which
+# `gymnasium.make` itself takes for every env).
+MAKE_KWARGS: dict[str, tuple[str, ...]] = {"Pendulum-v1": ("g",)}
+TIME_LIMIT = "max_episode_steps"
+
+EnvKwargs = Mapping[str, Any] | tuple[tuple[str, Any], ...]
+
+
+def _env(env_id: str, env_kwargs: EnvKwargs) -> envs.Environment:
+    items = env_kwargs.items() if isinstance(env_kwargs, Mapping) else env_kwargs
+    try:
+        return envs.make(env_id, **dict(items))
+    except ValueError as e:
+        raise ConfigError(f"env_kwargs: {e}") from None
+
+
+def _changed(env_id: str, env_kwargs: EnvKwargs) -> list[tuple[str, Any]]:
+    """`(name, value)` of every parameter that differs from the env's defaults."""
+    params = _env(env_id, env_kwargs).default_params
+    default = envs.make(env_id).default_params
+    return [
+        (f.name, getattr(params, f.name))
+        for f in dataclasses.fields(params)
+        if getattr(params, f.name) != getattr(default, f.name)
+    ]
+
+
+def check_twin(env_id: str) -> None:
+    """Refuses, in one line, an env gymnasium has no twin of (brax's)."""
+    if envs.is_brax_id(env_id):
+        name = env_id[len(envs.BRAX_PREFIX) :]
+        raise ConfigError(
+            f"gymnasium has no twin of brax's {name}; evaluate on jaxppo's env (--backend jax)"
+        )
+
+
+def inexpressible(env_id: str, env_kwargs: EnvKwargs = ()) -> tuple[tuple[str, Any], ...]:
+    """The parameters (name, value) that gymnasium's `env_id` cannot be given; empty if none.
+
+    Raises:
+      ConfigError: for an env without a gymnasium twin (`check_twin`).
+    """
+    check_twin(env_id)
+    allowed = (*MAKE_KWARGS.get(env_id, ()), TIME_LIMIT)
+    return tuple((k, v) for k, v in _changed(env_id, env_kwargs) if k not in allowed)
+
+
+def gymnasium_kwargs(env_id: str, env_kwargs: EnvKwargs = ()) -> dict[str, Any]:
+    """The keyword arguments of `gymnasium.make(env_id, ...)` that build jaxppo's env's twin.
+
+    Only parameters that differ from the defaults are passed (`{}` for the default env).
+
+    Raises:
+      ConfigError: for an unknown parameter or bad value, and for a parameter gymnasium's env
+        cannot express (one line naming it).
+    """
+    lost = inexpressible(env_id, env_kwargs)
+    if lost:
+        name, value = lost[0]
+        raise ConfigError(
+            f"gymnasium's {env_id} cannot express {name}={value!r}; compare on jaxppo's env only"
+        )
+    return dict(_changed(env_id, env_kwargs))
+
+
+def make_gymnasium(
+    env_id: str, env_kwargs: EnvKwargs = (), num_envs: int | None = None, **vector_options
+):
+    """gymnasium's twin of `envs.make(env_id, **env_kwargs)`.
+
+    With `num_envs=None`, `gymnasium.make(...)` (with its `TimeLimit`); otherwise a synchronous
+    `gymnasium.make_vec(..., num_envs=num_envs)`, `vector_options` (e.g. `vector_kwargs`) going
+    to `make_vec`. Raises `ConfigError` as `gymnasium_kwargs` does.
+    """
+    import gymnasium
+
+    kwargs = gymnasium_kwargs(env_id, env_kwargs)
+    if num_envs is None:
+        return gymnasium.make(env_id, **kwargs)
+    return gymnasium.make_vec(
+        env_id, num_envs=num_envs, vectorization_mode="sync", **vector_options, **kwargs
+    )

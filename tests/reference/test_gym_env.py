@@ -1,0 +1,131 @@
+"""gymnasium's twin of a jaxppo env with make kwargs, and evaluation parity at a changed g."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import jaxppo
+from jaxppo import envs
+from jaxppo.check import parity
+from jaxppo.config import PRESETS, Config, ConfigError
+from jaxppo.ppo.update import make_components
+from jaxppo.reference import gym_env
+from jaxppo.reference.evaluate import evaluate_gymnasium
+from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.runs.evaluate import evaluate_jax
+
+
+def test_default_env_needs_no_kwargs():
+    assert gym_env.gymnasium_kwargs("Pendulum-v1") == {}
+    assert gym_env.gymnasium_kwargs("Pendulum-v1", {"g": 10.0, "max_torque": 2.0}) == {}
+
+
+def test_g_and_time_limit_become_gymnasium_make_kwargs():
+    kwargs = {"g": 12.0, "max_episode_steps": 7}
+    assert gym_env.gymnasium_kwargs("Pendulum-v1", kwargs) == kwargs
+    env = gym_env.make_gymnasium("Pendulum-v1", (("g", 12.0), ("max_episode_steps", 7)))
+    assert env.unwrapped.g == 12.0 and env.spec.max_episode_steps == 7
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(1, np.float32))[3] for _ in range(7)]
+    assert flags == [False] * 6 + [True]
+    env.close()
+    vec = gym_env.make_gymnasium("Pendulum-v1", kwargs, num_envs=3)
+    assert [sub.unwrapped.g for sub in vec.envs] == [12.0] * 3
+    assert vec.envs[0].spec.max_episode_steps == 7
+    vec.close()
+
+
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("m", 2.0),
+        ("l", 0.5),
+        ("dt", 0.02),
+        ("max_speed", 6.0),
+        ("max_torque", 1.5),
+        ("x_init", 1.0),
+        ("y_init", 0.5),
+    ],
+)
+def test_inexpressible_fields_are_refused_in_one_line(name, value):
+    with pytest.raises(ConfigError) as e:
+        gym_env.make_gymnasium("Pendulum-v1", {"g": 9.81, name: value})
+    assert str(e.value) == (
+        f"gymnasium's Pendulum-v1 cannot express {name}={value}; compare on jaxppo's env only"
+    )
+    assert gym_env.inexpressible("Pendulum-v1", {name: value}) == ((name, value),)
+
+
+def test_unknown_kwarg_is_a_config_error():
+    with pytest.raises(ConfigError, match="env_kwargs: .*unknown parameter 'gg'; known"):
+        gym_env.gymnasium_kwargs("Pendulum-v1", {"gg": 1.0})
+
+
+def test_gymnasium_rollout_backend_gets_the_kwargs():
+    config = Config(num_envs=2, num_steps=8, minibatch_size=16, env_kwargs={"g": 9.81})
+    network = make_components(config).network
+    rollout = GymnasiumRollout(config.env, 2, network, seed=0, env_kwargs=config.env_kwargs)
+    assert [sub.unwrapped.g for sub in rollout.env.envs] == [9.81, 9.81]
+    rollout.close()
+    with pytest.raises(ConfigError, match="cannot express max_torque=1.5"):
+        GymnasiumRollout(config.env, 2, network, seed=0, env_kwargs={"max_torque": 1.5})
+
+
+def test_parity_sections_refuse_inexpressible_kwargs():
+    with pytest.raises(ConfigError, match="cannot express dt=0.02"):
+        parity.dynamics(num_random=10, num_episodes=1, env_kwargs={"dt": 0.02})
+
+
+def test_dynamics_section_passes_with_kwargs():
+    section = parity.dynamics(
+        num_random=300, num_episodes=2, env_kwargs={"g": 12.0, "max_episode_steps": 60}
+    )
+    assert section.passed, section.figures
+    assert section.figures["env parameters"] == "g=12.0, max_episode_steps=60"
+    assert section.figures["truncated exactly at step 60, never terminated"] is True
+
+
+@pytest.fixture(scope="module")
+def trained_policy(tmp_path_factory):
+    """A tiny run of the fast preset at gymnasium's default g."""
+    preset = PRESETS["fast"]
+    config = dataclasses.replace(preset.config, total_steps=8192)
+    out = tmp_path_factory.mktemp("g10") / "run"
+    result = jaxppo.train(config, preset.hparams, seed=0, out_dir=out, progress=False)
+    return parity.policy_functions(str(result.run_dir))
+
+
+def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(trained_policy):
+    rng = np.random.default_rng(3)
+    n = 8
+    # float32-representable starts: the state jaxppo holds (float32) is the one gymnasium gets.
+    starts = {
+        "theta0": rng.uniform(-np.pi, np.pi, n).astype(np.float32).astype(np.float64),
+        "theta_dot0": rng.uniform(-1, 1, n).astype(np.float32).astype(np.float64),
+    }
+    g12 = {"g": 12.0}
+    env12 = envs.make("Pendulum-v1", **g12)
+    ours = evaluate_jax(*trained_policy, env12, n, 0, host_loop=True, **starts).returns
+    ref = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, g12, **starts).returns
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-3)  # evaluation_parity's bound
+    # ... and g=12 is not the system the policy was trained on, on either side.
+    env10 = envs.make("Pendulum-v1")
+    ours10 = evaluate_jax(*trained_policy, env10, n, 0, host_loop=True, **starts).returns
+    ref10 = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, **starts).returns
+    assert np.max(np.abs(ours - ours10)) > 1.0 and np.max(np.abs(ref - ref10)) > 1.0
+    # The check's section, given the kwargs, compares the same system on both sides.
+    section = parity.evaluation_parity(
+        trained_policy, num_injected=n, num_episodes=20, env_kwargs=g12
+    )
+    assert section.figures["max |return difference|"] <= 1e-3
+    assert section.figures["env parameters"] == "g=12.0"
+
+
+def test_x64_subprocess_of_the_check_gets_the_kwargs():
+    from jaxppo.check import suite
+
+    sections = suite._x64_sections(None, quick=True, env_kwargs=(("g", 12.0),))
+    assert [s.title for s in sections] == ["Dynamics (x64)"], sections
+    assert sections[0].passed, sections[0].figures
+    assert sections[0].figures["env parameters"] == "g=12.0"

@@ -1,0 +1,128 @@
+"""`Config.env_kwargs`: the environment's parameters, as gymnasium.make takes them."""
+
+import dataclasses
+import json
+
+import pytest
+
+from jaxppo.config import (
+    PRESETS,
+    Config,
+    ConfigError,
+    HyperParams,
+    apply_overrides,
+    from_dict,
+    load_toml,
+    parse_env_kwargs,
+    to_dict,
+)
+from jaxppo.ppo.update import make_components
+
+
+def test_default_is_no_kwargs():
+    assert Config().env_kwargs == ()
+    assert to_dict(Config(), HyperParams())["env_kwargs"] == {}
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        {"max_torque": 1.5, "g": 9.81},
+        (("max_torque", 1.5), ("g", 9.81)),
+        [["g", 9.81], ["max_torque", 1.5]],
+        "max_torque=1.5,g=9.81",
+    ],
+)
+def test_mappings_pairs_and_text_become_sorted_hashable_pairs(value):
+    config = Config(env_kwargs=value).validate()
+    assert config.env_kwargs == (("g", 9.81), ("max_torque", 1.5))
+    assert hash(config) == hash(Config(env_kwargs={"g": 9.81, "max_torque": 1.5}))
+    assert dataclasses.replace(Config(), env_kwargs=value) == config
+
+
+def test_json_round_trip():
+    config = dataclasses.replace(
+        PRESETS["fast"].config, env_kwargs={"g": 9.81, "max_episode_steps": 300}
+    )
+    data = to_dict(config, PRESETS["fast"].hparams)
+    assert data["env_kwargs"] == {"g": 9.81, "max_episode_steps": 300}  # a JSON object
+    text = json.dumps(data)
+    back, hparams = from_dict(json.loads(text))
+    assert back == config and hash(back) == hash(config)
+    assert back.env_kwargs == (("g", 9.81), ("max_episode_steps", 300))
+
+
+def test_toml_table(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text("num_envs = 8\n\n[env_kwargs]\ng = 9.81\nmax_episode_steps = 300\n")
+    config, _ = apply_overrides(Config(), HyperParams(), load_toml(path))
+    assert config.validate().env_kwargs == (("g", 9.81), ("max_episode_steps", 300))
+    assert config.num_envs == 8
+    path.write_text('env_kwargs = "g=9.81"\n')  # NAME=VALUE text works too
+    config, _ = apply_overrides(Config(), HyperParams(), load_toml(path))
+    assert config.env_kwargs == (("g", 9.81),)
+
+
+def test_parse_env_kwargs_types():
+    assert parse_env_kwargs("g=9.81, max_episode_steps=300,") == (
+        ("g", 9.81),
+        ("max_episode_steps", 300),
+    )
+    assert parse_env_kwargs("a=1,b=2.5,c=true,d=False,e=text") == (
+        ("a", 1),
+        ("b", 2.5),
+        ("c", True),
+        ("d", False),
+        ("e", "text"),
+    )
+    assert parse_env_kwargs("") == ()
+    assert isinstance(parse_env_kwargs("m=2")[0][1], int)
+
+
+@pytest.mark.parametrize("text", ["g", "g=", "=9.81", "g=9.81,max_torque", "9g=1"])
+def test_parse_env_kwargs_rejects_malformed_pairs(text):
+    with pytest.raises(ConfigError, match="env_kwargs must be NAME=VALUE pairs") as e:
+        parse_env_kwargs(text)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "value, needle",
+    [
+        ({"gravity": 9.81}, "unknown parameter 'gravity'; known parameters: dt, g, l, m, "),
+        ({"g": "heavy"}, "g must be a finite number"),
+        ({"max_episode_steps": 0}, "max_episode_steps must be a positive integer"),
+        ((("g", 9.0), ("g", 9.81)), "names a parameter twice"),
+        ((1, 2), "env_kwargs must be NAME=VALUE pairs"),
+    ],
+)
+def test_validate_rejects_bad_kwargs_in_one_line(value, needle):
+    with pytest.raises(ConfigError, match="env_kwargs") as e:
+        Config(env_kwargs=value).validate()
+    assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+def test_from_dict_rejects_unknown_names():
+    data = to_dict(Config(), HyperParams())
+    data["env_kwargs"] = {"gg": 1.0}
+    with pytest.raises(ConfigError, match="env_kwargs: .*unknown parameter 'gg'; known"):
+        from_dict(data)
+
+
+def test_gymnasium_backend_refuses_what_gymnasium_cannot_express(tmp_path):
+    from jaxppo.runs.trainer import train
+
+    Config(env_backend="gymnasium", env_kwargs={"g": 9.81, "max_episode_steps": 50}).validate()
+    config = Config(env_backend="gymnasium", env_kwargs={"max_torque": 1.5}).validate()
+    with pytest.raises(ConfigError, match="cannot express max_torque=1.5"):
+        train(config, out_dir=tmp_path / "run")  # refused before anything is written
+    assert not (tmp_path / "run").exists()
+    Config(env_kwargs={"max_torque": 1.5}).validate()  # jaxppo's env can
+
+
+def test_make_components_builds_the_env_with_the_kwargs():
+    config = Config(env_kwargs={"g": 9.81, "max_torque": 1.5})
+    parts = make_components(config)
+    assert parts.env_params.g == 9.81 and parts.env_params.max_torque == 1.5
+    assert parts.env.action_space.high.tolist() == [1.5]
+    assert make_components(Config()).env_params.g == 10.0
