@@ -3,25 +3,32 @@
 Each function returns a `Section` with a PASS/FAIL verdict and the figures behind it.
 `python -m jaxppo.check.parity RUN_DIR` prints the x64 dynamics (and, given a run, x64 evaluation)
 sections as JSON; `jaxppo check` runs it under `JAX_ENABLE_X64=1` in a subprocess.
+
+`env_kwargs` (a mapping or (name, value) pairs, as `Config.env_kwargs`) sets the environment's
+parameters on both sides: jaxppo's `envs.make(ENV_ID, **env_kwargs)` and gymnasium's twin from
+`reference.gym_env` (a `ConfigError` when gymnasium cannot express them).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import sys
-from collections.abc import Callable
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
-import gymnasium
 import jax
-import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from jaxppo.envs import Pendulum, PendulumParams
-from jaxppo.reference import bridge
-from jaxppo.envs.spaces import float_dtype
+from jaxppo import envs
+from jaxppo.envs import PendulumParams
+from jaxppo.ppo.acting import ActFn
+from jaxppo.reference import bridge, gym_env
+from jaxppo.reference.evaluate import evaluate_gymnasium
+from jaxppo.runs.evaluate import evaluate_jax
+
+ENV_ID = "Pendulum-v1"
 
 
 @dataclasses.dataclass
@@ -40,11 +47,30 @@ def _x64() -> bool:
     return bool(jax.config.jax_enable_x64)
 
 
+def _jax_env(env_kwargs) -> envs.Environment:
+    """jaxppo's env with `env_kwargs`, after checking that gymnasium's twin exists."""
+    gym_env.gymnasium_kwargs(ENV_ID, env_kwargs)  # ConfigError: unknown or inexpressible
+    items = env_kwargs.items() if isinstance(env_kwargs, Mapping) else env_kwargs
+    return envs.make(ENV_ID, **dict(items))
+
+
+def describe_env_kwargs(env_kwargs) -> str:
+    """`"g=9.81, max_episode_steps=300"`, or `"gymnasium's defaults"`."""
+    items = env_kwargs.items() if isinstance(env_kwargs, Mapping) else env_kwargs
+    return ", ".join(f"{k}={v}" for k, v in items) or "gymnasium's defaults"
+
+
 # --- 1. dynamics ---------------------------------------------------------------------------
 
 
-def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) -> Section:
+def dynamics(
+    num_random: int = 10_000, num_episodes: int = 50, seed: int = 0, env_kwargs=()
+) -> Section:
     """Injected single steps and whole open-loop episodes against gymnasium."""
+    env = _jax_env(env_kwargs)
+    params = env.default_params
+    horizon = int(params.max_episode_steps)
+    twin = gym_env.make_gymnasium(ENV_ID, env_kwargs)
     cases = bridge.injected_cases(num_random, seed=seed)
     if not _x64():  # give gymnasium the float32-representable states jaxppo holds
         cases = bridge.InjectedCases(
@@ -52,7 +78,8 @@ def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) ->
             cases.theta_dot.astype(np.float32).astype(np.float64),
             cases.action,
         )
-    ours, ref = bridge.jaxppo_steps(cases), bridge.gymnasium_steps(cases)
+    ours = bridge.jaxppo_steps(cases, params, env)
+    ref = bridge.gymnasium_steps(cases, env=twin)
     ordinary = np.abs(cases.theta) <= 4 * np.pi
     step = bridge.compare(
         bridge.StepOutputs(*(x[ordinary] for x in ours)),
@@ -65,10 +92,10 @@ def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) ->
     truncation_ok = True
     for _ in range(num_episodes):
         theta0, theta_dot0 = rng.uniform(-np.pi, np.pi), rng.uniform(-1, 1)
-        actions = rng.uniform(-2.5, 2.5, (210, 1)).astype(np.float32)
-        g = bridge.gymnasium_episode(theta0, theta_dot0, actions)
-        j = bridge.jaxppo_episode(theta0, theta_dot0, actions)
-        truncation_ok &= len(g.reward) == len(j.reward) == 200 and bool(j.truncated[-1])
+        actions = rng.uniform(-2.5, 2.5, (horizon + 10, 1)).astype(np.float32)
+        g = bridge.gymnasium_episode(theta0, theta_dot0, actions, env=twin)
+        j = bridge.jaxppo_episode(theta0, theta_dot0, actions, params)
+        truncation_ok &= len(g.reward) == len(j.reward) == horizon and bool(j.truncated[-1])
         truncation_ok &= not j.truncated[:-1].any() and not j.terminated.any()
         err = bridge.episode_errors(j, g)
         episode_state = max(episode_state, err.state)
@@ -95,10 +122,12 @@ def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) ->
         passed = step.state <= 1e-5 and step.obs <= 1e-5 and step.reward <= 1e-4
         passed &= episode_state <= 1e-2  # 200 chaotic steps amplify float32 rounding
         bounds = "|θ| ≤ 4π: state, obs ≤ 1e-5, reward ≤ 1e-4; episode drift ≤ 1e-2"
+    twin.close()
     return Section(
         f"Dynamics ({'x64' if _x64() else 'float32'})",
         bool(passed and truncation_ok),
         {
+            "env parameters": describe_env_kwargs(env_kwargs),
             "injected steps": wide.steps,
             "max state error": wide.state,
             "max reward error": wide.reward,
@@ -109,7 +138,7 @@ def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) ->
             "episodes": num_episodes,
             "max episode state error": episode_state,
             "max episode reward error": episode_reward,
-            "truncated exactly at step 200, never terminated": truncation_ok,
+            f"truncated exactly at step {horizon}, never terminated": truncation_ok,
         },
         bounds,
     )
@@ -119,9 +148,10 @@ def dynamics(num_random: int = 10_000, num_episodes: int = 50, seed: int = 0) ->
 
 
 def reset_distribution(
-    num_resets: int = 20_000, seed: int = 0, params: PendulumParams | None = None
+    num_resets: int = 20_000, seed: int = 0, params: PendulumParams | None = None, env_kwargs=()
 ) -> Section:
-    env = Pendulum()
+    """jaxppo's resets (with `params`, default the env's) against gymnasium's reset bounds."""
+    env = _jax_env(env_kwargs)  # gymnasium's twin has its default reset bounds
     params = params or env.default_params
     keys = jax.random.split(jax.random.key(seed), num_resets)
     _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
@@ -147,121 +177,57 @@ def reset_distribution(
 
 # --- 3. evaluation parity ------------------------------------------------------------------
 
-Act = Callable[[np.ndarray], np.ndarray]  # deterministic policy: obs [N, 3] -> action [N, 1]
 
+class PolicyUnderTest(NamedTuple):
+    """A deterministic policy as both evaluators take it."""
 
-def jax_returns(
-    act_jax,
-    theta0: np.ndarray | None,
-    theta_dot0: np.ndarray | None,
-    num_episodes: int,
-    seed: int,
-    params: PendulumParams | None = None,
-    host_loop: bool = False,
-) -> np.ndarray:
-    """Returns of closed-loop episodes in jaxppo's env, all at once.
-
-    `act_jax(obs [N, 3]) -> action [N, 1]` must be jittable. Start states are injected when
-    given, else drawn by `reset`. With `host_loop=True` the policy is called once per step from
-    Python (the same compiled call gymnasium's loop makes, so the actions are bit-identical
-    for identical observations); otherwise the policy is fused into one scan with the env.
-    """
-    env = Pendulum()
-    params = params or env.default_params
-    dtype = float_dtype()
-    keys = jax.random.split(jax.random.key(seed), num_episodes)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    if theta0 is not None:
-        state = state.replace(
-            theta=jnp.asarray(theta0, dtype), theta_dot=jnp.asarray(theta_dot0, dtype)
-        )
-    horizon = int(params.max_episode_steps)
-    observe = jax.jit(jax.vmap(env.observe))
-    step = jax.jit(jax.vmap(env.step, in_axes=(None, 0, 0, None)))
-
-    if host_loop:
-        total = np.zeros(num_episodes, np.float64)
-        for _ in range(horizon):
-            _, state, reward, *_ = step(None, state, act_jax(observe(state)), params)
-            total += np.asarray(reward, np.float64)
-        return total
-
-    @jax.jit
-    def run(state):
-        def body(carry, _):
-            state, total = carry
-            obs = jax.vmap(env.observe)(state)
-            _, state, reward, *_ = jax.vmap(env.step, in_axes=(None, 0, 0, None))(
-                None, state, act_jax(obs), params
-            )
-            return (state, total + reward), None
-
-        init = (state, jnp.zeros(num_episodes, dtype))
-        (_, total), _ = jax.lax.scan(body, init, None, length=horizon)
-        return total
-
-    return np.asarray(run(state), np.float64)
-
-
-def gymnasium_returns(
-    act: Act,
-    theta0: np.ndarray | None,
-    theta_dot0: np.ndarray | None,
-    num_episodes: int,
-    seed: int,
-    batch: int = 100,
-) -> np.ndarray:
-    """Returns of closed-loop episodes in `gymnasium.make_vec("Pendulum-v1")` (sync)."""
-    totals = []
-    for start in range(0, num_episodes, batch):
-        n = min(batch, num_episodes - start)
-        env = gymnasium.make_vec("Pendulum-v1", num_envs=n, vectorization_mode="sync")
-        obs, _ = env.reset(seed=seed + start)
-        if theta0 is not None:
-            for i, sub in enumerate(env.envs):
-                sub.unwrapped.state = np.array([theta0[start + i], theta_dot0[start + i]])
-            obs = np.stack([sub.unwrapped._get_obs() for sub in env.envs])
-        total = np.zeros(n)
-        for _ in range(200):
-            obs, reward, terminated, truncated, _ = env.step(act(obs))
-            total += reward
-        totals.append(total)
-        env.close()
-    return np.concatenate(totals)
+    act: ActFn  # act(params, stats, obs [N, 3], key) -> action [N, 1] (`make_act`)
+    params: Any
+    stats: Any
 
 
 def evaluation_parity(
-    act: Act,
-    act_jax,
+    policy: PolicyUnderTest,
     num_injected: int = 100,
     num_episodes: int = 1000,
     seed: int = 0,
     params: PendulumParams | None = None,
+    env_kwargs=(),
 ) -> Section:
-    """(a) same injected starts: per-episode returns agree; (b) own resets: same distribution."""
+    """(a) same injected starts: per-episode returns agree; (b) own resets: same distribution.
+
+    Both sides simulate `env_kwargs`; `params`, when given, replaces jaxppo's side only (to
+    show that the section detects a different system).
+    """
+    env = _jax_env(env_kwargs)
     rng = np.random.default_rng(seed)
     theta0 = rng.uniform(-np.pi, np.pi, num_injected)
     theta_dot0 = rng.uniform(-1, 1, num_injected)
     if not _x64():
         theta0 = theta0.astype(np.float32).astype(np.float64)
         theta_dot0 = theta_dot0.astype(np.float32).astype(np.float64)
-    ours = jax_returns(act_jax, theta0, theta_dot0, num_injected, seed, params, host_loop=True)
-    ref = gymnasium_returns(act, theta0, theta_dot0, num_injected, seed)
+    starts = {"theta0": theta0, "theta_dot0": theta_dot0}
+    # (a) calls the compiled policy once per step from Python on both sides, on batches of the
+    # same shape, so identical observations get bit-identical actions.
+    ours = evaluate_jax(
+        *policy, env, num_injected, seed, env_params=params, host_loop=True, **starts
+    ).returns
+    ref = evaluate_gymnasium(*policy, ENV_ID, num_injected, seed, env_kwargs, **starts).returns
     max_diff = float(np.max(np.abs(ours - ref)))
     tol = 1e-9 if _x64() else 1e-3
-    own_ours = jax_returns(act_jax, None, None, num_episodes, seed + 1, params)
-    own_ref = gymnasium_returns(act, None, None, num_episodes, seed + 1)
+    own_ours = evaluate_jax(*policy, env, num_episodes, seed + 1, env_params=params).returns
+    own_ref = evaluate_gymnasium(*policy, ENV_ID, num_episodes, seed + 1, env_kwargs).returns
     ks = stats.ks_2samp(own_ours, own_ref)
+    welch = stats.ttest_ind(own_ours, own_ref, equal_var=False)
+    ci = welch.confidence_interval(0.99)
     diff = float(own_ours.mean() - own_ref.mean())
-    half_width = 2.5758 * math.sqrt(
-        own_ours.var(ddof=1) / len(own_ours) + own_ref.var(ddof=1) / len(own_ref)
-    )
     passed_a = max_diff <= tol
-    passed_b = ks.pvalue > 0.01 and abs(diff) <= half_width
+    passed_b = ks.pvalue > 0.01 and ci.low <= 0.0 <= ci.high
     return Section(
         f"Evaluation parity ({'x64' if _x64() else 'float32'})",
         bool(passed_a and passed_b),
         {
+            "env parameters": describe_env_kwargs(env_kwargs),
             "injected starts": num_injected,
             "max |return difference|": max_diff,
             "bound": tol,
@@ -269,34 +235,46 @@ def evaluation_parity(
             "jaxppo mean": float(own_ours.mean()),
             "gymnasium mean": float(own_ref.mean()),
             "difference of means": diff,
-            "99% CI half-width": half_width,
+            "99% CI (Welch)": f"[{ci.low:.3f}, {ci.high:.3f}]",
+            "Welch df": float(welch.df),
             "KS statistic": float(ks.statistic),
             "KS p": float(ks.pvalue),
         },
-        "(a) same starts: |Δreturn| ≤ bound; (b) own resets: KS p > 0.01 and the difference "
-        "of means inside its 99% CI",
+        "(a) same starts: |Δreturn| ≤ bound; (b) own resets: KS p > 0.01 and the Welch 99% CI "
+        "of the difference of means contains 0",
         {"jaxppo": own_ours, "gymnasium": own_ref},
     )
 
 
-def policy_functions(run_dir: str):
-    """(numpy act, jittable act) of a run's deterministic policy."""
+def policy_functions(run_dir: str) -> PolicyUnderTest:
+    """A run's deterministic policy, as the evaluators take it."""
     from jaxppo.runs.policy import load_policy
 
     policy = load_policy(run_dir)
-    return policy, lambda obs: policy.act(obs.astype(jnp.float32))
+    return PolicyUnderTest(policy.act_fn, policy.params, policy.obs_stats)
 
 
 def main(argv: list[str]) -> None:
-    """x64 sections as JSON (run with JAX_ENABLE_X64=1): `python -m jaxppo.check.parity [RUN_DIR]`."""
-    quick = "--quick" in argv
-    argv = [a for a in argv if a != "--quick"]
-    sections = [dynamics(2_000 if quick else 10_000, 20 if quick else 50)]
-    if argv:
-        act, act_jax = policy_functions(argv[0])
+    """x64 sections as JSON (run with JAX_ENABLE_X64=1):
+    `python -m jaxppo.check.parity [RUN_DIR] [--quick] [--env-kwargs g=9.81,...]`."""
+    import argparse
+
+    from jaxppo.config import parse_env_kwargs
+
+    parser = argparse.ArgumentParser(prog="python -m jaxppo.check.parity")
+    parser.add_argument("run_dir", nargs="?")
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--env-kwargs", type=parse_env_kwargs, default=())
+    args = parser.parse_args(argv)
+    quick, env_kwargs = args.quick, args.env_kwargs
+    sections = [dynamics(2_000 if quick else 10_000, 20 if quick else 50, env_kwargs=env_kwargs)]
+    if args.run_dir:
         sections.append(
             evaluation_parity(
-                act, act_jax, num_injected=50 if quick else 100, num_episodes=200 if quick else 1000
+                policy_functions(args.run_dir),
+                num_injected=50 if quick else 100,
+                num_episodes=200 if quick else 1000,
+                env_kwargs=env_kwargs,
             )
         )
     for section in sections:

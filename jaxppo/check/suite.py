@@ -4,13 +4,15 @@ Four sections, each PASS or FAIL with its figures: dynamics parity (float32 here
 subprocess), the reset distribution, evaluation parity of one trained policy, and learning
 parity of the same config trained on jaxppo's env and on gymnasium's. Writes
 `<out>/report.md` and plots; the exit status is 0 only if every section passes.
+
+`env_kwargs` (e.g. `(("g", 9.81),)`, as `Config.env_kwargs`) checks that system instead of the
+default one: every section simulates it on both sides, and the policy it trains learns it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import subprocess
 import sys
@@ -21,10 +23,12 @@ import numpy as np
 from scipy import stats
 
 from jaxppo.check import parity
+from jaxppo.check.parity import Section
+from jaxppo.config import PRESETS, Config, HyperParams
+from jaxppo.reference.evaluate import evaluate_gymnasium
+from jaxppo.runs.run_folder import RunFolder
 from jaxppo.system.machine import describe, machine_info
 from jaxppo.system.peers import find_peers_dir
-from jaxppo.config import PRESETS, Config, HyperParams
-from jaxppo.check.parity import Section
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,11 +50,13 @@ PLANS = {
 }
 
 
-def _x64_sections(run_dir: Path | None, quick: bool) -> list[Section]:
+def _x64_sections(run_dir: Path | None, quick: bool, env_kwargs=()) -> list[Section]:
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
     cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
     if quick:
         cmd.append("--quick")
+    if env_kwargs:
+        cmd += ["--env-kwargs", ",".join(f"{k}={v}" for k, v in env_kwargs)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
@@ -64,9 +70,10 @@ def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, e
     curves, finals = [], []
     for seed in range(seeds):
         result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
-        curves.append((result.metrics["env_steps"], result.metrics["episode_return"]))
-        act, _ = parity.policy_functions(str(result.run_dir))
-        finals.append(float(parity.gymnasium_returns(act, None, None, eval_eps, 10_000).mean()))
+        curves.append((result.metrics["env_steps"][0], result.metrics["episode_return"][0]))
+        policy = parity.policy_functions(str(result.run_dir))
+        final = evaluate_gymnasium(*policy, config.env, eval_eps, 10_000, config.env_kwargs)
+        finals.append(final.mean)
     return curves, np.asarray(finals)
 
 
@@ -96,9 +103,9 @@ def _mean_std(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
 
 
-def learning_parity(plan: CheckPlan, out: Path) -> tuple[Section, dict]:
+def learning_parity(plan: CheckPlan, out: Path, env_kwargs=()) -> tuple[Section, dict]:
     preset = PRESETS["fast"]
-    config = preset.config
+    config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
     if plan.learn_steps is not None:
         config = dataclasses.replace(config, total_steps=plan.learn_steps)
     jax_curves, jax_final = _train_seeds(
@@ -110,9 +117,7 @@ def learning_parity(plan: CheckPlan, out: Path) -> tuple[Section, dict]:
     )
     welch = stats.ttest_ind(jax_final, gym_final, equal_var=False)
     diff = float(jax_final.mean() - gym_final.mean())
-    va, vb = jax_final.var(ddof=1) / len(jax_final), gym_final.var(ddof=1) / len(gym_final)
-    dof = (va + vb) ** 2 / (va**2 / (len(jax_final) - 1) + vb**2 / (len(gym_final) - 1))
-    half = float(stats.t.ppf(0.975, dof) * math.sqrt(va + vb))
+    ci = welch.confidence_interval(0.95)
     section = Section(
         "Learning parity (jax vs gymnasium backend)",
         bool(welch.pvalue > 0.01),
@@ -122,8 +127,9 @@ def learning_parity(plan: CheckPlan, out: Path) -> tuple[Section, dict]:
             "final return, jax (mean ± std)": _mean_std(jax_final),
             "final return, gymnasium (mean ± std)": _mean_std(gym_final),
             "difference of means": diff,
-            "95% CI": f"[{diff - half:.1f}, {diff + half:.1f}]",
+            "95% CI": f"[{ci.low:.1f}, {ci.high:.1f}]",
             "Welch t": float(welch.statistic),
+            "Welch df": float(welch.df),
             "Welch p": float(welch.pvalue),
         },
         f"final return: deterministic policy, {plan.final_eval_episodes} gymnasium episodes "
@@ -184,11 +190,15 @@ def _plot_eval(data: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _render(sections: list[Section], mode: str, elapsed: float, run_dir: Path) -> str:
+def _render(
+    sections: list[Section], mode: str, elapsed: float, run_dir: Path, env_kwargs=()
+) -> str:
     lines = [
         f"# jaxppo check --{mode}",
         "",
         "Machine: " + describe(machine_info()),
+        "",
+        f"Environment: {parity.ENV_ID} with {parity.describe_env_kwargs(env_kwargs)}.",
         "",
         f"Policy under test: `{run_dir}`. Wall time {elapsed:.0f} s.",
         "",
@@ -214,30 +224,41 @@ def _render(sections: list[Section], mode: str, elapsed: float, run_dir: Path) -
     return "\n".join(lines)
 
 
-def run(mode: str, out: Path, run_dir: Path | None = None) -> tuple[bool, str]:
+def run(mode: str, out: Path, run_dir: Path | None = None, env_kwargs=()) -> tuple[bool, str]:
+    """Runs the check; `env_kwargs` (a mapping or pairs) are the environment's parameters.
+
+    Raises `ConfigError` before any work when they are unknown or gymnasium cannot express them.
+    """
+    from jaxppo.reference.gym_env import gymnasium_kwargs
     from jaxppo.runs.trainer import train
 
     plan = PLANS[mode]
+    env_kwargs = Config(env_kwargs=env_kwargs).env_kwargs  # sorted (name, value) pairs
+    gymnasium_kwargs(parity.ENV_ID, env_kwargs)
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     if run_dir is None:
-        run_dir = out / "runs" / "policy"
-        if not (run_dir / "checkpoint.msgpack").exists():
+        suffix = "".join(f"-{k}={v}" for k, v in env_kwargs)  # one policy per system
+        run_dir = out / "runs" / f"policy{suffix}"
+        if not RunFolder(run_dir).checkpoint_path.exists():
             preset = PRESETS["fast"]
-            train(preset.config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
-    act, act_jax = parity.policy_functions(str(run_dir))
-    sections = [parity.dynamics(plan.num_cases, plan.num_episodes)]
-    x64 = _x64_sections(run_dir, quick=mode == "quick")
+            config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
+            train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
+    policy = parity.policy_functions(str(run_dir))
+    sections = [parity.dynamics(plan.num_cases, plan.num_episodes, env_kwargs=env_kwargs)]
+    x64 = _x64_sections(run_dir, quick=mode == "quick", env_kwargs=env_kwargs)
     sections.append(x64[0])
-    sections.append(parity.reset_distribution(plan.num_resets))
-    evaluation = parity.evaluation_parity(act, act_jax, plan.injected_starts, plan.eval_episodes)
+    sections.append(parity.reset_distribution(plan.num_resets, env_kwargs=env_kwargs))
+    evaluation = parity.evaluation_parity(
+        policy, plan.injected_starts, plan.eval_episodes, env_kwargs=env_kwargs
+    )
     sections.append(evaluation)
     sections += x64[1:]
-    learning, curves = learning_parity(plan, out)
+    learning, curves = learning_parity(plan, out, env_kwargs)
     sections.append(learning)
     _plot_curves(curves, out / "learning_parity.png")
     _plot_eval(evaluation.data, out / "eval_parity.png")
-    text = _render(sections, mode, time.perf_counter() - start, run_dir)
+    text = _render(sections, mode, time.perf_counter() - start, run_dir, env_kwargs)
     (out / "report.md").write_text(text)
     summary = "\n".join(s.line() for s in sections)
     return all(s.passed for s in sections), summary + f"\nreport: {out / 'report.md'}"

@@ -86,7 +86,6 @@ class Network:
     module: ActorCritic
     obs_dim: int
     unravel: Callable[[jax.Array], dict]
-    num_params: int
 
     def init(self, key: jax.Array) -> jax.Array:
         variables = self.module.init(key, jnp.zeros((1, self.obs_dim), jnp.float32))
@@ -96,10 +95,6 @@ class Network:
     def apply(self, flat_params: jax.Array, obs: jax.Array) -> NetworkOutput:
         params = self.unravel(flat_params)
         return NetworkOutput(*self.module.apply({"params": params}, obs))
-
-    def param_tree(self, flat_params: jax.Array) -> dict:
-        """The named (flax) view of a flat parameter vector."""
-        return self.unravel(flat_params)
 
 
 def make_network(
@@ -115,5 +110,5 @@ def make_network(
         lambda: module.init(jax.random.key(0), jnp.zeros((1, obs_dim), jnp.float32))
     )
     template = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes["params"])
-    flat, unravel = ravel_pytree(template)
-    return Network(module=module, obs_dim=obs_dim, unravel=unravel, num_params=flat.size)
+    _, unravel = ravel_pytree(template)
+    return Network(module=module, obs_dim=obs_dim, unravel=unravel)

@@ -8,10 +8,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxppo.ppo.distributions import gaussian_log_prob
 from jaxppo.envs import VecEnv
+from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.networks import Network
-from jaxppo.ppo.normalization import RunningStats, normalize
+from jaxppo.ppo.normalization import RunningStats
 
 
 class Transition(NamedTuple):
@@ -36,16 +36,34 @@ class EnvCarry(NamedTuple):
     episode_return: jax.Array  # [B] return accumulated in the running episodes
 
 
-def policy_inputs(stats: RunningStats | None, obs: jax.Array) -> jax.Array:
-    """The network's view of raw observations (normalised when `stats` is given)."""
-    return obs if stats is None else normalize(stats, obs)
+def empty_transition(
+    num_steps: int,
+    num_envs: int,
+    obs_shape: tuple[int, ...],
+    action_shape: tuple[int, ...],
+) -> Transition:
+    """Zeros shaped and typed like one rollout, leaves `[T, B, ...]` (e.g. to compile `learn`
+    ahead of time without collecting a rollout)."""
+    batch = (num_steps, num_envs)
+    obs = jnp.zeros(batch + tuple(obs_shape), jnp.float32)
+    scalar = jnp.zeros(batch, jnp.float32)
+    flag = jnp.zeros(batch, bool)
+    return Transition(
+        obs=obs,
+        action=jnp.zeros(batch + tuple(action_shape), jnp.float32),
+        log_prob=scalar,
+        value=scalar,
+        reward=scalar,
+        terminated=flag,
+        truncated=flag,
+        final_obs=obs,
+        episode_return=scalar,
+    )
 
 
 def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, params, stats):
     noise, key = inputs
-    out = network.apply(params, policy_inputs(stats, carry.obs))
-    action = out.mean + jnp.exp(out.log_std) * noise
-    log_prob = gaussian_log_prob(action, out.mean, out.log_std)
+    action, log_prob, value = sample_action(network, params, stats, carry.obs, noise)
     next_obs, env_state, reward, terminated, truncated, info = vec_env.step(
         key, carry.env_state, action, env_params
     )
@@ -56,7 +74,7 @@ def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, para
         obs=carry.obs,
         action=action,
         log_prob=log_prob,
-        value=out.value,
+        value=value,
         reward=reward,
         terminated=terminated,
         truncated=truncated,

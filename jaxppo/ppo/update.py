@@ -19,11 +19,12 @@ from flax import struct
 
 from jaxppo import envs
 from jaxppo.config import Config, ConfigError, HyperParams
+from jaxppo.ppo.acting import policy_inputs
 from jaxppo.ppo.gae import gae
 from jaxppo.ppo.losses import Minibatch, ppo_loss
 from jaxppo.ppo.networks import Network, make_network
 from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
-from jaxppo.ppo.rollout import EnvCarry, Transition, policy_inputs, rollout
+from jaxppo.ppo.rollout import EnvCarry, Transition, rollout
 
 ADAM_EPS = 1e-5
 
@@ -77,7 +78,7 @@ class Components:
 @functools.lru_cache(maxsize=32)
 def make_components(config: Config) -> Components:
     config.validate()
-    env = envs.make(config.env)
+    env = envs.make(config.env, **dict(config.env_kwargs))
     network = make_network(
         obs_dim=env.observation_space.shape[0],
         action_dim=env.action_space.shape[0],
@@ -98,11 +99,15 @@ def grad_steps_per_update(config: Config) -> int:
 
 
 def learning_rate(config: Config, hparams: HyperParams, grad_step: jax.Array) -> jax.Array:
-    """The learning rate at a gradient step: constant, or linear from `lr` to 0 over the run."""
+    """The learning rate at a gradient step: constant, or linear from `lr` to 0 over the run's
+    `num_updates * num_epochs * num_minibatches` gradient steps (`optax.linear_schedule`, built
+    from the possibly traced `hparams.lr`)."""
     if not config.anneal_lr:
         return jnp.asarray(hparams.lr, jnp.float32)
     total = config.num_updates * grad_steps_per_update(config)
-    return hparams.lr * jnp.maximum(0.0, 1.0 - grad_step / total)
+    return optax.linear_schedule(init_value=hparams.lr, end_value=0.0, transition_steps=total)(
+        grad_step
+    )
 
 
 def make_optimizer(config: Config, hparams: HyperParams) -> optax.GradientTransformation:
@@ -273,6 +278,20 @@ def make_learn(config: Config) -> LearnFn:
     return learn
 
 
+class UpdateKeys(NamedTuple):
+    """The keys one update spends, split from the state's key."""
+
+    next: jax.Array  # the state's key after the update
+    rollout: jax.Array  # the rollout's (action noise and env steps)
+    epochs: jax.Array  # the epochs' minibatch permutations
+
+
+def split_update_key(key: jax.Array) -> UpdateKeys:
+    """The one split of `state.key` an update makes, whichever backend collects the rollout."""
+    next_key, rollout_key, epochs_key = jax.random.split(key, 3)
+    return UpdateKeys(next_key, rollout_key, epochs_key)
+
+
 def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, UpdateMetrics]]:
     """Returns the pure `update(state) -> (state, UpdateMetrics)` for this config: a rollout of
     `num_steps` in every environment, then `learn` on it."""
@@ -280,9 +299,9 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
     learn = make_learn(config)
 
     def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
-        key, rollout_key, epochs_key = jax.random.split(state.key, 3)
+        keys = split_update_key(state.key)
         env_carry, traj = rollout(
-            rollout_key,
+            keys.rollout,
             state.env,
             state.params,
             acting_stats(config, state),
@@ -292,7 +311,7 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
             num_steps=config.num_steps,
             unroll=config.scan_unroll,
         )
-        return learn(state.replace(key=key), traj, env_carry, epochs_key)
+        return learn(state.replace(key=keys.next), traj, env_carry, keys.epochs)
 
     return update
 
@@ -333,3 +352,38 @@ def make_train(
         return run(init(key, hparams), config.num_updates)
 
     return train
+
+
+def make_run_chunk(
+    config: Config, length: int
+) -> Callable[[TrainState, jax.Array], tuple[TrainState, UpdateMetrics]]:
+    """Returns `run(state, count) -> (state, metrics [length])`: `count <= length` updates.
+
+    One compiled program serves every chunk of a run whatever the number of updates left
+    (`count` is traced): a scan of `length` steps whose step `i` runs the update only while
+    `i < count`, so any number of updates needs neither a divisor search nor a second compile.
+    Metrics rows past `count` are zeros.
+    """
+    update = make_update(config)
+
+    def skip(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+        shapes = jax.eval_shape(update, state)[1]
+        return state, jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    def body(state: TrainState, i: jax.Array, count: jax.Array):
+        return jax.lax.cond(i < count, update, skip, state)
+
+    def run(state: TrainState, count: jax.Array) -> tuple[TrainState, UpdateMetrics]:
+        step = functools.partial(body, count=count)
+        return jax.lax.scan(step, state, jnp.arange(length))
+
+    return run
+
+
+class Program(NamedTuple):
+    """A run's compiled program, as the host driver uses it (built by `runs.trainer` for the
+    jax backend and by `reference.backend` for gymnasium's)."""
+
+    state: TrainState  # initial state, leaves [S, ...] (a leading seed axis)
+    run: Callable[[TrainState, int], tuple[TrainState, UpdateMetrics]]  # metrics [S, length]
+    close: Callable[[], None]  # releases what the program holds (gymnasium's envs)

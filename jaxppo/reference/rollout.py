@@ -16,32 +16,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo.ppo.distributions import gaussian_log_prob
+from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats
-from jaxppo.ppo.rollout import EnvCarry, Transition, policy_inputs
-
-
-def _act(network: Network, params, stats, obs, noise):
-    """Action `[B, A]` (unclipped sample), its log-probability `[B]` and V(obs) `[B]`."""
-    out = network.apply(params, policy_inputs(stats, obs))
-    action = out.mean + jnp.exp(out.log_std) * noise
-    return action, gaussian_log_prob(action, out.mean, out.log_std), out.value
+from jaxppo.ppo.rollout import EnvCarry, Transition
+from jaxppo.reference.gym_env import make_gymnasium
 
 
 class GymnasiumRollout:
     """`num_envs` gymnasium environments and a jitted policy, collecting `[T, B]` batches."""
 
-    def __init__(self, env_id: str, num_envs: int, network: Network, seed: int):
-        self.env = gymnasium.make_vec(
+    def __init__(self, env_id: str, num_envs: int, network: Network, seed: int, env_kwargs=()):
+        # `env_kwargs` (a mapping or (name, value) pairs, as `Config.env_kwargs`): the
+        # parameters of jaxppo's env, given to gymnasium's twin (ConfigError if it has none).
+        self.env = make_gymnasium(
             env_id,
+            env_kwargs,
             num_envs=num_envs,
-            vectorization_mode="sync",
             vector_kwargs={"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP},
         )
         self.num_envs = num_envs
         self.action_dim = int(np.prod(self.env.single_action_space.shape))
-        self._act = jax.jit(functools.partial(_act, network))
+        # The jax rollout's own draw: (action [B, A] unclipped, log_prob [B], value [B]).
+        self._act = jax.jit(functools.partial(sample_action, network))
         obs, _ = self.env.reset(seed=seed)
         self._first_obs = obs.astype(np.float32)
 

@@ -1,40 +1,33 @@
 """`jaxppo check`'s numbers: they pass on the real env and fail on a perturbed one."""
 
-import dataclasses
-
 import jax
-import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from jaxppo.check import parity
-from jaxppo.config import PRESETS
 from jaxppo.envs import PendulumParams
-from jaxppo.runs.evaluate import make_act
-from jaxppo.ppo.update import acting_stats, make_components, make_train
+from jaxppo.ppo.acting import make_act
+from jaxppo.ppo.update import acting_stats, make_components
+from tests.helpers import trained_fast_preset
 
 
 @pytest.fixture(scope="module")
 def policy():
-    preset = PRESETS["fast"]
-    config = dataclasses.replace(preset.config, total_steps=150_000)
-    state, _ = jax.jit(make_train(config))(jax.random.key(0), preset.hparams)
+    config, state = trained_fast_preset(150_000)
     parts = make_components(config)
     act = jax.jit(make_act(parts.network, parts.env.action_space))
-    stats = acting_stats(config, state)
-    act_jax = lambda obs: act(state.params, stats, obs, jax.random.key(0))  # noqa: E731
-    return (lambda obs: np.asarray(act_jax(jnp.asarray(obs, jnp.float32)))), act_jax
+    return parity.PolicyUnderTest(act, state.params, acting_stats(config, state))
 
 
 def test_evaluation_parity_passes_on_the_real_env(policy):
-    section = parity.evaluation_parity(*policy, num_injected=30, num_episodes=300)
+    section = parity.evaluation_parity(policy, num_injected=30, num_episodes=300)
     assert section.passed, section.figures
     assert section.figures["max |return difference|"] <= 1e-3
+    assert section.figures["Welch df"] > 100
 
 
 def test_evaluation_parity_detects_a_perturbed_env(policy):
     section = parity.evaluation_parity(
-        *policy, num_injected=30, num_episodes=300, params=PendulumParams(g=10.5)
+        policy, num_injected=30, num_episodes=300, params=PendulumParams(g=10.5)
     )
     assert not section.passed
     assert section.figures["max |return difference|"] > 1.0

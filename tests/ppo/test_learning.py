@@ -1,28 +1,26 @@
 """Learning happens: a short default-preset run beats a random policy by a wide margin."""
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
 
 from jaxppo import envs
 from jaxppo.config import PRESETS
-from jaxppo.runs.evaluate import evaluate_gymnasium, evaluate_jax, make_act
-from jaxppo.ppo.update import acting_stats, make_components, make_train
+from jaxppo.ppo.acting import make_act
+from jaxppo.ppo.update import acting_stats, make_components
+from jaxppo.runs.evaluate import evaluate_gymnasium, evaluate_jax
+from tests.helpers import trained_fast_preset
 
 
 def _random_policy_return(env, episodes=100):
-    def act(params, stats, obs, key):
-        return jax.random.uniform(key, (1,), minval=-2.0, maxval=2.0)
+    def act(params, stats, obs, key):  # obs [N, 3] -> uniform torques [N, 1]
+        return jax.random.uniform(key, obs.shape[:-1] + (1,), minval=-2.0, maxval=2.0)
 
     return evaluate_jax(act, None, None, env, episodes, seed=5).mean
 
 
 def test_short_default_run_beats_random_policy():
-    preset = PRESETS["fast"]
-    config = dataclasses.replace(preset.config, total_steps=300_000)
-    state, metrics = jax.jit(make_train(config))(jax.random.key(0), preset.hparams)
+    config, state = trained_fast_preset(300_000)
     parts = make_components(config)
     act = make_act(parts.network, parts.env.action_space)
     trained = evaluate_jax(
@@ -37,7 +35,7 @@ def test_short_default_run_beats_random_policy():
 @pytest.mark.slow
 def test_default_preset_solves_pendulum_in_gymnasium():
     preset = PRESETS["fast"]
-    state, _ = jax.jit(make_train(preset.config))(jax.random.key(0), preset.hparams)
+    _, state = trained_fast_preset(preset.config.total_steps)
     parts = make_components(preset.config)
     act = make_act(parts.network, parts.env.action_space)
     result = evaluate_gymnasium(

@@ -4,20 +4,20 @@ import dataclasses
 
 import chex
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxppo.config import Config, HyperParams, stack_hparams
-from jaxppo.ppo.update import make_init, make_train, make_update
-
-TINY = Config(
-    total_steps=3 * 128,
-    num_envs=4,
-    num_steps=32,
-    minibatch_size=32,
-    num_epochs=2,
-    hidden_sizes=(16, 16),
+from jaxppo.config import HyperParams, stack_hparams
+from jaxppo.ppo.update import (
+    grad_steps_per_update,
+    learning_rate,
+    make_init,
+    make_train,
+    make_update,
+    split_update_key,
 )
+from tests.helpers import TINY
 
 
 def _leaves_equal(a, b):
@@ -99,3 +99,44 @@ def test_bootstrap_switch_changes_targets_only_at_truncations():
     )
     # Same rollouts, different value targets at the truncation step -> different parameters.
     assert not np.allclose(a.params, b.params)
+
+
+def _old_linear_rate(lr, step, total):
+    """The hand-written schedule `learning_rate` had before optax's `linear_schedule`."""
+    return lr * jnp.maximum(0.0, 1.0 - jnp.asarray(step, jnp.int32) / total)
+
+
+def test_annealed_rate_is_the_linear_schedule_to_zero():
+    config = dataclasses.replace(TINY, anneal_lr=True)
+    total = config.num_updates * grad_steps_per_update(config)  # 3 updates x 2 x 4 = 24
+    hp = HyperParams(lr=2e-3)
+    for step in [0, 1, 7, total // 2, total - 1, total, total + 5]:
+        rate = learning_rate(config, hp, jnp.asarray(step, jnp.int32))
+        np.testing.assert_array_equal(rate, _old_linear_rate(2e-3, step, total))
+    assert float(learning_rate(config, hp, jnp.asarray(0))) == pytest.approx(2e-3)
+    assert float(learning_rate(config, hp, jnp.asarray(total))) == 0.0
+    assert float(learning_rate(TINY, hp, jnp.asarray(total))) == pytest.approx(2e-3)
+
+
+def test_annealed_rate_metric_and_traced_lr():
+    config = dataclasses.replace(TINY, anneal_lr=True)
+    steps = grad_steps_per_update(config)
+    total = config.num_updates * steps
+    hps = stack_hparams([HyperParams(lr=1e-3), HyperParams(lr=4e-3)])
+    _, metrics = jax.jit(jax.vmap(make_train(config), in_axes=(None, 0)))(jax.random.key(0), hps)
+    for i, lr in enumerate([1e-3, 4e-3]):
+        expected = [_old_linear_rate(lr, (u + 1) * steps - 1, total) for u in range(3)]
+        np.testing.assert_allclose(metrics.learning_rate[i], expected, rtol=1e-5)
+
+
+def test_update_splits_its_key_once_into_three():
+    key = jax.random.key(11)
+    keys = split_update_key(key)
+    expected = jax.random.split(key, 3)
+    for got, want in zip(keys, expected, strict=True):
+        np.testing.assert_array_equal(jax.random.key_data(got), jax.random.key_data(want))
+    state = jax.jit(make_init(TINY))(jax.random.key(12), HyperParams())
+    new_state, _ = jax.jit(make_update(TINY))(state)
+    np.testing.assert_array_equal(
+        jax.random.key_data(new_state.key), jax.random.key_data(split_update_key(state.key).next)
+    )

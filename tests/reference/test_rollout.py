@@ -6,20 +6,12 @@ import jax
 import numpy as np
 import pytest
 
-from jaxppo.config import Config, ConfigError, HyperParams
+from jaxppo.config import ConfigError, HyperParams
 from jaxppo.envs import angle_normalize
-from jaxppo.reference.rollout import GymnasiumRollout
 from jaxppo.ppo.rollout import rollout
 from jaxppo.ppo.update import _bootstrap_values, make_components, make_init, make_train
-
-CONFIG = Config(
-    total_steps=2 * 4 * 250,
-    num_envs=4,
-    num_steps=250,
-    minibatch_size=100,
-    num_epochs=1,
-    hidden_sizes=(16, 16),
-)
+from jaxppo.reference.rollout import GymnasiumRollout
+from tests.helpers import PAST_TRUNCATION as CONFIG
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +85,7 @@ def test_gymnasium_backend_trains_through_the_driver(tmp_path):
 
     config = dataclasses.replace(CONFIG, env_backend="gymnasium")
     result = train(config, HyperParams(), seed=0, out_dir=tmp_path / "g", progress=False)
-    assert len(result.metrics["update"]) == config.num_updates
+    assert result.metrics["update"].shape == (1, config.num_updates)
     assert np.isfinite(result.metrics["value_loss"]).all()
     assert load_policy(tmp_path / "g")(np.zeros(3, np.float32)).shape == (1,)
     with pytest.raises(ConfigError, match="resume"):

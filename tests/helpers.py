@@ -1,0 +1,39 @@
+"""What several test files share: tiny configs that compile in seconds, a briefly trained policy.
+
+Imported as `from tests.helpers import TINY`; derive variants with `dataclasses.replace`.
+"""
+
+import dataclasses
+import functools
+
+import jax
+
+from jaxppo.config import PRESETS, Config
+from jaxppo.ppo.update import TrainState, make_train
+
+# 4 envs x 32 steps = 128-sample updates in 4 minibatches, 2 epochs, 3 updates.
+TINY = Config(
+    total_steps=3 * 128,
+    num_envs=4,
+    num_steps=32,
+    minibatch_size=32,
+    num_epochs=2,
+    hidden_sizes=(16, 16),
+)
+
+# 8 envs x 32 steps = 256-sample updates, 20 of them: enough chunks for checkpoints and resume.
+SMALL = dataclasses.replace(TINY, total_steps=20 * 256, num_envs=8, minibatch_size=64)
+
+# 250-step rollouts cross Pendulum's 200-step time limit once per env.
+PAST_TRUNCATION = dataclasses.replace(
+    TINY, total_steps=2 * 4 * 250, num_steps=250, minibatch_size=100, num_epochs=1
+)
+
+
+@functools.cache
+def trained_fast_preset(total_steps: int, seed: int = 0) -> tuple[Config, TrainState]:
+    """The fast preset trained for `total_steps` (cached per process): `(config, state)`."""
+    preset = PRESETS["fast"]
+    config = dataclasses.replace(preset.config, total_steps=total_steps)
+    state, _ = jax.jit(make_train(config))(jax.random.key(seed), preset.hparams)
+    return config, state

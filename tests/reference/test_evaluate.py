@@ -1,0 +1,148 @@
+"""The two evaluators: injected starts, the env's own episode limit, batching, shared keys."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxppo import envs
+from jaxppo.ppo.acting import make_act
+from jaxppo.ppo.update import make_components
+from jaxppo.reference.evaluate import batches, evaluate_gymnasium
+from jaxppo.runs.evaluate import EvalResult, evaluate_jax
+from tests.helpers import TINY
+
+ENV = envs.make("Pendulum-v1")
+X64 = bool(jax.config.jax_enable_x64)
+
+
+def zero_torque(params, stats, obs, key):
+    return jnp.zeros(obs.shape[:-1] + (1,), jnp.float32)
+
+
+@pytest.fixture(scope="module")
+def untrained():
+    """`(act, params)` of an untrained network with large weights (actions that vary)."""
+    network = make_components(TINY).network
+    init = network.init(jax.random.key(1))
+    params = 0.5 * jax.random.normal(jax.random.key(0), init.shape, init.dtype)
+    return network, params
+
+
+def test_batches_cover_every_episode_once():
+    assert list(batches(25, 10)) == [(0, 10), (10, 10), (20, 5)]
+    assert list(batches(3)) == [(0, 3)]
+    with pytest.raises(ValueError):
+        list(batches(0))
+
+
+@pytest.mark.parametrize("host_loop", [False, True])
+def test_injected_starts_give_the_known_returns(host_loop):
+    # Upright at rest stays upright at rest (cost 0); hanging at rest stays down (cost π²).
+    theta0, theta_dot0 = np.array([0.0, np.pi, 0.0]), np.zeros(3)
+    ours = evaluate_jax(
+        zero_torque,
+        None,
+        None,
+        ENV,
+        3,
+        seed=0,
+        theta0=theta0,
+        theta_dot0=theta_dot0,
+        host_loop=host_loop,
+    )
+    ref = evaluate_gymnasium(
+        zero_torque, None, None, "Pendulum-v1", 3, seed=0, theta0=theta0, theta_dot0=theta_dot0
+    )
+    assert isinstance(ours, EvalResult) and ours.backend == "jax" and ref.backend == "gymnasium"
+    expected = np.array([0.0, -200 * np.pi**2, 0.0])
+    np.testing.assert_allclose(ours.returns, expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(ref.returns, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_episodes_last_the_envs_own_limit():
+    params = ENV.default_params.replace(max_episode_steps=50)
+    starts = {"theta0": np.array([np.pi]), "theta_dot0": np.zeros(1)}
+    for host_loop in (False, True):
+        result = evaluate_jax(
+            zero_torque, None, None, ENV, 1, 0, env_params=params, host_loop=host_loop, **starts
+        )
+        np.testing.assert_allclose(result.returns, [-50 * np.pi**2], rtol=1e-5)
+    short = envs.make("Pendulum-v1", max_episode_steps=50)  # the env's own default params
+    result = evaluate_jax(zero_torque, None, None, short, 1, 0, **starts)
+    np.testing.assert_allclose(result.returns, [-50 * np.pi**2], rtol=1e-5)
+    ref = evaluate_gymnasium(
+        zero_torque, None, None, "Pendulum-v1", 1, 0, {"max_episode_steps": 50}, **starts
+    )
+    np.testing.assert_allclose(ref.returns, [-50 * np.pi**2], rtol=1e-12)
+
+
+def test_batching_does_not_change_the_episodes(untrained):
+    network, params = untrained
+    act = make_act(network, ENV.action_space)
+    rng = np.random.default_rng(0)
+    theta0, theta_dot0 = rng.uniform(-np.pi, np.pi, 23), rng.uniform(-1, 1, 23)
+    if not X64:
+        theta0 = theta0.astype(np.float32).astype(np.float64)
+        theta_dot0 = theta_dot0.astype(np.float32).astype(np.float64)
+    starts = {"theta0": theta0, "theta_dot0": theta_dot0}
+    whole = evaluate_jax(act, params, None, ENV, 23, 0, **starts).returns
+    batched = evaluate_jax(act, params, None, ENV, 23, 0, batch_size=5, **starts).returns
+    assert whole.shape == batched.shape == (23,)
+    np.testing.assert_allclose(batched, whole, rtol=1e-4, atol=1e-3)
+    gym_whole = evaluate_gymnasium(act, params, None, "Pendulum-v1", 23, 0, **starts).returns
+    gym_batched = evaluate_gymnasium(
+        act, params, None, "Pendulum-v1", 23, 0, batch_size=5, **starts
+    ).returns
+    np.testing.assert_allclose(gym_batched, gym_whole, rtol=1e-4, atol=1e-3)
+    # Own resets: gymnasium's episode i is reset with seed + i whatever the batches.
+    own = evaluate_gymnasium(act, params, None, "Pendulum-v1", 7, 3, batch_size=3).returns
+    np.testing.assert_allclose(
+        own, evaluate_gymnasium(act, params, None, "Pendulum-v1", 7, 3).returns, rtol=1e-4
+    )
+    # jaxppo's own resets differ per batch and per seed.
+    a = evaluate_jax(act, params, None, ENV, 8, 0, batch_size=4).returns
+    assert len(np.unique(a)) == 8
+    assert not np.allclose(a, evaluate_jax(act, params, None, ENV, 8, 1, batch_size=4).returns)
+
+
+def test_fused_and_host_loop_agree(untrained):
+    network, params = untrained
+    for stochastic in (False, True):
+        act = make_act(network, ENV.action_space, stochastic)
+        fused = evaluate_jax(act, params, None, ENV, 6, 2).returns
+        host = evaluate_jax(act, params, None, ENV, 6, 2, host_loop=True).returns
+        np.testing.assert_allclose(host, fused, rtol=1e-3, atol=1e-2)
+
+
+def test_stochastic_policy_draws_its_noise_from_the_seed(untrained):
+    network, params = untrained
+    act = make_act(network, ENV.action_space, stochastic=True)
+    starts = {"theta0": np.zeros(4), "theta_dot0": np.zeros(4)}
+    a = evaluate_jax(act, params, None, ENV, 4, 0, **starts).returns
+    b = evaluate_jax(act, params, None, ENV, 4, 0, **starts).returns
+    c = evaluate_jax(act, params, None, ENV, 4, 1, **starts).returns
+    np.testing.assert_array_equal(a, b)
+    assert len(np.unique(a)) == 4  # one draw per episode, not one shared by the batch
+    assert not np.allclose(a, c)
+
+
+def test_injected_starts_are_checked():
+    with pytest.raises(ValueError, match="both"):
+        evaluate_jax(zero_torque, None, None, ENV, 2, 0, theta0=np.zeros(2))
+    with pytest.raises(ValueError, match="shape"):
+        evaluate_gymnasium(
+            zero_torque, None, None, "Pendulum-v1", 2, 0, theta0=np.zeros(3), theta_dot0=np.zeros(3)
+        )
+
+
+@pytest.mark.x64
+@pytest.mark.parametrize("stochastic", [False, True])
+def test_x64_host_loop_matches_gymnasium_episode_by_episode(untrained, stochastic):
+    network, params = untrained
+    act = make_act(network, ENV.action_space, stochastic)
+    rng = np.random.default_rng(1)
+    starts = {"theta0": rng.uniform(-np.pi, np.pi, 12), "theta_dot0": rng.uniform(-1, 1, 12)}
+    ours = evaluate_jax(act, params, None, ENV, 12, 0, host_loop=True, **starts).returns
+    ref = evaluate_gymnasium(act, params, None, "Pendulum-v1", 12, 0, **starts).returns
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9)
