@@ -102,8 +102,8 @@ def test_unreadable_config_file(tmp_path, capsys):
 def test_flags_override_file_override_preset(tmp_path, monkeypatch):
     captured = {}
 
-    def fake_train(config, hparams, seed, out_dir, progress):
-        captured.update(config=config, hparams=hparams, seed=seed)
+    def fake_train(config, hparams, seed, out_dir, progress, num_seeds, processes):
+        captured.update(config=config, hparams=hparams, seed=seed, num_seeds=num_seeds)
         raise SystemExit(0)
 
     monkeypatch.setattr("jaxppo.runs.trainer.train", fake_train)
@@ -129,7 +129,7 @@ def test_train_then_eval_subprocess(tmp_path):
     proc = _run("eval", str(out), "--episodes", "3", "--json")
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
-    assert set(result) == {"mean_return", "std_return", "episodes", "backend", "returns"}
+    assert set(result) == {"mean_return", "std_return", "episodes", "backend", "returns", "seed"}
     assert result["episodes"] == 3 and result["backend"] == "jax" and len(result["returns"]) == 3
     proc = _run("eval", str(out), "--episodes", "2", "--backend", "gymnasium", "--stochastic")
     assert proc.returncode == 0 and "gymnasium" in proc.stdout
@@ -147,3 +147,103 @@ def test_compile_cache_is_written_and_reused(tmp_path):
     second = _run("train", *SMALL_FLAGS, "--out", str(tmp_path / "b"), env=env)
     assert second.returncode == 0, second.stderr
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == entries  # all hits
+
+
+# --- --env-kwargs ------------------------------------------------------------------------
+
+
+def _train_args(*argv):
+    return build_parser().parse_args(["train", *argv])
+
+
+def test_env_kwargs_flag_parses_name_value_pairs():
+    args = _train_args("--env-kwargs", "max_torque=1.5,g=9.81,max_episode_steps=300")
+    assert args.env_kwargs == (("g", 9.81), ("max_episode_steps", 300), ("max_torque", 1.5))
+    assert isinstance(args.env_kwargs[1][1], int)
+    assert _train_args().env_kwargs is None  # not given: the preset's / file's value stays
+    check = build_parser().parse_args(["check", "--env-kwargs", "g=9.81"])
+    assert check.env_kwargs == (("g", 9.81),)
+    assert build_parser().parse_args(["check"]).env_kwargs == ()
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["train", "--env-kwargs", "g"], "--env-kwargs: env_kwargs must be NAME=VALUE pairs"),
+        (["train", "--env-kwargs", "g=9.81,=2"], "--env-kwargs"),
+        (["check", "--env-kwargs", "g=9.81,torque"], "--env-kwargs"),
+        (["train", "--env-kwargs", "gravity=9.81"], "unknown parameter 'gravity'; known"),
+        (["train", "--env-kwargs", "g=heavy"], "g must be a finite number"),
+        (
+            ["train", "--env-backend", "gymnasium", "--env-kwargs", "max_torque=1.5"],
+            "cannot express max_torque=1.5",
+        ),
+    ],
+)
+def test_bad_env_kwargs_are_one_line_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_env_kwargs_flag_overrides_the_file_table(tmp_path, monkeypatch):
+    captured = {}
+
+    def fake_train(config, hparams, *args, **kwargs):
+        captured.update(config=config)
+        raise SystemExit(0)
+
+    monkeypatch.setattr("jaxppo.runs.trainer.train", fake_train)
+    path = tmp_path / "c.toml"
+    path.write_text("num_envs = 8\n\n[env_kwargs]\ng = 9.81\nmax_episode_steps = 300\n")
+    with pytest.raises(SystemExit):
+        main(["train", "--config", str(path)])
+    assert captured["config"].env_kwargs == (("g", 9.81), ("max_episode_steps", 300))
+    with pytest.raises(SystemExit):
+        main(["train", "--config", str(path), "--env-kwargs", "g=12"])
+    assert captured["config"].env_kwargs == (("g", 12),)  # the flag replaces the table
+
+
+def test_check_refuses_what_gymnasium_cannot_express_before_any_work(tmp_path, capsys):
+    out = tmp_path / "check"
+    assert main(["check", "--quick", "--env-kwargs", "max_torque=1.5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "jaxppo: error: gymnasium's Pendulum-v1 cannot express max_torque=1.5; "
+        "compare on jaxppo's env only"
+    )
+    assert not out.exists()
+
+
+def test_check_passes_its_env_kwargs_to_the_suite(tmp_path, monkeypatch):
+    captured = {}
+
+    def fake_run(mode, out, run_dir=None, env_kwargs=()):
+        captured.update(mode=mode, env_kwargs=env_kwargs)
+        return True, "PASS  everything"
+
+    monkeypatch.setattr("jaxppo.check.suite.run", fake_run)
+    assert main(["check", "--quick", "--env-kwargs", "g=9.81", "--out", str(tmp_path)]) == 0
+    assert captured == {"mode": "quick", "env_kwargs": (("g", 9.81),)}
+
+
+def test_config_json_records_env_kwargs_and_eval_uses_them(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", *SMALL_FLAGS, "--env-kwargs", "max_torque=1.5,g=9.81", "--out", str(out)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert json.loads((out / "config.json").read_text())["env_kwargs"] == {
+        "g": 9.81,
+        "max_torque": 1.5,
+    }
+    from jaxppo.runs.policy import load_policy
+
+    policy = load_policy(out)
+    assert policy.config.env_kwargs == (("g", 9.81), ("max_torque", 1.5))
+    assert policy.action_space.high.tolist() == [1.5]
+    assert main(["eval", str(out), "--episodes", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
+    # gymnasium has no max_torque: the eval refuses instead of comparing another system.
+    assert main(["eval", str(out), "--episodes", "2", "--backend", "gymnasium"]) == 2
+    assert "cannot express max_torque=1.5" in capsys.readouterr().err

@@ -1,39 +1,39 @@
-"""Checkpoints: the whole `TrainState` plus config and versions, written atomically.
+"""Checkpoints: every seed's `TrainState` plus config and versions, checksummed, atomic.
 
-Format: one msgpack file (flax serialization) holding `{"format", "versions", "config",
-"state"}`. It is written to a temporary file in the same folder, fsynced and renamed over the
-old one, so a reader sees either the previous checkpoint or the new one, never half of one;
-a temporary file left by a crash is never read.
+File layout: an 8-byte magic, the SHA-256 of the body, then the body: one msgpack map (flax
+serialization) holding `{"format", "versions", "config", "update", "state"}`, where `state`
+has a leading seed axis `[S, ...]`. It is written through `run_folder.write_atomic`, so a
+reader sees the previous checkpoint or the new one, never half of one; the checksum makes a
+flipped byte a refused checkpoint (kept in place for inspection) instead of a corrupt policy.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import flax
 import jax
-import msgpack
 import numpy as np
 from flax import serialization
 
 from jaxppo._version import __version__
+from jaxppo.runs.run_folder import RunFolderError, write_atomic
 
-FORMAT = 1
-CHECKPOINT_NAME = "checkpoint.msgpack"
+FORMAT = 2  # 2: checksummed, seed axis; 1 (unchecksummed, one seed) is no longer read
+MAGIC = b"JXPPOCK2"
+_DIGEST = 32
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(RunFolderError):
     """A missing, corrupt or mismatched checkpoint."""
 
 
 def package_versions() -> dict[str, str]:
     import gymnasium
     import jaxlib
-    import numpy
     import optax
 
     return {
@@ -43,8 +43,12 @@ def package_versions() -> dict[str, str]:
         "flax": flax.__version__,
         "optax": optax.__version__,
         "gymnasium": gymnasium.__version__,
-        "numpy": numpy.__version__,
+        "numpy": np.__version__,
     }
+
+
+def _is_key(x: Any) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
 def to_host(state: Any) -> Any:
@@ -55,109 +59,123 @@ def to_host(state: Any) -> Any:
     return jax.device_get(state)
 
 
-def _is_key(x: Any) -> bool:
-    return isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+def _host_spec(x: Any) -> jax.ShapeDtypeStruct:
+    """Shape and dtype a leaf has on the host (a typed key's raw uint32 data)."""
+    if _is_key(x):
+        return jax.eval_shape(jax.random.key_data, x)
+    return jax.ShapeDtypeStruct(np.shape(x), np.dtype(x.dtype))
 
 
-def _from_host(restored: Any, target: Any) -> Any:
-    return jax.tree_util.tree_map(
-        lambda r, t: jax.random.wrap_key_data(r) if _is_key(t) else r,
-        restored,
-        target,
-        is_leaf=_is_key,
-    )
-
-
-def _same_kind(a, b) -> bool:
-    a, b = np.dtype(a), np.dtype(b)
+def _same_kind(a: np.dtype, b: np.dtype) -> bool:
     return a == b or (a.kind == b.kind == "f")
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Writes `data` to `path` via a same-folder temporary file and an atomic rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def encode(state: Any, config: dict, update: int) -> bytes:
+    body = serialization.msgpack_serialize(
+        {
+            "format": FORMAT,
+            "versions": package_versions(),
+            "config": json.dumps(config, sort_keys=True),
+            "update": int(update),
+            "state": serialization.to_state_dict(to_host(state)),
+        }
+    )
+    return MAGIC + hashlib.sha256(body).digest() + body
+
+
+def save(path: str | Path, state: Any, config: dict, update: int) -> Path:
+    """Writes `state` (a stacked TrainState, on device or host) atomically to `path`."""
+    path = Path(path)
+    data = encode(state, config, update)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def save(run_dir: str | Path, state: Any, config: dict) -> Path:
-    """Saves `state` (a TrainState, on device or host) with the flat `config` dict."""
-    path = Path(run_dir) / CHECKPOINT_NAME
-    payload = {
-        "format": FORMAT,
-        "versions": package_versions(),
-        "config": json.dumps(config, sort_keys=True),
-        "state": serialization.to_state_dict(to_host(state)),
-    }
-    write_atomic(path, serialization.msgpack_serialize(payload))
+        write_atomic(path, data)
+    except OSError as e:
+        raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {e.strerror or e}") from None
     return path
 
 
-def load(run_dir: str | Path, target: Any, config: dict | None = None) -> tuple[Any, dict]:
-    """Restores a checkpoint into the structure of `target` (a TrainState of the same config).
+def _decode(path: Path) -> dict:
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise CheckpointError(f"cannot read checkpoint {str(path)!r} ({e})") from None
+    if not data.startswith(MAGIC):
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is not a jaxppo format-{FORMAT} checkpoint "
+            "(wrong header; kept as it is)"
+        )
+    digest, body = data[len(MAGIC) : len(MAGIC) + _DIGEST], data[len(MAGIC) + _DIGEST :]
+    if hashlib.sha256(body).digest() != digest:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is corrupt (checksum mismatch); kept for inspection"
+        )
+    try:
+        payload = serialization.msgpack_restore(body)
+        payload["config"] = json.loads(payload["config"])
+        for name in ("format", "update", "state"):
+            payload[name]  # noqa: B018 -- presence check
+    except Exception as e:  # msgpack raises several unrelated types on garbage input
+        raise CheckpointError(f"checkpoint {str(path)!r} is unreadable ({e})") from None
+    return payload
+
+
+def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any, dict]:
+    """Restores the checkpoint at `path` into the structure of `target`.
 
     Args:
-      run_dir: the run folder holding `checkpoint.msgpack`.
-      target: a state with the expected structure (e.g. `jax.eval_shape` of `init`).
+      path: the checkpoint file.
+      target: the expected (stacked) state: arrays or `jax.ShapeDtypeStruct`s, e.g. from
+        `jax.eval_shape` of the vmapped init.
       config: if given, the checkpoint's config must equal it.
 
     Returns:
-      `(state, payload)`; `payload` has the saved `config` (dict) and `versions`.
+      `(state, payload)`; `payload` has the saved `config` (dict), `update` and `versions`.
 
     Raises:
-      CheckpointError: missing file, corrupt bytes, other format, other config or structure.
+      CheckpointError: missing, corrupt (checksum), other format, config or structure.
     """
-    path = Path(run_dir) / CHECKPOINT_NAME
+    path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {str(path)!r}")
-    try:
-        payload = serialization.msgpack_restore(path.read_bytes())
-        saved_config = json.loads(payload["config"])
-        fmt = payload["format"]
-        state_dict = payload["state"]
-    except (ValueError, KeyError, TypeError, msgpack.exceptions.ExtraData) as e:
-        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or truncated ({e})") from None
-    except Exception as e:  # msgpack raises several unrelated types on garbage input
-        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or truncated ({e})") from None
-    if fmt != FORMAT:
-        raise CheckpointError(f"checkpoint {str(path)!r} has format {fmt}; expected {FORMAT}")
-    if config is not None and saved_config != config:
-        diff = sorted(
-            k for k in set(config) | set(saved_config) if config.get(k) != saved_config.get(k)
+    payload = _decode(path)
+    if payload["format"] != FORMAT:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} has format {payload['format']}; expected {FORMAT}"
         )
+    saved = payload["config"]
+    if config is not None and saved != config:
+        diff = sorted(k for k in set(config) | set(saved) if config.get(k) != saved.get(k))
         raise CheckpointError(
             f"checkpoint {str(path)!r} was written for another config "
             f"(fields differ: {', '.join(diff)})"
         )
-    host_target = to_host(jax.tree_util.tree_map(lambda x: x, target))
+    expected = jax.tree_util.tree_map(_host_spec, target, is_leaf=_is_key)
     try:
-        restored = serialization.from_state_dict(host_target, state_dict)
-        shapes_ok = jax.tree_util.tree_all(
-            jax.tree_util.tree_map(
-                lambda r, t: r.shape == t.shape and _same_kind(r.dtype, t.dtype),
-                restored,
-                host_target,
+        restored = serialization.from_state_dict(expected, payload["state"])
+        pairs = list(
+            zip(
+                jax.tree_util.tree_leaves(restored),
+                jax.tree_util.tree_leaves(expected),
+                strict=True,
             )
-        )
-        # A float32 run read under x64 (or back): same values, the precision JAX runs in.
-        restored = jax.tree_util.tree_map(
-            lambda r, t: np.asarray(r, t.dtype), restored, host_target
         )
     except (ValueError, KeyError, TypeError, AttributeError) as e:
         raise CheckpointError(
             f"checkpoint {str(path)!r} does not match the expected state ({e})"
         ) from None
-    if not shapes_ok:
+    if not all(
+        isinstance(r, np.ndarray | np.generic)
+        and r.shape == s.shape
+        and _same_kind(np.dtype(r.dtype), np.dtype(s.dtype))
+        for r, s in pairs
+    ):
         raise CheckpointError(f"checkpoint {str(path)!r} does not match the expected state shapes")
-    return _from_host(restored, target), {
-        "config": saved_config,
-        "versions": payload.get("versions", {}),
-    }
+    # A float32 run read under x64 (or back): same values, the precision JAX runs in.
+    restored = jax.tree_util.tree_map(lambda r, s: np.asarray(r, s.dtype), restored, expected)
+    state = jax.tree_util.tree_map(
+        lambda r, t: jax.random.wrap_key_data(r) if _is_key(t) else r,
+        restored,
+        target,
+        is_leaf=_is_key,
+    )
+    return state, {k: payload.get(k) for k in ("config", "update", "versions")}

@@ -2,32 +2,85 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 
-def plot_learning_curve(
-    env_steps: Sequence[float], returns: Sequence[float], path: str | Path, title: str = ""
-) -> Path:
-    """Saves a PNG of mean episode return against environment steps (NaN points skipped)."""
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def seed_band(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and a 95% t-band across seeds of `returns [S, U]` (NaNs ignored per update).
+
+    For one seed the band collapses onto the curve.
+    """
+    returns = np.atleast_2d(np.asarray(returns, float))
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN updates: no episode ended
+        mean = np.nanmean(returns, axis=0)
+        count = np.sum(np.isfinite(returns), axis=0)
+        if returns.shape[0] < 2:
+            return mean, mean, mean
+        from scipy import stats
+
+        sem = np.nanstd(returns, axis=0, ddof=1) / np.sqrt(np.maximum(count, 1))
+        half = stats.t.ppf(0.975, np.maximum(count - 1, 1)) * sem
+    half = np.where(count >= 2, half, 0.0)
+    return mean, mean - half, mean + half
+
+
+def plot_learning_curve(
+    env_steps: Sequence[float],
+    curves: dict[str, np.ndarray],
+    path: str | Path,
+    title: str = "",
+    solved: float | None = None,
+) -> Path:
+    """Saves a PNG of episode return against env steps, one curve per entry of `curves`
+    (label -> returns `[S, U]`): with several seeds, their mean, a 95% band and a thin line
+    per seed. `solved` draws the env's "solved" threshold."""
+    plt = pyplot()
     steps = np.asarray(env_steps, float)
-    rets = np.asarray(returns, float)
-    keep = np.isfinite(rets)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-    ax.plot(steps[keep], rets[keep], lw=1.5, color="tab:blue", label="mean episode return")
-    ax.axhline(-200, color="grey", ls="--", lw=1, label="solved (-200)")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("episode return")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (label, returns) in enumerate(curves.items()):
+        rets = np.atleast_2d(np.asarray(returns, float))
+        if not rets.size:
+            continue
+        color = colors[i % len(colors)]
+        if rets.shape[0] > 1 and len(curves) == 1:
+            for k, row in enumerate(rets):
+                keep = np.isfinite(row)
+                ax.plot(
+                    steps[keep],
+                    row[keep],
+                    lw=0.6,
+                    alpha=0.35,
+                    color=color,
+                    label="per seed" if k == 0 else None,
+                )
+        mean, low, high = seed_band(rets)
+        keep = np.isfinite(mean)
+        ax.plot(steps[keep], mean[keep], lw=1.8, color=color, label=label)
+        if rets.shape[0] > 1:
+            ax.fill_between(steps[keep], low[keep], high[keep], alpha=0.2, color=color)
+    if solved is not None:
+        ax.axhline(solved, color="grey", ls="--", lw=1, label=f"solved ({solved:g})")
+    ax.set_xlabel("environment steps (per agent)")
+    ax.set_ylabel("episode return (training)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path)

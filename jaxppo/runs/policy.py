@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxppo.config import Config
+from jaxppo.ppo.acting import make_act
+from jaxppo.ppo.seeding import key_from_seed
+from jaxppo.ppo.update import TrainState, acting_stats, make_components
 from jaxppo.runs import checkpoint
-from jaxppo.config import Config, HyperParams, from_dict
-from jaxppo.runs.evaluate import make_act
-from jaxppo.ppo.update import TrainState, acting_stats, checkpoint_template, make_components
+from jaxppo.runs.resources import check_training_fits
+from jaxppo.runs.run_folder import RunFolder, RunFolderError, RunSpec
+from jaxppo.runs.trainer import state_template
 
 
 class Policy:
@@ -31,7 +35,7 @@ class Policy:
         self.action_space = parts.env.action_space
         self.act_fn = jax.jit(make_act(parts.network, parts.env.action_space, stochastic))
         # `act_fn(params, stats, obs, key) -> action`: the compiled policy, for evaluators.
-        self._key = jax.random.key(seed)
+        self._key = key_from_seed(seed)
 
     def act(self, obs: jax.Array, key: jax.Array | None = None) -> jax.Array:
         """The jittable form: JAX arrays in and out."""
@@ -51,27 +55,64 @@ class Policy:
         )
 
 
-def load_run(run_dir: str | Path) -> tuple[Config, HyperParams, dict, TrainState]:
-    """Reads a run folder: its config, hyperparameters, flat config dict and last checkpoint."""
-    run_dir = Path(run_dir)
-    path = run_dir / "config.json"
-    if not path.is_file():
-        raise checkpoint.CheckpointError(f"{str(run_dir)!r} is not a run folder (no config.json)")
-    try:
-        flat = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise checkpoint.CheckpointError(f"{str(path)!r} is not valid JSON ({e})") from None
-    config, hparams = from_dict({k: v for k, v in flat.items() if k != "seed"})
-    state, _ = checkpoint.load(run_dir, checkpoint_template(config, hparams), flat)
-    return config, hparams, flat, state
+class LoadedRun(NamedTuple):
+    """A run folder's spec and its last checkpoint (`state` leaves `[S, ...]`, one per seed)."""
+
+    spec: RunSpec
+    state: TrainState
+    update: int  # updates the checkpoint holds
+
+    @property
+    def config(self) -> Config:
+        return self.spec.config
+
+    def member_index(self, seed: int | None = None, combo: int = 0) -> int:
+        """Position in the stack of the agent trained with `seed` (None: the run's first)
+        and sweep combination `combo`."""
+        seeds, combos = self.spec.seeds, len(self.spec.combos)
+        seed = seeds[0] if seed is None else seed
+        if seed not in seeds:
+            listed = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
+            raise RunFolderError(f"this run trained seed {listed}; seed {seed} is not among them")
+        if not 0 <= combo < combos:
+            raise RunFolderError(f"combo must be in [0, {combos - 1}], got {combo}")
+        return self.spec.members.index((combo, seed))
+
+    def seed_state(self, seed: int | None = None, combo: int = 0) -> TrainState:
+        index = self.member_index(seed, combo)
+        return jax.tree_util.tree_map(lambda x: x[index], self.state)
 
 
-def load_policy(run_dir: str | Path, stochastic: bool = False, seed: int = 0) -> Policy:
-    """The policy saved in `run_dir` (its latest checkpoint), ready for a gymnasium loop::
+def load_run(run_dir: str | Path) -> LoadedRun:
+    """Reads a run folder (read-only, no lock: a run that is training may be read): its spec
+    and last checkpoint. One-line `RunFolderError`/`CheckpointError` when unusable."""
+    folder = RunFolder(run_dir)
+    spec = folder.read_spec()
+    check_training_fits(spec.config, len(spec.members))
+    if spec.processes > 1 and not folder.checkpoint_path.exists():
+        from jaxppo.runs.distributed import load_shards
+
+        state, update = load_shards(folder, spec)  # still training, or interrupted
+        return LoadedRun(spec, state, update)
+    if not folder.checkpoint_path.exists():
+        raise checkpoint.CheckpointError(
+            f"{str(folder.path)!r} has no checkpoint yet (no update has finished)"
+        )
+    state, payload = checkpoint.load(folder.checkpoint_path, state_template(spec), spec.to_json())
+    return LoadedRun(spec, state, int(payload["update"]))
+
+
+def load_policy(
+    run_dir: str | Path, seed: int | None = None, stochastic: bool = False, sample_seed: int = 0
+) -> Policy:
+    """The policy of trained seed `seed` (default: the run's first) in `run_dir`'s latest
+    checkpoint, ready for a gymnasium loop::
 
     policy = jaxppo.load_policy("runs/20261213-120000")
     obs, _ = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(policy(obs))
+
+    `stochastic=True` samples actions, with noise seeded by `sample_seed`.
     """
-    config, _, _, state = load_run(run_dir)
-    return Policy(config, state, stochastic=stochastic, seed=seed)
+    run = load_run(run_dir)
+    return Policy(run.config, run.seed_state(seed), stochastic=stochastic, seed=sample_seed)

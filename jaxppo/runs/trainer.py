@@ -1,137 +1,268 @@
 """The host-level training driver: compile once, run chunks of updates, record, checkpoint.
 
-`train(config, hparams, seed)` is what a script calls (and what `jaxppo train` runs). Between
-chunks of updates, each one `jit`-compiled scan with its input buffers donated, it updates a
-progress bar, appends to `metrics.csv`, writes an atomic checkpoint and checks for NaN/inf.
+`train(config, hparams, seed, num_seeds=...)` is what a script calls (and what `jaxppo train`
+runs). The seeds train together as one vmapped stack. Between chunks of updates (one compiled
+program, input buffers donated) it updates the progress display, appends every seed's rows
+to `metrics.csv`, then writes the checkpoint (in that order: see `run_folder`), and stops on
+NaN/inf. The run folder is locked for the whole call.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime
-import json
 import math
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from jaxppo.config import Config, ConfigError, HyperParams, stack_hparams
+from jaxppo.ppo.seeding import keys_from_seeds
+from jaxppo.ppo.update import Program, TrainState, UpdateMetrics, make_init, make_run_chunk
 from jaxppo.runs import checkpoint
-from jaxppo.config import Config, ConfigError, HyperParams, from_dict, to_dict
-from jaxppo.reference.rollout import GymnasiumRollout
 from jaxppo.runs.plotting import plot_learning_curve
-from jaxppo.ppo.rollout import Transition
-from jaxppo.ppo.update import (
-    TrainState,
-    UpdateMetrics,
-    acting_stats,
-    make_components,
-    make_init,
-    make_learn,
-    make_run_updates,
+from jaxppo.runs.progress import Progress
+from jaxppo.runs.run_folder import (
+    Combo,
+    Member,
+    RunFolder,
+    RunFolderError,
+    RunSpec,
+    fault_point,
 )
+from jaxppo.runs.tensorboard import TensorBoardLog
 
-METRIC_COLUMNS = ("update", "env_steps", "wall_s", *UpdateMetrics._fields[1:-1])
 TARGET_CHUNKS = 25  # progress/checkpoint granularity: about this many chunks per run
+FINAL_FRACTION = 0.1  # the final return averages the last 10% of a run's updates
 
 
 class TrainingDiverged(RuntimeError):
     """Raised when a loss or a parameter became NaN or infinite."""
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during training; the message says what was kept and how to go on."""
+
+
 @dataclasses.dataclass
 class TrainResult:
+    """What `train` returns. Per-seed arrays have a leading seed axis `[S]`."""
+
     run_dir: Path
-    state: TrainState
-    metrics: dict[str, np.ndarray]  # column -> [updates run in this and earlier sessions]
+    members: tuple[Member, ...]  # (combination, seed) of each agent, in stack order
+    state: TrainState  # stacked: leaves [S, ...], one per member
+    metrics: dict[str, np.ndarray]  # column -> [S, U], every update of this and earlier calls
     total_s: float  # wall time of this call, compile included
     compile_s: float
-    steady_sps: float  # env steps per second, excluding compilation
-    final_return: float  # mean episode return over the last updates (10% of the run)
+    steady_sps: float  # env steps per second of all seeds together, compilation excluded
+    final_returns: np.ndarray  # [S] mean training return over the last 10% of updates
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(m.seed for m in self.members)
+
+    @property
+    def final_return(self) -> float:
+        """Mean over seeds of the final return."""
+        return float(np.mean(self.final_returns)) if self.final_returns.size else math.nan
+
+    @property
+    def final_return_interval(self) -> tuple[float, float] | None:
+        """95% t-interval of the mean final return across seeds (None for one seed)."""
+        return mean_interval(self.final_returns)
+
+    def seed_state(self, index: int) -> TrainState:
+        """The state of the `index`-th seed of the stack."""
+        return jax.tree_util.tree_map(lambda x: x[index], self.state)
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps of one seed so far."""
+        steps = self.metrics["env_steps"]
+        return int(steps[0, -1]) if steps.size else 0
 
     def summary(self) -> str:
-        steps = int(self.metrics["env_steps"][-1]) if len(self.metrics["env_steps"]) else 0
+        n = len(self.members)
+        interval = self.final_return_interval
+        if n == 1:
+            final = f"final return {self.final_return:.1f}"
+        else:
+            spread = f", 95% CI [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else ""
+            final = f"final return {self.final_return:.1f} (mean of {n} agents{spread})"
+        seeds = "" if n == 1 else f" x {n} agents"
         return (
-            f"trained {steps:,} steps in {self.total_s:.1f} s (compile {self.compile_s:.1f} s, "
-            f"steady {self.steady_sps:,.0f} SPS); final return {self.final_return:.1f}; "
+            f"trained {self.env_steps:,} steps{seeds} in {self.total_s:.1f} s (compile "
+            f"{self.compile_s:.1f} s, steady {self.steady_sps:,.0f} SPS); {final}; "
             f"run: {self.run_dir}"
         )
 
+    def to_json(self) -> dict:
+        """The machine-readable summary (also written to the run folder's summary.json)."""
+        interval = self.final_return_interval
+        return {
+            "run_dir": str(self.run_dir),
+            "members": [list(m) for m in self.members],
+            "seeds": list(self.seeds),
+            "env_steps": self.env_steps,
+            "total_env_steps": self.env_steps * len(self.members),
+            "total_s": self.total_s,
+            "compile_s": self.compile_s,
+            "steady_sps": _finite_or_none(self.steady_sps),
+            "final_return": _finite_or_none(self.final_return),
+            "final_return_ci95": list(interval) if interval else None,
+            "final_returns": [_finite_or_none(float(r)) for r in self.final_returns],
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float] | None:
+    """Student-t interval of the mean of `values` (None with fewer than two finite values)."""
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    if values.size < 2:
+        return None
+    from scipy import stats
+
+    low, high = stats.t.interval(
+        confidence, values.size - 1, loc=values.mean(), scale=stats.sem(values)
+    )
+    if not np.isfinite(low):  # identical values: a zero-width interval
+        low = high = float(values.mean())
+    return float(low), float(high)
+
 
 def chunk_length(num_updates: int, target_chunks: int = TARGET_CHUNKS) -> int:
-    """The largest divisor of `num_updates` that is at most `num_updates / target_chunks`,
-    so that every chunk has the same static length (one compile)."""
-    limit = max(1, num_updates // target_chunks)
-    return max(d for d in range(1, limit + 1) if num_updates % d == 0)
+    """Updates per compiled chunk: about `num_updates / target_chunks`, at least 1.
+
+    The last chunk of a run may be shorter (the compiled chunk takes its count as a traced
+    argument), so any number of updates works, primes included.
+    """
+    return max(1, -(-num_updates // target_chunks))
 
 
 def default_run_dir() -> Path:
     return Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
 
 
-def _progress(total: int, initial: int, enabled: bool):
-    from tqdm.auto import tqdm
+def over_seeds(config: Config, fn: Callable, stacked: int, shared: int = 0) -> Callable:
+    """`fn` over a leading seed axis of its first `stacked` arguments (the `shared` ones after
+    them are the same for every seed), as the config's `seed_layout` says: `lax.map` runs one
+    seed after another inside the program, the same code for any number of seeds, so a seed's
+    results do not depend on its company; `vmap` batches them."""
+    if config.seed_layout == "vmap":
+        return jax.vmap(fn, in_axes=(0,) * stacked + (None,) * shared)
 
-    return tqdm(
-        total=total,
-        initial=initial,
-        unit="step",
-        unit_scale=True,
-        disable=not enabled,
-        dynamic_ncols=True,
-        desc="train",
-    )
+    def mapped(*args):
+        return jax.lax.map(lambda xs: fn(*xs, *args[stacked:]), args[:stacked])
 
-
-def _read_metrics(path: Path, upto_update: int) -> list[dict]:
-    if not path.is_file():
-        return []
-    with path.open() as f:
-        rows = [r for r in csv.DictReader(f) if int(r["update"]) <= upto_update]
-    return rows
+    return mapped
 
 
-def _write_metrics(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
+def compile_jax(spec: RunSpec, length: int) -> Program:
+    """Compiles init and one chunk of `length` updates, vmapped over the run's seeds.
+
+    The chunk is traced from the state's shapes alone, so that XLA compiles `init` on a
+    second thread meanwhile.
+    """
+    config = spec.config
+    keys, hparams = member_inputs(spec)
+    init = over_seeds(config, make_init(config), stacked=2)
+    chunk = make_run_chunk(config, length)
+    run = jax.jit(over_seeds(config, chunk, stacked=1, shared=1), donate_argnums=0)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        init_compiled = pool.submit(lambda: jax.jit(init).lower(keys, hparams).compile())
+        count = np.int32(length)
+        run_compiled = run.lower(jax.eval_shape(init, keys, hparams), count).compile()
+        state = init_compiled.result()(keys, hparams)
+    return Program(state, lambda s, n: run_compiled(s, np.int32(n)), lambda: None)
 
 
-def _append_metrics(path: Path, rows: list[dict]) -> None:
-    with path.open("a", newline="") as f:
-        csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerows(rows)
+def _compile(spec: RunSpec, length: int) -> Program:
+    if spec.config.env_backend == "jax":
+        return compile_jax(spec, length)
+    from jaxppo.reference.backend import compile_gymnasium
+
+    return compile_gymnasium(spec, length)
 
 
-def _first_bad_update(metrics: UpdateMetrics) -> int | None:
-    """Index (within the chunk) of the first update with a non-finite loss or parameter."""
+def member_inputs(spec: RunSpec) -> tuple[jax.Array, HyperParams]:
+    """Keys `[S]` and stacked hyperparameters `[S]` of the run's members, in stack order."""
+    members = spec.members
+    keys = keys_from_seeds([m.seed for m in members])
+    return keys, stack_hparams([spec.member_hparams(m) for m in members])
+
+
+def state_template(spec: RunSpec) -> TrainState:
+    """Shapes and dtypes of the run's stacked state (what its checkpoint holds); no compute."""
+    config = spec.config
+    keys, hparams = member_inputs(spec)
+    template = jax.eval_shape(over_seeds(config, make_init(config), stacked=2), keys, hparams)
+    if config.env_backend != "jax":  # gymnasium holds the environments' state itself
+        template = template.replace(env=template.env._replace(env_state=()))
+    return template
+
+
+def _first_bad_update(metrics: UpdateMetrics, count: int) -> int | None:
+    """Index (within the chunk) of the first update where any seed's loss or parameters
+    stopped being finite; metrics leaves are `[S, L]`."""
     losses = np.stack([metrics.policy_loss, metrics.value_loss, metrics.entropy, metrics.approx_kl])
-    bad = ~np.all(np.isfinite(losses), axis=0) | ~np.asarray(metrics.params_finite)
-    idx = np.flatnonzero(bad)
+    bad = ~np.all(np.isfinite(losses), axis=(0, 1)) | ~np.all(metrics.params_finite, axis=0)
+    idx = np.flatnonzero(bad[:count])
     return int(idx[0]) if idx.size else None
 
 
-def _rows(metrics: UpdateMetrics, first_update: int, wall_s: float) -> list[dict]:
+def _rows(
+    metrics: UpdateMetrics,
+    members: tuple[Member, ...],
+    first_update: int,
+    count: int,
+    wall_s: float,
+) -> list[dict]:
+    """metrics.csv rows of one chunk, update-major (every member of update u, then u + 1)."""
+    columns = RunFolder.metric_columns()[5:]
     rows = []
-    for i in range(len(metrics.env_steps)):
-        row = {"update": first_update + i, "wall_s": f"{wall_s:.3f}"}
-        for name in METRIC_COLUMNS[3:]:
-            row[name] = float(getattr(metrics, name)[i])
-        row["env_steps"] = int(metrics.env_steps[i])
-        rows.append(row)
+    for i in range(count):
+        for k, (combo, seed) in enumerate(members):
+            row = {
+                "combo": combo,
+                "seed": seed,
+                "update": first_update + i,
+                "env_steps": int(metrics.env_steps[k, i]),
+                "wall_s": f"{wall_s:.3f}",
+            }
+            row.update({name: float(getattr(metrics, name)[k, i]) for name in columns})
+            rows.append(row)
     return rows
 
 
-def _final_return(returns: np.ndarray) -> float:
-    finite = returns[np.isfinite(returns)]
-    if not finite.size:
-        return math.nan
-    tail = max(1, len(finite) // 10)
-    return float(np.mean(finite[-tail:]))
+def metric_columns(rows: list[dict], members: tuple[Member, ...]) -> dict[str, np.ndarray]:
+    """Rows as column arrays `[S, U]`, one row per member (rows update-major, all present)."""
+    by_member = {m: [] for m in members}
+    for r in rows:
+        by_member[Member(r["combo"], r["seed"])].append(r)
+    return {
+        name: np.asarray([[float(r[name]) for r in by_member[m]] for m in members], float).reshape(
+            len(members), -1
+        )
+        for name in RunFolder.metric_columns()
+    }
+
+
+def final_returns(returns: np.ndarray) -> np.ndarray:
+    """`[S]`: each seed's mean training return over the last 10% of its finite updates."""
+    out = []
+    for row in np.atleast_2d(returns):
+        finite = row[np.isfinite(row)]
+        tail = max(1, int(len(finite) * FINAL_FRACTION))
+        out.append(float(np.mean(finite[-tail:])) if finite.size else math.nan)
+    return np.asarray(out)
 
 
 def train(
@@ -140,170 +271,215 @@ def train(
     seed: int = 0,
     out_dir: str | Path | None = None,
     *,
+    num_seeds: int = 1,
+    sweep: tuple[Combo, ...] = (),
+    processes: int | None = None,
     resume: bool = False,
     progress: bool = True,
     stop_after: int | None = None,
 ) -> TrainResult:
-    """Trains one agent, writing `config.json`, `metrics.csv`, `checkpoint.msgpack` and
-    `curve.png` into `out_dir` (default `runs/<timestamp>/`).
+    """Trains `num_seeds` agents (seeds `seed`, `seed + 1`, ...) of every sweep combination in
+    one compile, writing the run folder `out_dir` (default `runs/<timestamp>/`; see
+    `run_folder`).
 
     Args:
       config, hparams: the run; validated before anything compiles (ignored when resuming).
-      seed: PRNG seed of the whole run.
+      seed: the first seed, in [0, 2^64); every seed is its own PRNG stream.
       out_dir: the run folder; with `resume=True`, an existing run to continue.
+      num_seeds: how many seeds to train as one stack.
+      sweep: hyperparameter overrides, one tuple of `(name, value)` pairs per combination;
+        every combination trains with every seed.
+      processes: how many processes share the agents, one per core (None: as many as the
+        cores allow while dividing the agents evenly; 1: this process only).
       resume: continue from the folder's checkpoint; the result equals an uninterrupted run.
-      progress: show a progress bar.
-      stop_after: stop after this many updates in this call (a time-boxed session); the
-        checkpoint lets a later `resume=True` call finish the run.
+      progress: show progress (a bar on a terminal, a line every few seconds otherwise).
+      stop_after: stop after about this many updates in this call (whole chunks); the
+        checkpoint lets a later `resume=True` call finish the run (one process only).
+
+    Raises:
+      ConfigError (and its RunFolderError, CheckpointError): bad input, one line.
+      TrainingDiverged: a loss or parameter became non-finite (last good checkpoint kept).
+      TrainingInterrupted: Ctrl-C or SIGTERM (the last checkpoint is kept).
     """
     start = time.perf_counter()
-    run_dir = Path(out_dir) if out_dir is not None else default_run_dir()
+    folder = RunFolder(out_dir if out_dir is not None else default_run_dir())
     if resume:
-        saved = _load_run_config(run_dir)
-        config, hparams = from_dict({k: v for k, v in saved.items() if k != "seed"})
-        seed = int(saved["seed"])
-        flat_config = saved
+        spec = folder.read_spec()
     else:
+        if config is None:
+            raise ConfigError("train needs a config (or resume=True with an existing run)")
         hparams = hparams if hparams is not None else HyperParams()
-        config.validate()
-        hparams.validate()
-        flat_config = {**to_dict(config, hparams), "seed": int(seed)}
-        if (run_dir / checkpoint.CHECKPOINT_NAME).exists():
-            raise ConfigError(f"out directory {str(run_dir)!r} already holds a run; use --resume")
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.json").write_text(json.dumps(flat_config, indent=2) + "\n")
+        spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
+        if processes is None:
+            from jaxppo.runs.distributed import default_processes
 
-    if resume and config.env_backend != "jax":
+            processes = default_processes(spec)
+        spec = dataclasses.replace(spec, processes=processes).validate()
+    check_trainable(spec, resume)
+    with folder.lock():
+        if not resume:
+            folder.create(spec)
+        if spec.processes > 1:
+            from jaxppo.runs.distributed import train_local_processes
+
+            return train_local_processes(folder, spec, start, resume, progress)
+        return train_locked(folder, spec, start, resume, progress, stop_after)
+
+
+def check_trainable(spec: RunSpec, resume: bool) -> None:
+    """What is refused before anything is written or compiled (one line each)."""
+    if resume and spec.config.env_backend != "jax":
         raise ConfigError(
             "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
         )
+    if spec.config.env_backend == "gymnasium":
+        from jaxppo.reference.gym_env import gymnasium_kwargs
+
+        gymnasium_kwargs(spec.config.env, spec.config.env_kwargs)  # refuses what it cannot say
+    from jaxppo.runs.resources import check_training_fits
+
+    check_training_fits(spec.config, len(spec.members))
+
+
+def train_locked(
+    folder: RunFolder,
+    spec: RunSpec,
+    start: float,
+    resume: bool,
+    progress: bool,
+    stop_after: int | None = None,
+    on_compile: Callable[[str], None] | None = None,
+    shard: bool = False,
+) -> TrainResult:
+    """Trains `spec` in this process into `folder`, whose lock the caller holds.
+
+    `on_compile("before")` and `on_compile("after")` bracket the compilation (the
+    multi-process driver uses them to let one process compile for all); `shard` says the
+    folder is one share of a multi-process run (its TensorBoard series name their agents).
+    """
+    config, members = spec.config, spec.members
+    flat_config = spec.to_json()
     num_updates = config.num_updates
     length = chunk_length(num_updates)
-    state, run_chunk, close = _compile(config, hparams, seed, length)
-    if resume:
-        state, _ = checkpoint.load(run_dir, state, flat_config)
+    if on_compile is not None:
+        on_compile("before")
+    program = _compile(spec, length)
+    if on_compile is not None:
+        on_compile("after")
+    state = program.state
+    if resume and folder.checkpoint_path.exists():
+        state, _ = checkpoint.load(folder.checkpoint_path, state, flat_config)
+    done_updates = int(np.asarray(state.update_step).reshape(-1)[0])
     # Everything before the first update: tracing and compiling init and the chunk, mostly.
     compile_s = time.perf_counter() - start
 
-    metrics_path = run_dir / "metrics.csv"
-    done_updates = int(state.update_step)
-    if done_updates % length:
-        raise checkpoint.CheckpointError(
-            f"checkpoint at update {done_updates} is not on a chunk boundary ({length})"
+    rows, clean = folder.read_metrics(upto_update=done_updates)
+    if len(rows) != done_updates * len(members):
+        raise RunFolderError(
+            f"{str(folder.metrics_path)!r} holds {len(rows)} rows up to update "
+            f"{done_updates}; the checkpoint covers {done_updates * len(members)}"
         )
-    rows = _read_metrics(metrics_path, upto_update=done_updates)
-    _write_metrics(metrics_path, rows)
+    if not clean:  # rows past the checkpoint, or a torn last line: drop them, atomically
+        folder.rewrite_metrics(rows)
     wall_offset = float(rows[-1]["wall_s"]) if rows else 0.0
+    # Written between chunks from the host copies of the rows: costs ~2 ms a chunk.
+    tb_log = TensorBoardLog(
+        folder.path, members, flat_config, previous_rows=rows, name_agents=shard
+    )
 
-    bar = _progress(num_updates * config.batch_size, done_updates * config.batch_size, progress)
+    batch = config.batch_size * len(members)
+    bar = Progress(num_updates * batch, done_updates * batch, enabled=progress)
     run_start = time.perf_counter()
     updates_this_call = 0
-    recent_return = math.nan
+    recent = math.nan  # mean training return of the last chunk's finished episodes
     try:
         while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
+            count = min(length, num_updates - done_updates)
             last_good = checkpoint.to_host(state)
-            state, metrics = run_chunk(state)
+            state, metrics = program.run(state, count)
             metrics = jax.device_get(metrics)
-            bad = _first_bad_update(metrics)
+            bad = _first_bad_update(metrics, count)
             if bad is not None:
-                checkpoint.save(run_dir, last_good, flat_config)
+                checkpoint.save(folder.checkpoint_path, last_good, flat_config, done_updates)
                 raise TrainingDiverged(
                     f"non-finite loss or parameters at update {done_updates + bad + 1}; "
-                    f"saved the last good checkpoint (update {done_updates}) in {run_dir}"
+                    f"kept the last good checkpoint (update {done_updates}) in {folder.path}"
                 )
             wall = wall_offset + time.perf_counter() - start
-            new_rows = _rows(metrics, done_updates + 1, wall)
-            done_updates += length
-            updates_this_call += length
-            checkpoint.save(run_dir, state, flat_config)
-            _append_metrics(metrics_path, new_rows)
+            new_rows = _rows(metrics, members, done_updates + 1, count, wall)
+            folder.append_metrics(new_rows)  # rows first: the checkpoint never runs ahead
+            fault_point("after-metrics")
+            tb_log.write(new_rows)
+            done_updates += count
+            updates_this_call += count
+            checkpoint.save(folder.checkpoint_path, state, flat_config, done_updates)
             rows.extend(new_rows)
-            finite = metrics.episode_return[np.isfinite(metrics.episode_return)]
-            recent_return = float(finite[-1]) if finite.size else recent_return
-            sps = updates_this_call * config.batch_size / (time.perf_counter() - run_start)
-            bar.set_postfix_str(f"SPS {sps:,.0f} return {recent_return:.1f}")
-            bar.update(length * config.batch_size)
+            returns = np.asarray(metrics.episode_return[:, :count], float)
+            finite = returns[np.isfinite(returns)]
+            recent = float(finite.mean()) if finite.size else recent
+            sps = updates_this_call * batch / (time.perf_counter() - run_start)
+            bar.update(count * batch, sps=sps, episode_return=recent)
+    except KeyboardInterrupt:
+        resumable = spec.config.env_backend == "jax"
+        how = (
+            f"resume with: jaxppo train --resume {folder.path}"
+            if resumable
+            else "gymnasium-backend runs cannot be resumed"
+        )
+        kept = (
+            f"the checkpoint of update {done_updates} is kept in {folder.path}"
+            if folder.checkpoint_path.exists()
+            else f"no update had finished, so a resume of {folder.path} starts from scratch"
+        )
+        raise TrainingInterrupted(
+            f"interrupted at update {done_updates} of {num_updates}; {kept} ({how})"
+        ) from None
     finally:
         bar.close()
-        close()
+        program.close()
+        tb_log.close()
     run_s = time.perf_counter() - run_start
 
-    columns = {name: np.asarray([float(r[name]) for r in rows]) for name in METRIC_COLUMNS}
-    plot_learning_curve(
-        columns["env_steps"],
-        columns["episode_return"],
-        run_dir / "curve.png",
-        title=f"{config.env} (seed {seed})",
-    )
-    return TrainResult(
-        run_dir=run_dir,
+    columns = metric_columns(rows, members)
+    result = TrainResult(
+        run_dir=folder.path,
+        members=members,
         state=state,
         metrics=columns,
         total_s=time.perf_counter() - start,
         compile_s=compile_s,
-        steady_sps=updates_this_call * config.batch_size / run_s if run_s > 0 else math.nan,
-        final_return=_final_return(columns["episode_return"]),
+        steady_sps=updates_this_call * batch / run_s if updates_this_call else math.nan,
+        final_returns=final_returns(columns["episode_return"]),
     )
+    write_outputs(folder, spec, result)
+    return result
 
 
-def _compile(config: Config, hparams: HyperParams, seed: int, length: int):
-    """Returns `(initial state, run(state) -> (state, metrics [length]), close)`.
-
-    The jax backend compiles `length` updates into one scan (buffers donated), traced from
-    the state's shapes alone so that XLA compiles `init` on a second thread meanwhile. The
-    gymnasium backend steps gymnasium's vector env from Python and compiles only `learn`.
-    """
-    init = make_init(config)
-    key = jax.random.key(seed)
-    if config.env_backend == "jax":
-        run = jax.jit(make_run_updates(config), static_argnums=1, donate_argnums=0)
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            init_compiled = pool.submit(lambda: jax.jit(init).lower(key, hparams).compile())
-            run_compiled = run.lower(jax.eval_shape(init, key, hparams), length).compile()
-            state = init_compiled.result()(key, hparams)
-        return state, run_compiled, lambda: None
-
-    state = jax.jit(init)(key, hparams)
-    parts = make_components(config)
-    gym = GymnasiumRollout(config.env, config.num_envs, parts.network, seed)
-    state = state.replace(env=gym.initial_carry())
-    learn = jax.jit(make_learn(config), donate_argnums=0)
-    example = _example_transition(config, parts)
-    learn = learn.lower(state, example, state.env, state.key).compile()
-
-    def run(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
-        rows = []
-        for _ in range(length):
-            key, rollout_key, epochs_key = jax.random.split(state.key, 3)
-            carry, traj = gym.collect(
-                rollout_key,
-                state.env,
-                state.params,
-                acting_stats(config, state),
-                config.num_steps,
-            )
-            state, metrics = learn(state.replace(key=key), traj, carry, epochs_key)
-            rows.append(metrics)
-        return state, jax.tree_util.tree_map(lambda *xs: np.stack(xs), *jax.device_get(rows))
-
-    return state, run, gym.close
+SOLVED = {"Pendulum-v1": -200.0}  # the return that counts as solving the task
 
 
-def _example_transition(config: Config, parts) -> Transition:
-    """Zeros shaped like one rollout, `[T, B, ...]` (to compile `learn` ahead of time)."""
-    shape = (config.num_steps, config.num_envs)
-    obs = jnp.zeros(shape + parts.env.observation_space.shape, jnp.float32)
-    scalar = jnp.zeros(shape, jnp.float32)
-    flag = jnp.zeros(shape, bool)
-    action = jnp.zeros(shape + parts.env.action_space.shape, jnp.float32)
-    return Transition(obs, action, scalar, scalar, scalar, flag, flag, obs, scalar)
+def write_outputs(folder: RunFolder, spec: RunSpec, result: TrainResult) -> None:
+    """curve.png (a band across seeds per combination) and summary.json of a finished call."""
+    members, columns = result.members, result.metrics
+    curves = {}
+    for c, combo in enumerate(spec.combos):
+        index = [i for i, m in enumerate(members) if m.combo == c]
+        if not index:
+            continue
+        if combo:
+            label = ", ".join(f"{k}={v:g}" for k, v in combo)
+        else:
+            label = "mean episode return" if len(index) == 1 else f"mean of {len(index)} seeds"
+        curves[label] = columns["episode_return"][index]
+    plot_learning_curve(
+        columns["env_steps"][0] if columns["env_steps"].size else [],
+        curves,
+        folder.curve_path,
+        title=f"{spec.config.env} ({_seed_label(spec.seeds)})",
+        solved=SOLVED.get(spec.config.env),
+    )
+    folder.write_summary(result.to_json())
 
 
-def _load_run_config(run_dir: Path) -> dict:
-    path = run_dir / "config.json"
-    if not path.is_file():
-        raise checkpoint.CheckpointError(f"{str(run_dir)!r} is not a run folder (no config.json)")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise checkpoint.CheckpointError(f"{str(path)!r} is not valid JSON ({e})") from None
+def _seed_label(seeds: tuple[int, ...]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"

@@ -8,19 +8,12 @@ import jax
 import numpy as np
 import pytest
 
+from jaxppo.config import ConfigError, HyperParams
 from jaxppo.runs import checkpoint
-from jaxppo.config import Config, ConfigError, HyperParams
 from jaxppo.runs.policy import load_policy, load_run
-from jaxppo.runs.trainer import TrainingDiverged, chunk_length, train
-
-SMALL = Config(
-    total_steps=20 * 256,
-    num_envs=8,
-    num_steps=32,
-    minibatch_size=64,
-    num_epochs=2,
-    hidden_sizes=(16, 16),
-)
+from jaxppo.runs.run_folder import RunSpec
+from jaxppo.runs.trainer import TrainingDiverged, chunk_length, state_template, train
+from tests.helpers import SMALL
 
 
 @pytest.fixture(scope="module")
@@ -29,15 +22,16 @@ def finished_run(tmp_path_factory):
     return train(SMALL, HyperParams(), seed=3, out_dir=out, progress=False)
 
 
-def test_chunk_length_divides_the_run():
-    for n in [1, 7, 20, 244, 488, 97]:
+def test_chunk_length_covers_any_count_in_about_25_chunks():
+    for n in [1, 7, 20, 97, 244, 487, 488, 10**9]:
         length = chunk_length(n)
-        assert n % length == 0 and 1 <= length <= max(1, n // 25)
+        chunks = -(-n // length)
+        assert 1 <= length and chunks <= 25 and (length == 1 or chunks >= 13)
 
 
 def test_run_folder_contents(finished_run):
     run_dir = finished_run.run_dir
-    for name in ("config.json", "metrics.csv", "curve.png", "checkpoint.msgpack"):
+    for name in ("config.json", "metrics.csv", "curve.png", "checkpoint.msgpack", "summary.json"):
         assert (run_dir / name).is_file(), name
     saved = json.loads((run_dir / "config.json").read_text())
     assert saved["num_envs"] == 8 and saved["seed"] == 3 and saved["lr"] == 3e-4
@@ -45,6 +39,9 @@ def test_run_folder_contents(finished_run):
         rows = list(csv.DictReader(f))
     assert len(rows) == SMALL.num_updates
     assert [int(r["update"]) for r in rows] == list(range(1, 21))
+    assert {r["seed"] for r in rows} == {"3"}
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["seeds"] == [3] and summary["env_steps"] == SMALL.num_updates * 256
     for column in (
         "update",
         "env_steps",
@@ -64,13 +61,14 @@ def test_run_folder_contents(finished_run):
 
 
 def test_checkpoint_round_trip(finished_run):
-    config, hparams, flat, state = load_run(finished_run.run_dir)
-    assert config == SMALL
+    run = load_run(finished_run.run_dir)
+    assert run.config == SMALL and run.update == SMALL.num_updates
+    state = run.state
     np.testing.assert_array_equal(state.params, finished_run.state.params)
     np.testing.assert_array_equal(
         jax.random.key_data(state.key), jax.random.key_data(finished_run.state.key)
     )
-    assert int(state.update_step) == SMALL.num_updates
+    assert state.update_step.tolist() == [SMALL.num_updates]
     for a, b in zip(
         jax.tree_util.tree_leaves(state.opt_state),
         jax.tree_util.tree_leaves(finished_run.state.opt_state),
@@ -94,9 +92,9 @@ def test_load_policy_numpy_in_numpy_out(finished_run):
 def test_resume_equals_uninterrupted_run(tmp_path, finished_run):
     out = tmp_path / "resumed"
     partial = train(SMALL, HyperParams(), seed=3, out_dir=out, progress=False, stop_after=8)
-    assert int(partial.state.update_step) < SMALL.num_updates
+    assert int(partial.state.update_step[0]) < SMALL.num_updates
     resumed = train(None, out_dir=out, resume=True, progress=False)
-    assert int(resumed.state.update_step) == SMALL.num_updates
+    assert int(resumed.state.update_step[0]) == SMALL.num_updates
     np.testing.assert_array_equal(resumed.state.params, finished_run.state.params)
     for a, b in zip(
         jax.tree_util.tree_leaves(resumed.state.env),
@@ -109,37 +107,44 @@ def test_resume_equals_uninterrupted_run(tmp_path, finished_run):
 
 
 def test_leftover_temp_file_is_ignored(tmp_path, finished_run):
-    _, _, flat, state = load_run(finished_run.run_dir)
-    run_dir = tmp_path / "atomic"
-    checkpoint.save(run_dir, state, flat)
-    (run_dir / ".checkpoint.msgpack.abc123.tmp").write_bytes(b"half a checkpoint")
-    restored, _ = checkpoint.load(run_dir, state, flat)
-    np.testing.assert_array_equal(restored.params, state.params)
-    assert [p.name for p in run_dir.iterdir()].count("checkpoint.msgpack") == 1
+    run = load_run(finished_run.run_dir)
+    flat = run.spec.to_json()
+    path = tmp_path / "atomic" / "checkpoint.msgpack"
+    path.parent.mkdir()
+    checkpoint.save(path, run.state, flat, run.update)
+    (path.parent / ".checkpoint.msgpack.abc123.tmp").write_bytes(b"half a checkpoint")
+    restored, payload = checkpoint.load(path, run.state, flat)
+    np.testing.assert_array_equal(restored.params, run.state.params)
+    assert payload["update"] == run.update
+    assert [p.name for p in path.parent.iterdir()].count("checkpoint.msgpack") == 1
 
 
 def test_corrupt_missing_and_mismatched_checkpoints(tmp_path, finished_run):
-    _, _, flat, state = load_run(finished_run.run_dir)
+    run = load_run(finished_run.run_dir)
+    flat, state = run.spec.to_json(), run.state
     with pytest.raises(checkpoint.CheckpointError, match="no checkpoint"):
         checkpoint.load(tmp_path / "nothing", state, flat)
-    bad = tmp_path / "corrupt"
-    bad.mkdir()
-    good_bytes = (finished_run.run_dir / checkpoint.CHECKPOINT_NAME).read_bytes()
-    (bad / checkpoint.CHECKPOINT_NAME).write_bytes(good_bytes[: len(good_bytes) // 2])
+    bad = tmp_path / "corrupt.msgpack"
+    good_bytes = (finished_run.run_dir / "checkpoint.msgpack").read_bytes()
+    bad.write_bytes(good_bytes[: len(good_bytes) // 2])
     with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
         checkpoint.load(bad, state, flat)
-    (bad / checkpoint.CHECKPOINT_NAME).write_bytes(b"\x00garbage" * 10)
-    with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
+    bad.write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(checkpoint.CheckpointError, match="not a jaxppo"):
         checkpoint.load(bad, state, flat)
+    flipped = bytearray(good_bytes)
+    flipped[-5] ^= 1
+    bad.write_bytes(bytes(flipped))
+    with pytest.raises(checkpoint.CheckpointError, match="checksum"):
+        checkpoint.load(bad, state, flat)
+    path = finished_run.run_dir / "checkpoint.msgpack"
     with pytest.raises(checkpoint.CheckpointError, match="num_envs"):
-        checkpoint.load(finished_run.run_dir, state, {**flat, "num_envs": 16})
-    other = jax.jit(
-        __import__("jaxppo.ppo.update", fromlist=["make_init"]).make_init(
-            dataclasses.replace(SMALL, hidden_sizes=(8,))
-        )
-    )(jax.random.key(0), HyperParams())
+        checkpoint.load(path, state, {**flat, "num_envs": 16})
+    other = state_template(
+        RunSpec(dataclasses.replace(SMALL, hidden_sizes=(8,)), HyperParams(), seed=3)
+    )
     with pytest.raises(checkpoint.CheckpointError, match="does not match"):
-        checkpoint.load(finished_run.run_dir, other)
+        checkpoint.load(path, other)
 
 
 def test_nan_stops_training_and_keeps_last_good_checkpoint(tmp_path):
@@ -153,8 +158,7 @@ def test_nan_stops_training_and_keeps_last_good_checkpoint(tmp_path):
             progress=False,
         )
     assert "last good checkpoint" in str(info.value)
-    _, _, _, state = load_run(tmp_path / "nan")
-    assert np.all(np.isfinite(np.asarray(state.params)))
+    assert np.all(np.isfinite(np.asarray(load_run(tmp_path / "nan").state.params)))
 
 
 def test_invalid_config_is_rejected_before_compiling(tmp_path):

@@ -1,0 +1,33 @@
+"""The `jaxppo` command's entry point (also `python -m jaxppo`).
+
+Ctrl-C (or SIGTERM) while JAX is still importing, the first second of every command, would
+otherwise surface as a traceback from deep inside an import or one of JAX's callbacks. So
+the import runs with both signals only noted, and a noted signal ends the command with one
+line before anything was written.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+
+def main() -> int:
+    noted: list[int] = []
+    handlers = {
+        sig: signal.signal(sig, lambda signum, frame: noted.append(signum))
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        from jaxppo.cli import main as cli_main
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    if noted:
+        print("jaxppo: interrupted while starting; nothing was written", file=sys.stderr)
+        return 130
+    return cli_main()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

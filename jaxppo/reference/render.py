@@ -1,0 +1,214 @@
+"""One episode of a trained policy, drawn by gymnasium's own renderer, as a GIF or an MP4.
+
+`render_episode(run, "episode.gif", seed=1)` plays one deterministic episode of the run's
+policy in `gymnasium.make(env_id, render_mode="rgb_array", ...)` (the env's twin, built with
+`gym_env.gymnasium_kwargs`, so env kwargs are respected and inexpressible ones refused), from
+`env.reset(seed=seed)`, and writes one frame per step: the state after the step, with the
+torque just applied (gymnasium's arrow), the step number and the return so far. The frame
+rate is the env's `metadata["render_fps"]`.
+
+Needs the `render` extra: pygame for gymnasium's renderer; a GIF is written with Pillow (one
+palette for the whole episode), an MP4 with imageio and imageio-ffmpeg. What is missing is
+refused in one line naming it, before any work.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import warnings
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from jaxppo.config import ConfigError
+from jaxppo.reference.gym_env import gymnasium_kwargs
+
+RENDER_EXTRA = "pip install -e '.[render]'"
+FFMPEG_PACKAGE = "imageio-ffmpeg"
+FORMATS = (".gif", ".mp4")
+MIN_SIZE, MAX_SIZE = 64, 2048
+
+
+class RenderResult(NamedTuple):
+    path: Path
+    frames: int
+    fps: float
+    episode_return: float
+    labels: tuple[str, ...]  # the text drawn on each frame
+
+    def to_json(self) -> dict:
+        return {
+            "path": str(self.path),
+            "frames": self.frames,
+            "fps": self.fps,
+            "episode_return": self.episode_return,
+        }
+
+
+def check_renderable(env_id: str) -> None:
+    """Refuses env ids gymnasium's renderer cannot draw (brax's), in one line."""
+    if env_id.startswith("brax:"):
+        raise ConfigError(
+            f"cannot render {env_id}: --render draws gymnasium's environments, and brax "
+            "environments have no gymnasium twin"
+        )
+
+
+def check_output(path: str | Path) -> str:
+    """The output's format (".gif" or ".mp4") or a one-line refusal, before any work."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise ConfigError(f"--render writes a .gif or an .mp4 file, got {str(path)!r}")
+    if suffix == ".mp4":
+        missing = [
+            package
+            for module, package in (("imageio", "imageio"), ("imageio_ffmpeg", FFMPEG_PACKAGE))
+            if importlib.util.find_spec(module) is None
+        ]
+        if missing:
+            raise ConfigError(
+                f"writing .mp4 needs {' and '.join(missing)} (pip install {' '.join(missing)}); "
+                "or render a .gif"
+            )
+    parent = Path(path).parent
+    if not parent.is_dir():
+        raise ConfigError(f"cannot write {str(path)!r}: no folder {str(parent)!r}")
+    return suffix
+
+
+def check_size(size: int | None) -> int | None:
+    if size is not None and not MIN_SIZE <= size <= MAX_SIZE:
+        raise ConfigError(f"--render-size must be in [{MIN_SIZE}, {MAX_SIZE}] pixels, got {size}")
+    return size
+
+
+def check_dependencies() -> None:
+    """pygame, which gymnasium's renderer draws with, or a one-line refusal."""
+    # rgb_array rendering needs no display: SDL's dummy driver keeps it from looking for one
+    # (and from printing about it); pygame's import banner is hidden as well.
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    try:
+        importlib.import_module("pygame")
+    except ImportError:
+        raise ConfigError(
+            f"rendering needs pygame, which gymnasium draws with ({RENDER_EXTRA})"
+        ) from None
+
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, ValueError, OSError, ImportError):  # Pillow without FreeType
+        return ImageFont.load_default()
+
+
+def annotate(frame: np.ndarray, label: str, size: int | None) -> np.ndarray:
+    """The frame scaled to `size` pixels wide (None: as rendered), `label` drawn at its top."""
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(np.ascontiguousarray(frame))
+    if size is not None and image.width != size:
+        height = max(2, round(image.height * size / image.width)) // 2 * 2  # even, for MP4
+        image = image.resize((size, height), Image.Resampling.LANCZOS)
+    draw = ImageDraw.Draw(image)
+    text_size = max(10, image.width // 22)
+    draw.text((text_size // 2, text_size // 3), label, fill=(0, 0, 0), font=_font(text_size))
+    return np.asarray(image)
+
+
+def gif_durations(frames: int, fps: float) -> list[int]:
+    """Per-frame durations in ms for a GIF (whose clock ticks in 1/100 s): whole centiseconds
+    whose running sum stays within 5 ms of `i / fps`, so 30 fps plays as 30, 40, 30, ..."""
+    ends = [round(100 * (i + 1) / fps) for i in range(frames)]
+    return [10 * (end - start) for start, end in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    """A looping GIF in one palette, taken from a sample of the frames (quantizing each
+    frame on its own costs ten times as long, and makes colours flicker)."""
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    sample = images[:: max(1, len(images) // 8)]
+    sheet = Image.new("RGB", (sum(im.width for im in sample), max(im.height for im in sample)))
+    x = 0
+    for im in sample:
+        sheet.paste(im, (x, 0))
+        x += im.width
+    palette = sheet.quantize(colors=255, method=Image.Quantize.FASTOCTREE)
+    # The octree averages the background to (254, 254, 254): snap near-white back to white.
+    rgb = palette.getpalette() or []
+    for i in range(0, len(rgb), 3):
+        if min(rgb[i : i + 3]) >= 250:
+            rgb[i : i + 3] = [255, 255, 255]
+    palette.putpalette(rgb)
+    coded = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    coded[0].save(
+        path,
+        save_all=True,
+        append_images=coded[1:],
+        duration=gif_durations(len(coded), fps),
+        loop=0,
+        disposal=1,
+    )
+
+
+def write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    """An H.264 MP4 through imageio's ffmpeg plugin (imageio-ffmpeg ships the binary)."""
+    import imageio.v2 as imageio
+
+    with warnings.catch_warnings():
+        # ffmpeg runs as a subprocess: fork + exec, which JAX warns about needlessly.
+        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+        imageio.mimwrite(path, frames, format="FFMPEG", fps=fps, macro_block_size=2)
+
+
+def _write(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    try:
+        (write_gif if path.suffix.lower() == ".gif" else write_mp4)(path, frames, fps)
+    except OSError as e:
+        raise ConfigError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
+
+
+def render_episode(
+    config, state, path: str | Path, seed: int = 0, size: int | None = None
+) -> RenderResult:
+    """Plays and writes one deterministic episode of the policy `(config, state)` (one
+    seed's `TrainState`) in gymnasium's renderer, from `env.reset(seed=seed)`."""
+    path = Path(path)
+    check_renderable(config.env)
+    check_output(path)
+    check_size(size)
+    check_dependencies()
+    kwargs = gymnasium_kwargs(config.env, config.env_kwargs)
+
+    import gymnasium
+
+    from jaxppo.runs.policy import Policy
+
+    policy = Policy(config, state)
+    env = gymnasium.make(config.env, render_mode="rgb_array", **kwargs)
+    try:
+        fps = env.metadata["render_fps"]
+        limit = env.spec.max_episode_steps if env.spec is not None else None
+        obs, _ = env.reset(seed=seed)
+        frames, labels = [], []
+        total, step, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            step += 1
+            done = terminated or truncated
+            label = f"step {step}" + (f"/{limit}" if limit else "") + f"   return {total:.1f}"
+            labels.append(label)
+            frames.append(annotate(env.render(), label, size))
+    finally:
+        env.close()
+    _write(path, frames, fps)
+    return RenderResult(path, len(frames), float(fps), total, tuple(labels))

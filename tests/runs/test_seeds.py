@@ -1,0 +1,168 @@
+"""Many seeds: one compile, results independent of the layout, processes, hosts, eval spread."""
+
+import csv
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxppo.config import Config, HyperParams
+from jaxppo.runs.policy import load_policy, load_run
+from jaxppo.runs.trainer import train
+
+TINY = Config(
+    total_steps=8 * 256,
+    num_envs=8,
+    num_steps=32,
+    minibatch_size=64,
+    num_epochs=2,
+    hidden_sizes=(16, 16),
+)
+FLAGS = [
+    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
+    "--minibatch-size", "64", "--num-epochs", "2", "--hidden-sizes", "16,16", "--no-progress",
+]  # fmt: skip
+
+
+def _rows(run, seed):
+    with (run / "metrics.csv").open() as f:
+        return [
+            {k: v for k, v in r.items() if k != "wall_s"}
+            for r in csv.DictReader(f)
+            if int(r["seed"]) == seed
+        ]
+
+
+@pytest.fixture(scope="module")
+def sixteen(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seeds") / "sixteen"
+    return train(
+        TINY, HyperParams(), seed=0, num_seeds=16, out_dir=out, processes=1, progress=False
+    )
+
+
+def test_seed_alone_equals_seed_among_sixteen(tmp_path, sixteen):
+    # seed_layout="map" runs each seed as the same code whatever its company: bit-identical.
+    alone = train(TINY, HyperParams(), seed=5, out_dir=tmp_path / "alone", progress=False)
+    np.testing.assert_array_equal(alone.state.params[0], sixteen.state.params[5])
+    assert _rows(tmp_path / "alone", 5) == _rows(sixteen.run_dir, 5)
+
+
+def test_vmap_layout_is_close_not_identical(tmp_path):
+    # Batched matmuls and reductions may round differently from unbatched ones: a few ulps.
+    config = dataclasses.replace(TINY, seed_layout="vmap")
+    alone = train(config, HyperParams(), seed=5, out_dir=tmp_path / "a", progress=False)
+    among = train(config, HyperParams(), seed=3, num_seeds=4, out_dir=tmp_path / "b",
+                  processes=1, progress=False)  # fmt: skip
+    np.testing.assert_allclose(alone.state.params[0], among.state.params[2], atol=1e-6)
+
+
+def test_multi_seed_run_folder(sixteen):
+    run = sixteen.run_dir
+    assert sixteen.metrics["episode_return"].shape == (16, TINY.num_updates)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["seeds"] == list(range(16)) and len(summary["final_returns"]) == 16
+    low, high = summary["final_return_ci95"]
+    assert low < summary["final_return"] < high
+    assert "16 agents" in sixteen.summary() and "95% CI" in sixteen.summary()
+    assert (run / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    loaded = load_run(run)
+    assert loaded.state.params.shape[0] == 16
+    obs = np.zeros(3, np.float32)
+    np.testing.assert_array_equal(load_policy(run, seed=7)(obs), load_policy(run, seed=7)(obs))
+    assert not np.array_equal(load_policy(run, seed=7).params, load_policy(run, seed=8).params)
+    with pytest.raises(Exception, match="seed 99 is not among them"):
+        load_policy(run, seed=99)
+
+
+def test_multi_seed_resume_equals_uninterrupted(tmp_path, sixteen):
+    out = tmp_path / "resumed"
+    train(TINY, HyperParams(), seed=0, num_seeds=16, out_dir=out, processes=1,
+          progress=False, stop_after=3)  # fmt: skip
+    resumed = train(None, out_dir=out, resume=True, progress=False)
+    np.testing.assert_array_equal(resumed.state.params, sixteen.state.params)
+
+
+def _jaxppo(*args, cwd=None):
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    return subprocess.run(
+        [sys.executable, "-m", "jaxppo", *map(str, args)],
+        capture_output=True, text=True, timeout=600, env=env, cwd=cwd,
+    )  # fmt: skip
+
+
+def test_seeds_over_two_processes_equal_one_process(tmp_path, sixteen):
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "4", "--processes", "2", "--out", tmp_path / "p")
+    assert proc.returncode == 0, proc.stderr
+    assert "4 agents" in proc.stdout
+    run = tmp_path / "p"
+    assert (run / "shards" / "0" / "checkpoint.msgpack").is_file()
+    merged = load_run(run)
+    np.testing.assert_array_equal(merged.state.params, sixteen.state.params[:4])
+    for seed in range(4):
+        assert _rows(run, seed) == _rows(sixteen.run_dir, seed)
+    # eval of a multi-seed run: every seed, then the spread across seeds.
+    proc = _jaxppo("eval", run, "--episodes", "3", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert [s["seed"] for s in report["per_seed"]] == [0, 1, 2, 3]
+    spread = report["across_seeds"]
+    assert spread["seeds"] == 4 and spread["ci95"][0] <= spread["iqm"] <= spread["ci95"][1]
+    text = _jaxppo("eval", run, "--episodes", "3").stdout
+    assert "IQM" in text and "bootstrap 95% CI" in text and "seed 3" in text
+
+
+def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "job"
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jaxppo",
+                "train",
+                *FLAGS,
+                "--num-seeds",
+                "4",
+                "--out",
+                str(out),
+                "--coordinator",
+                f"127.0.0.1:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for i in (1, 0)
+    ]
+    outputs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs[1][1][-2000:]
+    assert "4 agents" in outputs[1][0]  # process 0 prints the merged summary
+    merged = load_run(out)
+    np.testing.assert_array_equal(merged.state.params, sixteen.state.params[:4])
+    for seed in range(4):
+        assert _rows(out, seed) == _rows(sixteen.run_dir, seed)
+
+
+def test_scale_flags_are_checked():
+    proc = _jaxppo("train", *FLAGS, "--coordinator", "127.0.0.1:1")
+    assert proc.returncode == 2 and "go together" in proc.stderr
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "3", "--processes", "2", "--out", "x")
+    assert proc.returncode == 2 and "must divide" in proc.stderr
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "0")
+    assert proc.returncode == 2 and "num_seeds" in proc.stderr
