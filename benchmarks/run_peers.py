@@ -23,8 +23,12 @@ if peers_dir is None:
 out = Path(__file__).parent / "results" / "peers.json"
 # Re-running some peers keeps the others' rows from the earlier run.
 rows = [r for r in json.loads(out.read_text())] if out.is_file() and args.only else []
-SYSTEM_TO_PEER = {"article PyTorch (1 thread)": "torch", "rejax PPO": "rejax",
-                  "brax PPO": "brax", "Stable-Baselines3 PPO (1 thread)": "sb3"}
+SYSTEM_TO_PEER = {
+    "article PyTorch (1 thread)": "torch",
+    "rejax PPO": "rejax",
+    "brax PPO": "brax",
+    "Stable-Baselines3 PPO (1 thread)": "sb3",
+}
 for r in rows:
     r.setdefault("peer", SYSTEM_TO_PEER.get(r["system"], r["system"]))
     r.setdefault("versions", peer_versions(peers_dir, r["peer"]))

@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
-from jaxppo.bench import env_only, report, training
+from jaxppo.bench import env_only, report, scale, training
+from jaxppo.config import PRESETS
 from jaxppo.system import peers
 from jaxppo.system.machine import describe, machine_info
-from jaxppo.config import PRESETS
 
 
 class Plan(NamedTuple):
@@ -28,12 +27,21 @@ class Plan(NamedTuple):
     env_steps: int
     gym_steps: int
     run_peers: bool
+    scale_steps: int  # env steps per agent of the sweep and jax.distributed rows
 
 
 PLANS = {
-    "quick": Plan(65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False),
+    "quick": Plan(65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False, 32_768),
     "full": Plan(
-        1_048_576, 16, (1, 4, 16, 64), (1, 4, 16, 64, 256), (1, 16, 256, 4096), 2048, 64, True
+        1_048_576,
+        16,
+        (1, 4, 16, 64),
+        (1, 4, 16, 64, 256),
+        (1, 16, 256, 4096),
+        2048,
+        64,
+        True,
+        262_144,
     ),
 }
 LAYOUTS = ((1, 2048), (16, 128))
@@ -103,26 +111,13 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     results["training"] = rows
     results["peer_errors"] = [r for r in peer_rows if "error" in r]
 
-    # Scaling: vmapped seeds, and num_envs at a fixed 2048-step batch.
+    # Scaling: seeds on one core and on all cores, a sweep, two processes; num_envs.
     _say("scaling ...", progress)
-    seed_rows = [
-        training.measure(
-            dataclasses.replace(article.config, num_envs=16, num_steps=128),
-            article.hparams,
-            n,
-            plan.measure_updates,
-        )
-        for n in plan.seeds
-    ]
     seed_config = dataclasses.replace(article.config, num_envs=16, num_steps=128)
-    for row in seed_rows:
-        row["layout"] = "vmap, 1 device"
-    for n in plan.seeds:
-        if n % (os.cpu_count() or 1) == 0:
-            row = training.measure_processes(seed_config, article.hparams, n, plan.measure_updates)
-            seed_rows.append({**row, "layout": f"vmap in {row['processes']} pinned processes"})
-    for row in seed_rows:
-        row["vs_one_seed"] = row["steady_sps"] / seed_rows[0]["steady_sps"]
+    seed_rows = scale.seed_rows(seed_config, article.hparams, plan.seeds, plan.measure_updates)
+    _say("sweep and jax.distributed ...", progress)
+    results["sweep"] = [scale.sweep_row(plan.scale_steps)]
+    results["distributed"] = scale.distributed_rows(plan.scale_steps)
     env_rows = [
         training.measure(
             dataclasses.replace(article.config, num_envs=n, num_steps=2048 // n),
@@ -137,7 +132,7 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     _say("env-only ...", progress)
     results["env_only"] = env_only.env_only_rows(plan.env_num_envs, plan.env_steps, plan.gym_steps)
 
-    for section in ("training", "seeds", "num_envs", "env_only"):
+    for section in ("training", "seeds", "sweep", "distributed", "num_envs", "env_only"):
         for row in results[section]:
             row.setdefault("machine", info)  # every row says where and when it was measured
     text = _render(results)
@@ -180,7 +175,9 @@ def _render(results: dict) -> str:
         ]
     parts += [
         "",
-        "## Seeds (16 envs x 128 each; pinned processes: compile s includes a first run)",
+        "## Seeds (16 envs x 128 each, every process pinned to its own core)",
+        "",
+        "Compile s of a process includes its first (warming) run.",
         "",
         report.table(
             results["seeds"],
@@ -191,6 +188,20 @@ def _render(results: dict) -> str:
                 ("per_seed_sps", "per-seed SPS"),
                 ("vs_one_seed", "x one seed"),
                 ("compile_s", "compile s"),
+            ],
+        ),
+        "",
+        "## A sweep and a two-process jax.distributed job (whole commands, 16 envs x 128)",
+        "",
+        report.table(
+            results["sweep"] + results["distributed"],
+            [
+                ("what", "what"),
+                ("steps", "env steps"),
+                ("wall_s", "whole process s"),
+                ("sps", "steps / wall s"),
+                ("steady_sps", "steady SPS"),
+                ("vs_one_process", "x one process"),
             ],
         ),
         "",
@@ -236,13 +247,15 @@ def _plots(results: dict, out_dir: Path, mode: str) -> None:
     )
     seeds = results["seeds"]
     envs = results["num_envs"]
+    layouts = {}
+    for r in seeds:
+        layouts.setdefault(r["layout"], ([], []))
+        layouts[r["layout"]][0].append(r["num_seeds"])
+        layouts[r["layout"]][1].append(r["steady_sps"])
     report.line_chart(
-        {
-            "aggregate": ([r["num_seeds"] for r in seeds], [r["steady_sps"] for r in seeds]),
-            "per seed": ([r["num_seeds"] for r in seeds], [r["per_seed_sps"] for r in seeds]),
-        },
+        layouts,
         out_dir / f"scaling_seeds_{mode}.png",
-        "Vmapped seeds (16 envs x 128)",
+        "Seeds (16 envs x 128): aggregate steady SPS",
         "seeds",
         "steady SPS",
     )

@@ -3,45 +3,56 @@
 from __future__ import annotations
 
 import dataclasses
-import json
+import multiprocessing
 import os
-import re
+import queue
 import subprocess
 import sys
 import tempfile
 import time
 
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 from jaxppo.config import Config, HyperParams
-from jaxppo.ppo.update import make_init, make_run_updates
+from jaxppo.ppo.update import make_init
+
+
+def _program(config: Config, hparams: HyperParams, num_seeds: int, updates: int, first_seed=0):
+    """The driver's own compiled program for `num_seeds` stacked seeds and `updates` updates
+    (its `seed_layout` decides map or vmap): `(initial state, run(state) -> state, compile s)`."""
+    from jaxppo.ppo.update import make_run_chunk
+    from jaxppo.runs.run_folder import RunSpec
+    from jaxppo.runs.trainer import member_inputs, over_seeds
+
+    config = dataclasses.replace(config, total_steps=updates * config.batch_size)
+    keys, stacked = member_inputs(RunSpec(config, hparams, first_seed, num_seeds))
+    start = time.perf_counter()
+    init = jax.jit(over_seeds(config, make_init(config), stacked=2)).lower(keys, stacked).compile()
+    state = init(keys, stacked)
+    chunk = over_seeds(config, make_run_chunk(config, updates), stacked=1, shared=1)
+    count = np.int32(updates)
+    run = jax.jit(chunk, donate_argnums=0).lower(state, count).compile()
+    return state, lambda s: run(s, count)[0], time.perf_counter() - start
 
 
 def measure(config: Config, hparams: HyperParams, num_seeds: int = 1, updates: int = 8) -> dict:
-    """Compiles `updates` PPO updates for `num_seeds` vmapped seeds and runs them twice.
+    """Compiles `updates` PPO updates for `num_seeds` stacked seeds and runs them twice.
 
-    Returns compile seconds (trace + XLA, of the first call) and the steady aggregate and
-    per-seed env steps per second of the second call.
+    Returns compile seconds (trace + XLA) and the steady aggregate and per-seed env steps per
+    second of the second call.
     """
-    config = dataclasses.replace(config, total_steps=updates * config.batch_size)
-    init = jax.vmap(make_init(config), in_axes=(0, None))
-    run = jax.vmap(lambda state: make_run_updates(config)(state, updates))
-    keys = jnp.stack([jax.random.key(s) for s in range(num_seeds)])
+    state, run, compile_s = _program(config, hparams, num_seeds, updates)
+    state = jax.block_until_ready(run(state))  # first call: warm caches
     start = time.perf_counter()
-    init_c = jax.jit(init).lower(keys, hparams).compile()
-    state = init_c(keys, hparams)
-    run_c = jax.jit(run, donate_argnums=0).lower(state).compile()
-    compile_s = time.perf_counter() - start
-    state, metrics = jax.block_until_ready(run_c(state))  # first call: warm caches
-    start = time.perf_counter()
-    state, metrics = jax.block_until_ready(run_c(state))
+    state = jax.block_until_ready(run(state))
     elapsed = time.perf_counter() - start
     steps = num_seeds * updates * config.batch_size
     return {
         "num_seeds": num_seeds,
         "num_envs": config.num_envs,
         "num_steps": config.num_steps,
+        "layout": config.seed_layout,
         "compile_s": compile_s,
         "steady_sps": steps / elapsed,
         "per_seed_sps": steps / elapsed / num_seeds,
@@ -54,35 +65,40 @@ def measure_processes(
     """`measure` for seeds split over one process per core, each pinned to its core.
 
     One seed's training loop keeps one core busy and `vmap` alone adds little on a CPU, so
-    the second core is the lever for many seeds. The processes compile, wait for each other
-    at a barrier, then run their steady part together; aggregate SPS is all their steps over
-    the longest of their run times.
+    the second core is the lever for many seeds. The processes (spawned: each a fresh
+    interpreter that imports JAX itself) compile, wait for each other at a barrier, then run
+    their steady part together; aggregate SPS is all their steps over the longest of their
+    run times.
     """
     from jaxppo.config import to_dict
 
-    processes = processes or os.cpu_count() or 1
+    processes = processes or len(os.sched_getaffinity(0)) or 1
     if num_seeds % processes:
         raise ValueError(f"{num_seeds} seeds do not split over {processes} processes")
-    with tempfile.TemporaryDirectory() as barrier:
-        spec = {
-            "config": to_dict(config, hparams),
-            "seeds": num_seeds // processes,
-            "updates": updates,
-            "barrier": barrier,
-            "processes": processes,
-        }
-        children = [
-            subprocess.Popen(
-                [sys.executable, "-m", "jaxppo.bench.training", json.dumps({**spec, "core": core})],
-                stdout=subprocess.PIPE,
-                text=True,
-            )
-            for core in range(processes)
-        ]
-        rows = [
-            json.loads(child.communicate(timeout=1800)[0].strip().splitlines()[-1])
-            for child in children
-        ]
+    spec = {
+        "config": to_dict(config, hparams),
+        "seeds": num_seeds // processes,
+        "updates": updates,
+    }
+    ctx = multiprocessing.get_context("spawn")
+    barrier = ctx.Barrier(processes)
+    results = ctx.Queue()
+    children = [
+        ctx.Process(target=_child, args=(spec, core, barrier, results), daemon=True)
+        for core in range(processes)
+    ]
+    for child in children:
+        child.start()
+    try:
+        rows = [_next_row(results, children, deadline=time.monotonic() + 1800) for _ in children]
+    except BaseException:
+        barrier.abort()  # release any child still waiting for the others
+        raise
+    finally:
+        for child in children:
+            child.join(timeout=60)
+            if child.is_alive():
+                child.terminate()
     steps = num_seeds * updates * config.batch_size
     elapsed = max(r["elapsed_s"] for r in rows)
     return {
@@ -94,36 +110,61 @@ def measure_processes(
     }
 
 
-def _child(spec: dict) -> dict:
-    """One of `measure_processes`' processes: pin, compile, meet the others, run."""
+def _next_row(results, children, deadline: float) -> dict:
+    """The next child's result; raises if a child failed, died or the deadline passed."""
+    while True:
+        try:
+            core, row = results.get(timeout=1.0)
+        except queue.Empty:
+            dead = [c for c in children if c.exitcode not in (None, 0)]
+            if dead:
+                raise RuntimeError(
+                    f"a benchmark process died (exit status {dead[0].exitcode})"
+                ) from None
+            if time.monotonic() > deadline:
+                raise TimeoutError("benchmark processes did not finish in time") from None
+            continue
+        if isinstance(row, str):
+            raise RuntimeError(f"benchmark process {core} failed: {row}")
+        return row
+
+
+def _child(spec: dict, core: int, barrier, results) -> None:
+    """One of `measure_processes`' processes: pin, compile, meet the others, run, report."""
+    allowed = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {allowed[core % len(allowed)]})  # before JAX starts its threads
+    try:
+        row = _child_measure(spec, core, barrier)
+    except BaseException as e:
+        barrier.abort()
+        results.put((core, f"{type(e).__name__}: {e}"))
+        raise
+    results.put((core, row))
+
+
+def _child_measure(spec: dict, core: int, barrier) -> dict:
     from jaxppo.config import from_dict
 
-    os.sched_setaffinity(0, {spec["core"] % (os.cpu_count() or 1)})
     config, hparams = from_dict(spec["config"])
-    updates, num_seeds = spec["updates"], spec["seeds"]
-    config = dataclasses.replace(config, total_steps=updates * config.batch_size)
-    init = jax.vmap(make_init(config), in_axes=(0, None))
-    run = jax.jit(jax.vmap(lambda state: make_run_updates(config)(state, updates)))
-    keys = jnp.stack([jax.random.key(spec["core"] * 1000 + s) for s in range(num_seeds)])
+    state, run, _ = _program(config, hparams, spec["seeds"], spec["updates"], core * 1000)
     start = time.perf_counter()
-    state = jax.jit(init)(keys, hparams)
-    state, _ = jax.block_until_ready(run(state))
-    compile_s = time.perf_counter() - start
-    barrier = spec["barrier"]
-    open(os.path.join(barrier, f"ready-{spec['core']}"), "w").close()
-    while len(os.listdir(barrier)) < spec["processes"]:
-        time.sleep(0.01)
+    state = jax.block_until_ready(run(state))
+    compile_s = time.perf_counter() - start  # compile plus a first (warming) run
+    barrier.wait(timeout=1800)
     start = time.perf_counter()
     jax.block_until_ready(run(state))
     return {"compile_s": compile_s, "elapsed_s": time.perf_counter() - start}
 
 
 def whole_process(args: list[str], cache_dir: str | None) -> dict:
-    """Runs `jaxppo train ARGS` as a user would and parses its summary line."""
+    """Runs `jaxppo train ARGS` as a user would; reads the run's `summary.json`."""
+    from jaxppo.runs.run_folder import RunFolder
+
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": cache_dir or "0"}
     with tempfile.TemporaryDirectory() as out:
+        folder = RunFolder(f"{out}/run")
         start = time.perf_counter()
-        proc = subprocess.run(
+        subprocess.run(
             [
                 sys.executable,
                 "-m",
@@ -131,7 +172,7 @@ def whole_process(args: list[str], cache_dir: str | None) -> dict:
                 "train",
                 *args,
                 "--out",
-                f"{out}/run",
+                str(folder.path),
                 "--no-progress",
             ],
             capture_output=True,
@@ -140,16 +181,13 @@ def whole_process(args: list[str], cache_dir: str | None) -> dict:
             check=True,
         )
         wall = time.perf_counter() - start
-    summary = proc.stdout.strip().splitlines()[-1]
-    number = lambda pattern: float(re.search(pattern, summary).group(1).replace(",", ""))  # noqa: E731
+        summary = folder.read_summary()
+    if summary is None:
+        raise RuntimeError(f"jaxppo train {' '.join(args)} wrote no summary.json")
     return {
         "process_s": wall,
-        "steps": int(number(r"trained ([\d,]+) steps")),
-        "compile_s": number(r"compile ([\d.]+) s"),
-        "steady_sps": number(r"steady ([\d,]+) SPS"),
-        "final_return": number(r"final return (-?[\d.]+|nan)"),
+        "steps": summary["total_env_steps"],
+        "compile_s": summary["compile_s"],
+        "steady_sps": summary["steady_sps"],
+        "final_return": summary["final_return"],
     }
-
-
-if __name__ == "__main__":
-    print(json.dumps(_child(json.loads(sys.argv[1]))))

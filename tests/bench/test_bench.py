@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from jaxppo.bench import env_only, report, suite, training
-from jaxppo.system import peers
+from jaxppo.bench import env_only, report, scale, suite, training
 from jaxppo.config import PRESETS
+from jaxppo.system import peers
 
 
 def test_env_only_throughputs_are_positive():
@@ -28,6 +28,20 @@ def test_measure_training_reports_compile_and_sps():
     assert row["per_seed_sps"] == pytest.approx(row["steady_sps"] / 2)
 
 
+def test_measure_processes_meets_at_a_barrier_and_reports_sps():
+    import dataclasses
+
+    config = dataclasses.replace(
+        PRESETS["article"].config, num_envs=2, num_steps=32, hidden_sizes=(4,), num_epochs=1
+    )
+    row = training.measure_processes(
+        config, PRESETS["article"].hparams, num_seeds=2, updates=1, processes=2
+    )
+    assert set(row) == {"num_seeds", "processes", "compile_s", "steady_sps", "per_seed_sps"}
+    assert row["processes"] == 2 and row["compile_s"] > 0 and row["steady_sps"] > 0
+    assert row["per_seed_sps"] == pytest.approx(row["steady_sps"] / 2)
+
+
 def test_missing_peer_venv_is_reported_not_raised(tmp_path):
     (tmp_path / "setup.sh").write_text("")
     row = peers.run_peer(tmp_path, peers.PeerRun("torch", "torch_article.py", ()))
@@ -35,8 +49,24 @@ def test_missing_peer_venv_is_reported_not_raised(tmp_path):
 
 
 def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
-    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False)
+    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048)
     monkeypatch.setitem(suite.PLANS, "quick", tiny)
+    # The rows' own commands are tested where they live (tests/runs); here, the tables.
+    monkeypatch.setattr(
+        training,
+        "measure_processes",
+        lambda config, hparams, n, updates, processes=None: {
+            **training.measure(config, hparams, n, updates),
+            "processes": processes,
+        },
+    )
+    fake = {"wall_s": 2.0, "steps": 4096, "sps": 2048.0, "steady_sps": 4000.0}
+    monkeypatch.setattr(scale, "sweep_row", lambda steps: {**fake, "what": "sweep"})
+    monkeypatch.setattr(
+        scale,
+        "distributed_rows",
+        lambda steps: [{**fake, "what": "1 process"}, {**fake, "what": "2", "vs_one_process": 1.0}],
+    )
     peers_json = tmp_path / "peers.json"
     peers_json.write_text(
         json.dumps(

@@ -1,0 +1,126 @@
+"""Scaling rows of `jaxppo bench`: seeds on one core and on every core, a sweep, two hosts.
+
+Every row is measured the way a user runs it: seeds through the driver's own compiled program
+(`seed_layout` map, or vmap for comparison) in processes pinned to cores, the sweep and the
+two-process `jax.distributed` job as whole `jaxppo` commands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+from jaxppo.bench import training
+from jaxppo.config import Config, HyperParams
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0))
+
+
+def seed_rows(config: Config, hparams: HyperParams, seeds: tuple[int, ...], updates: int):
+    """Aggregate steady SPS for each seed count: one pinned process on one core (map, then
+    vmap), and all cores (one pinned process per core, the default of `jaxppo train`)."""
+    rows = []
+    for layout in ("map", "vmap"):
+        layout_config = dataclasses.replace(config, seed_layout=layout)
+        for n in seeds:
+            row = training.measure_processes(layout_config, hparams, n, updates, processes=1)
+            rows.append({**row, "layout": f"{layout}, 1 process on 1 core"})
+    cores = _cores()
+    for n in seeds:
+        if n % cores == 0 and cores > 1:
+            row = training.measure_processes(config, hparams, n, updates, processes=cores)
+            rows.append({**row, "layout": f"map, {cores} processes, 1 per core (default)"})
+    one = rows[0]["steady_sps"]
+    for row in rows:
+        row["vs_one_seed"] = row["steady_sps"] / one
+    return rows
+
+
+def _jaxppo(args: list[str], env: dict | None = None, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **(env or {})},
+        **kwargs,
+    )
+
+
+def _article_flags(total_steps: int) -> list[str]:
+    return ["--preset", "article", "--num-envs", "16", "--num-steps", "128",
+            "--total-steps", str(total_steps), "--no-progress"]  # fmt: skip
+
+
+def sweep_row(total_steps: int, num_seeds: int = 4) -> dict:
+    """`jaxppo sweep --lr 1e-4,3e-4,1e-3 --ent-coef 0,0.01 --num-seeds 4`: 24 agents."""
+    with tempfile.TemporaryDirectory() as out:
+        grid = ["--lr", "1e-4,3e-4,1e-3", "--ent-coef", "0,0.01"]
+        args = ["sweep", *_article_flags(total_steps), *grid, "--num-seeds", str(num_seeds)]
+        args += ["--out", f"{out}/s"]
+        start = time.perf_counter()
+        proc = _jaxppo(args, env={"JAXPPO_COMPILE_CACHE": f"{out}/cache"})
+        _, err = proc.communicate(timeout=3600)
+        wall = time.perf_counter() - start
+        if proc.returncode:
+            raise RuntimeError(f"jaxppo sweep failed: {err.strip().splitlines()[-1:]}")
+        summary = json.loads(open(f"{out}/s/runs/all/summary.json").read())
+    agents = 6 * num_seeds
+    steps = summary["env_steps"] * agents
+    return {
+        "what": f"sweep 3 lr x 2 ent_coef x {num_seeds} seeds ({agents} agents, one compile)",
+        "wall_s": wall,
+        "steps": steps,
+        "sps": steps / wall,
+        "steady_sps": summary["steady_sps"],
+    }
+
+
+def distributed_rows(total_steps: int, num_seeds: int = 4) -> list[dict]:
+    """The same run as one process and as a two-process `jax.distributed` job on 127.0.0.1."""
+    rows = []
+    with tempfile.TemporaryDirectory() as out:
+        base = ["train", *_article_flags(total_steps), "--num-seeds", str(num_seeds), "--json"]
+        start = time.perf_counter()
+        proc = _jaxppo([*base, "--processes", "1", "--out", f"{out}/one"])
+        stdout, err = proc.communicate(timeout=3600)
+        if proc.returncode:
+            raise RuntimeError(f"jaxppo train failed: {err.strip().splitlines()[-1:]}")
+        rows.append(_row("1 process", time.perf_counter() - start, json.loads(stdout)))
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        cluster = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+        start = time.perf_counter()
+        procs = [
+            _jaxppo([*base, "--out", f"{out}/two", *cluster, "--process-id", str(i)])
+            for i in (1, 0)
+        ]
+        outputs = [p.communicate(timeout=3600) for p in procs]
+        if any(p.returncode for p in procs):
+            raise RuntimeError(f"distributed job failed: {outputs[1][1].strip()[-300:]}")
+        rows.append(
+            _row("2 processes, jax.distributed on 127.0.0.1", time.perf_counter() - start,
+                 json.loads(outputs[1][0]))
+        )  # fmt: skip
+    rows[1]["vs_one_process"] = rows[0]["wall_s"] / rows[1]["wall_s"]
+    return rows
+
+
+def _row(what: str, wall: float, summary: dict) -> dict:
+    return {
+        "what": what,
+        "wall_s": wall,
+        "steps": summary["total_env_steps"],
+        "sps": summary["total_env_steps"] / wall,
+        "steady_sps": summary["steady_sps"],
+        "compile_s": summary["compile_s"],
+    }
