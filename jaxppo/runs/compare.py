@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxppo.runs.plotting import pyplot, seed_band
+from jaxppo.runs.plotting import pyplot, save_figure, seed_band
 from jaxppo.runs.run_folder import RunFolder, RunFolderError
 
 X_AXES = ("steps", "time")
@@ -179,11 +179,7 @@ def plot_curves(curves: Sequence[Curve], out: str | Path, x_axis: str = "steps")
     ax.set_ylabel("episode return")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def compare(

@@ -27,6 +27,7 @@ from jaxppo.reference.evaluate import (
     check_starts,
     evaluate_gymnasium,
 )
+from jaxppo.runs.stats import iqm_interval
 
 __all__ = ["EVAL_BATCH", "EvalResult", "evaluate_gymnasium", "evaluate_jax"]
 
@@ -149,19 +150,8 @@ class SeedReport(NamedTuple):
         means = self.seed_means
         if means.size < 2:
             return None
-        from scipy import stats
-
-        iqm = float(stats.trim_mean(means, 0.25))
-        boot = stats.bootstrap(
-            (means,),
-            lambda x, axis: stats.trim_mean(x, 0.25, axis=axis),
-            confidence_level=0.95,
-            n_resamples=2000,
-            method="percentile",
-            random_state=np.random.default_rng(0),
-        )
-        ci = boot.confidence_interval
-        return {"iqm": iqm, "ci95": [float(ci.low), float(ci.high)], "seeds": int(means.size)}
+        iqm, low, high = iqm_interval(means)
+        return {"iqm": iqm, "ci95": [low, high], "seeds": int(means.size)}
 
     def to_json(self) -> dict:
         if len(self.results) == 1:

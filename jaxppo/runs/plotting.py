@@ -19,6 +19,15 @@ def pyplot():
     return plt
 
 
+def save_figure(fig, path: str | Path) -> Path:
+    """Lays out, writes and closes a figure (one place, so no figure is left open)."""
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    pyplot().close(fig)
+    return path
+
+
 def seed_band(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and a 95% t-band across seeds of `returns [S, U]` (NaNs ignored per update).
 
@@ -81,8 +90,4 @@ def plot_learning_curve(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -34,6 +34,7 @@ from jaxppo.config import (
     to_dict,
 )
 from jaxppo.runs.run_folder import Combo, RunFolder, RunFolderError, write_atomic
+from jaxppo.runs.stats import iqm_interval
 
 
 class Range(NamedTuple):
@@ -140,28 +141,6 @@ class Row(NamedTuple):
     high: float
     finals: list[float]  # per seed
     wall_s: float  # of its group's run
-
-
-def iqm_interval(values: np.ndarray) -> tuple[float, float, float]:
-    """Interquartile mean and its 95% percentile-bootstrap interval (rliable's choice)."""
-    from scipy import stats
-
-    values = np.asarray(values, float)
-    values = values[np.isfinite(values)]
-    if not values.size:
-        return math.nan, math.nan, math.nan
-    iqm = float(stats.trim_mean(values, 0.25))
-    if values.size < 2 or np.all(values == values[0]):
-        return iqm, iqm, iqm
-    boot = stats.bootstrap(
-        (values,),
-        lambda x, axis: stats.trim_mean(x, 0.25, axis=axis),
-        confidence_level=0.95,
-        n_resamples=2000,
-        method="percentile",
-        random_state=np.random.default_rng(0),
-    )
-    return iqm, float(boot.confidence_interval.low), float(boot.confidence_interval.high)
 
 
 def default_sweep_dir() -> Path:
@@ -288,7 +267,7 @@ def _toml_value(value: Any) -> str:
 
 def _plot(rows: list[Row], names: list[str], path: Path) -> None:
     """Final return (IQM and interval) against each swept value, one panel per name."""
-    from jaxppo.runs.plotting import pyplot
+    from jaxppo.runs.plotting import pyplot, save_figure
 
     plt = pyplot()
     panels = names or ["group"]
@@ -306,6 +285,4 @@ def _plot(rows: list[Row], names: list[str], path: Path) -> None:
         ax.set_ylabel("final return (IQM, 95% CI)")
         ax.grid(alpha=0.3)
     fig.suptitle("jaxppo sweep")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -34,6 +34,7 @@ from jaxppo.runs.run_folder import (
     RunSpec,
     fault_point,
 )
+from jaxppo.runs.stats import mean_interval
 from jaxppo.runs.tensorboard import TensorBoardLog
 
 TARGET_CHUNKS = 25  # progress/checkpoint granularity: about this many chunks per run
@@ -120,22 +121,6 @@ class TrainResult:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
-
-
-def mean_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float] | None:
-    """Student-t interval of the mean of `values` (None with fewer than two finite values)."""
-    values = np.asarray(values, float)
-    values = values[np.isfinite(values)]
-    if values.size < 2:
-        return None
-    from scipy import stats
-
-    low, high = stats.t.interval(
-        confidence, values.size - 1, loc=values.mean(), scale=stats.sem(values)
-    )
-    if not np.isfinite(low):  # identical values: a zero-width interval
-        low = high = float(values.mean())
-    return float(low), float(high)
 
 
 def chunk_length(num_updates: int, target_chunks: int = TARGET_CHUNKS) -> int:

@@ -10,18 +10,12 @@ import sys
 import numpy as np
 import pytest
 
-from jaxppo.config import Config, HyperParams
+from jaxppo.config import HyperParams
 from jaxppo.runs.policy import load_policy, load_run
 from jaxppo.runs.trainer import train
+from tests.helpers import SMALL
 
-TINY = Config(
-    total_steps=8 * 256,
-    num_envs=8,
-    num_steps=32,
-    minibatch_size=64,
-    num_epochs=2,
-    hidden_sizes=(16, 16),
-)
+TINY = dataclasses.replace(SMALL, total_steps=8 * 256)  # 8 updates of 256 steps
 FLAGS = [
     "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
     "--minibatch-size", "64", "--num-epochs", "2", "--hidden-sizes", "16,16", "--no-progress",
