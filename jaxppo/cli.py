@@ -31,7 +31,7 @@ from jaxppo.config import (
     parse_env_kwargs,
 )
 
-EXIT_USAGE = 2
+EXIT_USAGE = 2  # as jaxppo.runs.errors.EXIT_USAGE (not imported here: it would import JAX)
 
 
 class UsageError(Exception):
@@ -470,7 +470,7 @@ def run_plot(args: argparse.Namespace) -> int:
 
 def run_render(args: argparse.Namespace) -> int:
     from jaxppo.reference import render
-    from jaxppo.runs.policy import load_run
+    from jaxppo.runs.policy import Policy, load_run
     from jaxppo.runs.run_folder import check_seed
 
     if args.stochastic:
@@ -483,9 +483,8 @@ def run_render(args: argparse.Namespace) -> int:
     render.check_dependencies()
     run = load_run(args.run_dir)
     render.check_renderable(run.config.env)
-    result = render.render_episode(
-        run.config, run.seed_state(args.render_seed), args.render, args.seed, args.render_size
-    )
+    policy = Policy(run.config, run.seed_state(args.render_seed))
+    result = render.render_episode(run.config, policy, args.render, args.seed, args.render_size)
     if args.json:
         print(json.dumps(result.to_json()))
     else:
@@ -597,30 +596,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def report_errors(work: Callable[[], int]) -> int:
-    """Runs `work()`, turning every expected failure into one stderr line and an exit status."""
-    try:
-        return work()
-    except UsageError as e:
-        print(e, file=sys.stderr)
-        return EXIT_USAGE
-    except ConfigError as e:  # includes RunFolderError and CheckpointError
-        print(f"jaxppo: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt as e:
-        message = str(e) or "interrupted before training started; nothing was written"
-        print(f"jaxppo: {message}", file=sys.stderr)
-        return 130
-    except OSError as e:
-        where = f": {e.filename}" if e.filename else ""
-        print(f"jaxppo: error: {e.strerror or e}{where}", file=sys.stderr)
-        return 1
-    except Exception as e:
-        from jaxppo.runs.trainer import TrainingDiverged
+    """`runs.errors.report_errors`, plus the command line's own usage errors."""
+    from jaxppo.runs.errors import report_errors as report_run_errors
 
-        if isinstance(e, TrainingDiverged):
-            print(f"jaxppo: error: {e}", file=sys.stderr)
-            return 1
-        raise
+    def usage_checked() -> int:
+        try:
+            return work()
+        except UsageError as e:
+            print(e, file=sys.stderr)
+            return EXIT_USAGE
+
+    return report_run_errors(usage_checked)
 
 
 def _dispatch(argv: list[str] | None) -> int:

@@ -177,10 +177,11 @@ def _write(path: Path, frames: list[np.ndarray], fps: float) -> None:
 
 
 def render_episode(
-    config, state, path: str | Path, seed: int = 0, size: int | None = None
+    config, policy, path: str | Path, seed: int = 0, size: int | None = None
 ) -> RenderResult:
-    """Plays and writes one deterministic episode of the policy `(config, state)` (one
-    seed's `TrainState`) in gymnasium's renderer, from `env.reset(seed=seed)`."""
+    """Plays and writes one episode of `policy` (numpy observation -> action, e.g. a
+    deterministic `runs.policy.Policy`) of a run of `config` in gymnasium's renderer, from
+    `env.reset(seed=seed)`."""
     path = Path(path)
     check_renderable(config.env)
     check_output(path)
@@ -190,9 +191,6 @@ def render_episode(
 
     import gymnasium
 
-    from jaxppo.runs.policy import Policy
-
-    policy = Policy(config, state)
     env = gymnasium.make(config.env, render_mode="rgb_array", **kwargs)
     try:
         fps = env.metadata["render_fps"]

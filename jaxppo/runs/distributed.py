@@ -375,7 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--share", type=int, required=True)
     parser.add_argument("--core", type=int, required=True)
     args = parser.parse_args(argv)
-    from jaxppo.cli import report_errors
+    from jaxppo.runs.errors import report_errors
 
     def work() -> int:
         run_local_share(RunFolder(args.run_dir), args.share, args.core)

@@ -85,7 +85,9 @@ def test_gif_of_one_episode(run_dir, tmp_path, capsys):
 
 def test_drawn_return_is_the_episode_return(run_dir, tmp_path):
     run = load_run(run_dir)
-    result = render.render_episode(run.config, run.seed_state(1), tmp_path / "e.gif", seed=4)
+    result = render.render_episode(
+        run.config, Policy(run.config, run.seed_state(1)), tmp_path / "e.gif", seed=4
+    )
     expected, _ = played(run_dir, trained_seed=1, reset_seed=4)
     assert result.episode_return == pytest.approx(expected, abs=1e-6)
     assert result.frames == len(result.labels) == 200 and result.fps == 30
@@ -173,7 +175,7 @@ def test_brax_envs_are_refused():
 
 def test_env_kwargs_are_respected_or_refused(run_dir, tmp_path):
     run = load_run(run_dir)
-    state = run.seed_state()
+    state = Policy(run.config, run.seed_state())
     lighter = dataclasses.replace(run.config, env_kwargs=(("g", 2.0),))
     moon = render.render_episode(lighter, state, tmp_path / "g.gif", seed=1)
     earth = render.render_episode(run.config, state, tmp_path / "e.gif", seed=1)
