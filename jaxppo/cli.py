@@ -30,8 +30,7 @@ from jaxppo.config import (
     load_toml,
     parse_env_kwargs,
 )
-
-EXIT_USAGE = 2  # as jaxppo.runs.errors.EXIT_USAGE (not imported here: it would import JAX)
+from jaxppo.runs.errors import EXIT_USAGE
 
 
 class UsageError(Exception):
