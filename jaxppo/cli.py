@@ -1,4 +1,4 @@
-"""The `jaxppo` command line: `jaxppo train`, `jaxppo eval`.
+"""The `jaxppo` command line: train, sweep, eval, plot, bench, check.
 
 Errors a user can make (bad flags, bad values, missing or corrupt files) end the process with
 exit status 2 and one line on stderr, never a traceback.

@@ -1,0 +1,1 @@
+"""PPO itself, as pure functions: networks, acting, normalisation, GAE, losses, rollout, update."""

@@ -1,0 +1,1 @@
+"""Everything that talks to gymnasium: twin envs, state injection, rollouts, evaluation, renders."""

@@ -1,0 +1,1 @@
+"""Runs on disk and on the host: run folder, checkpoints, driver, processes, sweeps, logs."""
