@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import socket
+import signal
 import subprocess
 import sys
 import tempfile
@@ -63,13 +63,6 @@ def default_processes(spec: RunSpec) -> int:
 
 def shard_folder(folder: RunFolder, index: int) -> RunFolder:
     return RunFolder(folder.path / SHARDS / str(index))
-
-
-def _free_port() -> int:
-    # A port for JAX's coordination service to listen on; JAX does the talking.
-    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 # --- the parent of local processes --------------------------------------------------------------
@@ -127,8 +120,13 @@ def train_local_processes(
                 bar.update((rows - done_rows) * steps_per_row, sps=sps, episode_return=np.nan)
                 done_rows = rows
     except KeyboardInterrupt:
+        # Ctrl-C reached the whole process group; a SIGTERM reached only this process: pass
+        # it on. Each process stops at its next chunk boundary and keeps its last checkpoint.
         for c in children:
-            c.wait()  # each got the same Ctrl-C and keeps its last checkpoint
+            if c.poll() is None:
+                c.send_signal(signal.SIGTERM)
+        for c in children:
+            c.wait()
         raise TrainingInterrupted(_interrupted(folder)) from None
     finally:
         bar.close()

@@ -160,3 +160,33 @@ def test_scale_flags_are_checked():
     assert proc.returncode == 2 and "must divide" in proc.stderr
     proc = _jaxppo("train", *FLAGS, "--num-seeds", "0")
     assert proc.returncode == 2 and "num_seeds" in proc.stderr
+
+
+@pytest.mark.slow  # about 50 s: two runs of two processes each
+def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
+    import signal
+    import time
+
+    run = tmp_path / "term"
+    slow = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *slow, "--num-seeds", "2",
+         "--processes", "2", "--out", str(run)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + 120
+    shards = [run / "shards" / str(k) / "checkpoint.msgpack" for k in (0, 1)]
+    while not all(p.exists() for p in shards) and time.time() < deadline:
+        time.sleep(0.2)
+    parent.send_signal(signal.SIGTERM)
+    _, err = parent.communicate(timeout=120)
+    assert parent.returncode == 130 and "--resume" in err and "Traceback" not in err
+    proc = _jaxppo("train", "--resume", run)
+    assert proc.returncode == 0, proc.stderr
+    with (run / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    updates = 153600 // 256
+    assert len(rows) == 2 * updates
+    assert sorted({int(r["seed"]) for r in rows}) == [0, 1]
+    assert [int(r["update"]) for r in rows[::2]] == list(range(1, updates + 1))
