@@ -232,6 +232,11 @@ def _render(results: dict) -> str:
         ),
         "",
     ]
+    if not any(r.get("gymnax_sps") for r in results["env_only"]):
+        parts += [
+            "gymnax columns: — because gymnax is not installed (pip install -e '.[bench]').",
+            "",
+        ]
     return "\n".join(parts)
 
 

@@ -86,6 +86,11 @@ def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
     text = suite.run("quick", tmp_path / "out", peers_json=peers_json, progress=False)
     assert "| jaxppo | 1 env x 2048 |" in text and "article PyTorch" in text
     assert "Peers not run: rejax" in text
+    if not any(
+        r["gymnax_sps"]
+        for r in json.loads((tmp_path / "out" / "bench_quick.json").read_text())["env_only"]
+    ):
+        assert "gymnax is not installed (pip install -e '.[bench]')" in text
     for name in (
         "bench_quick.md",
         "bench_quick.json",
