@@ -28,6 +28,7 @@ SYSTEM_TO_PEER = {
     "rejax PPO": "rejax",
     "brax PPO": "brax",
     "Stable-Baselines3 PPO (1 thread)": "sb3",
+    "SBX PPO": "sbx",
 }
 for r in rows:
     r.setdefault("peer", SYSTEM_TO_PEER.get(r["system"], r["system"]))

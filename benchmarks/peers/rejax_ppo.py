@@ -4,7 +4,11 @@ rejax's own choices stay as they are and are reported: separate actor and critic
 `max_grad_norm` applied element-wise (`optax.clip`), not to the global norm. Its periodic
 evaluation is reduced to one at the end of training (`eval_freq = total steps`).
 
-    python rejax_ppo.py --num-envs 1 --num-steps 2048 --total-steps 1048576
+`--num-seeds N` trains N seeds (keys `seed`, `seed + 1`, ...) as one program: `algo.train`
+vmapped over the keys, compiled once. `steady_sps` is then all seeds' steps together
+(steps x seeds / train seconds).
+
+    python rejax_ppo.py --num-envs 1 --num-steps 2048 --total-steps 1048576 [--num-seeds 16]
 """
 
 from __future__ import annotations
@@ -24,7 +28,10 @@ def main():
     parser.add_argument("--num-steps", type=int, default=2048)
     parser.add_argument("--total-steps", type=int, default=1_048_576)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--num-seeds", type=int, default=1)
     args = parser.parse_args()
+    if args.num_seeds < 1:
+        parser.error("--num-seeds must be at least 1")
 
     batch = args.num_envs * args.num_steps
     algo = PPO.create(
@@ -45,8 +52,12 @@ def main():
         skip_initial_evaluation=True,
         agent_kwargs={"activation": "tanh"},
     )
-    train = jax.jit(algo.train)
-    key = jax.random.PRNGKey(args.seed)
+    if args.num_seeds == 1:
+        train = jax.jit(algo.train)
+        key = jax.random.PRNGKey(args.seed)
+    else:
+        train = jax.jit(jax.vmap(algo.train))
+        key = jax.vmap(jax.random.PRNGKey)(args.seed + np.arange(args.num_seeds))
     start = time.perf_counter()
     compiled = train.lower(key).compile()
     compile_s = time.perf_counter() - start
@@ -54,20 +65,21 @@ def main():
     train_state, evaluation = jax.block_until_ready(compiled(key))
     train_s = time.perf_counter() - start
     steps = int(np.ceil(args.total_steps / batch) * batch)
-    _, returns = evaluation
-    print(
-        json.dumps(
-            {
-                "system": "rejax PPO",
-                "layout": f"{args.num_envs} env x {args.num_steps}",
-                "steps": steps,
-                "compile_s": compile_s,
-                "train_s": train_s,
-                "steady_sps": steps / train_s,
-                "final_eval_return": float(np.mean(returns[-1])),
-            }
-        )
-    )
+    _, returns = evaluation  # [evaluations, episodes], with a leading [seeds] axis if vmapped
+    returns = np.asarray(returns).reshape(args.num_seeds, -1, np.shape(returns)[-1])
+    row = {
+        "system": "rejax PPO",
+        "layout": f"{args.num_envs} env x {args.num_steps}",
+        "steps": steps,
+        "compile_s": compile_s,
+        "train_s": train_s,
+        "steady_sps": steps * args.num_seeds / train_s,
+        "final_eval_return": float(np.mean(returns[:, -1])),
+        "num_seeds": args.num_seeds,
+    }
+    if args.num_seeds > 1:
+        row["final_eval_returns"] = [float(r) for r in returns[:, -1].mean(axis=-1)]
+    print(json.dumps(row))
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@
 #
 #   bash benchmarks/peers/setup.sh            # all peers
 #   bash benchmarks/peers/setup.sh torch rejax  # some of them
+#
+# Peers: torch sb3 sbx rejax brax.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
@@ -21,12 +23,15 @@ make_venv() {
 }
 
 peers=("$@")
-[ ${#peers[@]} -gt 0 ] || peers=(torch sb3 rejax brax)
+[ ${#peers[@]} -gt 0 ] || peers=(torch sb3 sbx rejax brax)
 for peer in "${peers[@]}"; do
   case "$peer" in
     # CPU torch: exactly 2.13.0 (any other spec downloads a CUDA build).
     torch) make_venv torch torch==2.13.0 "gymnasium>=1.1" numpy ;;
     sb3) make_venv sb3 torch==2.13.0 "stable-baselines3>=2.4" "gymnasium>=1.1" ;;
+    # SBX ("SB3 in JAX") needs stable-baselines3, hence torch (pinned as above); its jax runs
+    # on the CPU.
+    sbx) make_venv sbx torch==2.13.0 sbx-rl==0.28.0 "gymnasium>=1.1" ;;
     # rejax 0.1.3 unpacks gymnax's old 5-tuple step: gymnax must stay at 0.0.9.
     rejax) make_venv rejax rejax==0.1.3 gymnax==0.0.9 ;;
     # brax 0.14.2's trainer calls jax.device_put_replicated, removed in jax 0.10. jaxppo goes
@@ -35,7 +40,7 @@ for peer in "${peers[@]}"; do
       make_venv brax brax==0.14.2 jax==0.9.2 jaxlib==0.9.2 "gymnasium>=1.1" tqdm matplotlib
       "$venvs/brax/bin/python" -m pip install --quiet --no-deps -e "$repo"
       ;;
-    *) echo "unknown peer: $peer (known: torch sb3 rejax brax)" >&2; exit 2 ;;
+    *) echo "unknown peer: $peer (known: torch sb3 sbx rejax brax)" >&2; exit 2 ;;
   esac
   "$venvs/$peer/bin/python" -m pip freeze > "$venvs/$peer.freeze.txt"
 done

@@ -5,9 +5,10 @@ loop with one forward pass per step, a rollout buffer written one sample at a ti
 treats time limits as terminations, then 10 epochs of 64-sample minibatches (clipped
 surrogate, 0.5·MSE value loss weighted 0.5, entropy 0.01, global-norm clip 0.5, Adam 3e-4
 eps 1e-5). One CPU thread. Prints one JSON line with the timings (and, with --eval, the
-deterministic gymnasium return over 100 episodes).
+deterministic gymnasium return over 100 episodes; with --eval-episodes N, over N episodes
+as `final_eval_return`, episode i reset with seed i).
 
-    python torch_article.py --total-steps 1048576 [--eval]
+    python torch_article.py --total-steps 1048576 [--seed 0] [--eval | --eval-episodes 100]
 """
 
 from __future__ import annotations
@@ -175,8 +176,18 @@ def main():
     parser.add_argument("--total-steps", type=int, default=1_048_576)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval", action="store_true")
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=0,
+        metavar="N",
+        help="evaluate the final policy deterministically for N gymnasium episodes "
+        "(resets seeded 0..N-1) and report their mean as final_eval_return",
+    )
     parser.add_argument("--curve", help="write env_steps,episode_return per update to this CSV")
     args = parser.parse_args()
+    if args.eval_episodes < 0:
+        parser.error("--eval-episodes must be at least 0")
     torch.set_num_threads(1)
     start = time.perf_counter()
     agent, returns, curve = train(args.total_steps, args.seed)
@@ -193,6 +204,9 @@ def main():
     }
     if args.eval:
         out["eval_mean"], out["eval_std"] = evaluate(agent)
+    if args.eval_episodes:
+        mean, std = evaluate(agent, args.eval_episodes)
+        out.update(final_eval_return=mean, final_eval_std=std, eval_episodes=args.eval_episodes)
     if args.curve:
         with open(args.curve, "w") as f:
             f.write("env_steps,episode_return\n")

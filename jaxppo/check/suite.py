@@ -2,7 +2,8 @@
 
 Four sections, each PASS or FAIL with its figures: dynamics parity (float32 here, x64 in a
 subprocess), the reset distribution, evaluation parity of one trained policy, and learning
-parity of the same config trained on jaxppo's env and on gymnasium's. Writes
+parity of the same config trained on jaxppo's env and on gymnasium's. `--full` adds the
+article reference (`check.article`: jaxppo against the article's PyTorch trainer). Writes
 `<out>/report.md` and plots; the exit status is 0 only if every section passes.
 
 `env_kwargs` (e.g. `(("g", 9.81),)`, as `Config.env_kwargs`) checks that system instead of the
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from jaxppo.check import parity
+from jaxppo.check import article, parity
 from jaxppo.check.parity import Section
 from jaxppo.config import PRESETS, Config, HyperParams
 from jaxppo.reference.evaluate import evaluate_gymnasium
@@ -42,11 +43,12 @@ class CheckPlan:
     seeds: int
     final_eval_episodes: int
     torch_curve: bool
+    article: article.ArticlePlan | None = None  # the article-reference sections (None: skip)
 
 
 PLANS = {
     "quick": CheckPlan(10_000, 50, 20_000, 100, 1000, 100_000, 5, 20, False),
-    "full": CheckPlan(10_000, 50, 100_000, 100, 1000, None, 5, 100, True),
+    "full": CheckPlan(10_000, 50, 100_000, 100, 1000, None, 5, 100, True, article.ArticlePlan()),
 }
 
 
@@ -221,6 +223,7 @@ def _render(
         "![evaluation parity](eval_parity.png)",
         "",
     ]
+    lines += [f"![{s.title}]({s.data['plot']})\n" for s in sections if s.data.get("plot")]
     return "\n".join(lines)
 
 
@@ -256,6 +259,8 @@ def run(mode: str, out: Path, run_dir: Path | None = None, env_kwargs=()) -> tup
     sections += x64[1:]
     learning, curves = learning_parity(plan, out, env_kwargs)
     sections.append(learning)
+    if plan.article is not None:
+        sections += article.sections(plan.article, out, env_kwargs=env_kwargs)
     _plot_curves(curves, out / "learning_parity.png")
     _plot_eval(evaluation.data, out / "eval_parity.png")
     text = _render(sections, mode, time.perf_counter() - start, run_dir, env_kwargs)

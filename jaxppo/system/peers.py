@@ -7,8 +7,11 @@ venv's Python and prints one JSON line. The whole-process wall time is measured 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
+import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -29,6 +32,8 @@ def peer_runs(total_steps: int) -> list[PeerRun]:
         PeerRun("brax", "brax_ppo.py", ("--num-envs", "16", *steps)),
         PeerRun("sb3", "sb3_ppo.py", ("--num-envs", "1", "--num-steps", "2048", *steps)),
         PeerRun("sb3", "sb3_ppo.py", ("--num-envs", "16", "--num-steps", "128", *steps)),
+        PeerRun("sbx", "sbx_ppo.py", ("--num-envs", "1", "--num-steps", "2048", *steps)),
+        PeerRun("sbx", "sbx_ppo.py", ("--num-envs", "16", "--num-steps", "128", *steps)),
     ]
 
 
@@ -43,16 +48,44 @@ def find_peers_dir(start: Path | None = None) -> Path | None:
     return next((c for c in candidates if (c / "setup.sh").is_file()), None)
 
 
-def run_peer(peers_dir: Path, run: PeerRun, timeout_s: float = 3600) -> dict:
-    """Runs one peer; returns its JSON row plus `process_s`, or a row with `error`."""
-    python = peers_dir / ".venvs" / run.name / "bin" / "python"
+def peer_python(peers_dir: Path, name: str) -> Path:
+    """The Python of peer `name`'s venv (it may not exist: `setup.sh NAME` builds it)."""
+    return peers_dir / ".venvs" / name / "bin" / "python"
+
+
+def setup_command(peers_dir: Path, name: str) -> str:
+    """The command that builds peer `name`'s venv."""
+    return f"bash {peers_dir / 'setup.sh'} {name}"
+
+
+# Run as `python -c _PIN CPUS PROGRAM ARGS...`: pins itself, then becomes PROGRAM (the
+# affinity survives exec, so every thread the program starts stays on those CPUs).
+_PIN = (
+    "import os, sys; os.sched_setaffinity(0, {int(c) for c in sys.argv[1].split(',')}); "
+    "os.execv(sys.argv[2], sys.argv[2:])"
+)
+
+
+def pinned(command: list[str], cpus: Iterable[int] | None) -> list[str]:
+    """`command`, run on the CPUs `cpus` only (unchanged when None or unsupported here)."""
+    if cpus is None or not hasattr(os, "sched_setaffinity"):
+        return list(command)
+    return [sys.executable, "-c", _PIN, ",".join(str(c) for c in sorted(cpus)), *command]
+
+
+def run_peer(
+    peers_dir: Path, run: PeerRun, timeout_s: float = 3600, cpus: Iterable[int] | None = None
+) -> dict:
+    """Runs one peer (on the CPUs `cpus` only, if given); returns its JSON row plus
+    `process_s`, or a row with `error`."""
+    python = peer_python(peers_dir, run.name)
     row = {"system": run.name, "layout": " ".join(run.args)}
     if not python.is_file():
-        return {**row, "error": f"no venv (run bash {peers_dir / 'setup.sh'} {run.name})"}
+        return {**row, "error": f"no venv (run {setup_command(peers_dir, run.name)})"}
     start = time.perf_counter()
     try:
         proc = subprocess.run(
-            [str(python), str(peers_dir / run.script), *run.args],
+            pinned([str(python), str(peers_dir / run.script), *run.args], cpus),
             capture_output=True,
             text=True,
             timeout=timeout_s,
@@ -75,6 +108,7 @@ _KEY_PACKAGES = (
     "torch",
     "stable_baselines3",
     "stable-baselines3",
+    "sbx-rl",
     "rejax",
     "gymnax",
     "brax",
