@@ -44,6 +44,48 @@ def seed_rows(config: Config, hparams: HyperParams, seeds: tuple[int, ...], upda
     return rows
 
 
+def rejax_seed_rows(updates: int, seeds: tuple[int, ...] = (1, 16)) -> list[dict]:
+    """The peer row: rejax's own vmap over seeds (16 envs x 128), one process on one core.
+
+    Empty when the rejax peer venv is missing (`bash benchmarks/peers/setup.sh rejax`).
+    """
+    from jaxppo.system.peers import PeerRun, find_peers_dir, run_peer
+
+    peers_dir = find_peers_dir()
+    if peers_dir is None or not (peers_dir / ".venvs" / "rejax" / "bin" / "python").is_file():
+        return []
+    rows = []
+    steps = str(updates * 2048)
+    for n in seeds:
+        args = (
+            "--num-envs",
+            "16",
+            "--num-steps",
+            "128",
+            "--total-steps",
+            steps,
+            "--num-seeds",
+            str(n),
+        )
+        row = run_peer(peers_dir, PeerRun("rejax", "rejax_ppo.py", args), cpus=[0])
+        if "error" in row:
+            continue
+        rows.append(
+            {
+                "layout": "rejax vmap, 1 process on 1 core (peer)",
+                "num_seeds": n,
+                "steady_sps": row["steady_sps"],
+                "per_seed_sps": row["steady_sps"] / n,
+                "compile_s": row.get("compile_s"),
+                "versions": row.get("versions"),
+            }
+        )
+    if rows:
+        for row in rows:
+            row["vs_one_seed_own"] = row["steady_sps"] / rows[0]["steady_sps"]
+    return rows
+
+
 def _jaxppo(args: list[str], env: dict | None = None, **kwargs) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "jaxppo", *args],

@@ -115,6 +115,10 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     _say("scaling ...", progress)
     seed_config = dataclasses.replace(article.config, num_envs=16, num_steps=128)
     seed_rows = scale.seed_rows(seed_config, article.hparams, plan.seeds, plan.measure_updates)
+    if plan.run_peers:
+        seed_rows += scale.rejax_seed_rows(plan.measure_updates)
+    for row in seed_rows:  # every row against jaxppo's one seed on one core
+        row.setdefault("vs_one_seed", row["steady_sps"] / seed_rows[0]["steady_sps"])
     _say("sweep and jax.distributed ...", progress)
     results["sweep"] = [scale.sweep_row(plan.scale_steps)]
     results["distributed"] = scale.distributed_rows(plan.scale_steps)
@@ -186,7 +190,8 @@ def _render(results: dict) -> str:
                 ("num_seeds", "seeds"),
                 ("steady_sps", "aggregate SPS"),
                 ("per_seed_sps", "per-seed SPS"),
-                ("vs_one_seed", "x one seed"),
+                ("vs_one_seed", "x jaxppo's one seed"),
+                ("vs_one_seed_own", "x its own one seed"),
                 ("compile_s", "compile s"),
             ],
         ),
