@@ -27,6 +27,9 @@ def _cores() -> int:
 def seed_rows(config: Config, hparams: HyperParams, seeds: tuple[int, ...], updates: int):
     """Aggregate steady SPS for each seed count: one pinned process on one core (map, then
     vmap), and all cores (one pinned process per core, the default of `jaxppo train`)."""
+    # A throwaway first round: the first pinned processes of a benchmark ran up to 2.5x slower
+    # than every later round here (whatever is still settling), which would skew the table.
+    training.measure_processes(config, hparams, _cores(), updates, processes=_cores())
     rows = []
     for layout in ("map", "vmap"):
         layout_config = dataclasses.replace(config, seed_layout=layout)
@@ -136,7 +139,7 @@ def distributed_rows(total_steps: int, num_seeds: int = 4) -> list[dict]:
         stdout, err = proc.communicate(timeout=3600)
         if proc.returncode:
             raise RuntimeError(f"jaxppo train failed: {err.strip().splitlines()[-1:]}")
-        rows.append(_row("1 process", time.perf_counter() - start, json.loads(stdout)))
+        rows.append(_row("1 process", time.perf_counter() - start, _summary(stdout)))
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -151,10 +154,15 @@ def distributed_rows(total_steps: int, num_seeds: int = 4) -> list[dict]:
             raise RuntimeError(f"distributed job failed: {outputs[1][1].strip()[-300:]}")
         rows.append(
             _row("2 processes, jax.distributed on 127.0.0.1", time.perf_counter() - start,
-                 json.loads(outputs[1][0]))
+                 _summary(outputs[1][0]))
         )  # fmt: skip
     rows[1]["vs_one_process"] = rows[0]["wall_s"] / rows[1]["wall_s"]
     return rows
+
+
+def _summary(stdout: str) -> dict:
+    """The `--json` summary line (JAX's distributed runtime may print lines of its own)."""
+    return json.loads([line for line in stdout.splitlines() if line.startswith("{")][-1])
 
 
 def _row(what: str, wall: float, summary: dict) -> dict:

@@ -28,10 +28,11 @@ class Plan(NamedTuple):
     gym_steps: int
     run_peers: bool
     scale_steps: int  # env steps per agent of the sweep and jax.distributed rows
+    brax_steps: int  # env steps of the brax-task rows (jaxppo and brax's own trainer)
 
 
 PLANS = {
-    "quick": Plan(65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False, 32_768),
+    "quick": Plan(65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False, 32_768, 262_144),
     "full": Plan(
         1_048_576,
         16,
@@ -42,6 +43,7 @@ PLANS = {
         64,
         True,
         262_144,
+        2_000_000,
     ),
 }
 LAYOUTS = ((1, 2048), (16, 128))
@@ -133,10 +135,13 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     ]
     results["seeds"], results["num_envs"] = seed_rows, env_rows
 
+    _say("brax task ...", progress)
+    results["brax"] = _brax_rows(plan)
+
     _say("env-only ...", progress)
     results["env_only"] = env_only.env_only_rows(plan.env_num_envs, plan.env_steps, plan.gym_steps)
 
-    for section in ("training", "seeds", "sweep", "distributed", "num_envs", "env_only"):
+    for section in ("training", "seeds", "sweep", "distributed", "brax", "num_envs", "env_only"):
         for row in results[section]:
             row.setdefault("machine", info)  # every row says where and when it was measured
     text = _render(results)
@@ -144,6 +149,21 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
     _plots(results, out_dir, mode)
     return text
+
+
+def _brax_rows(plan: Plan) -> list[dict]:
+    """jaxppo (and, with the peers, brax's own PPO trainer) on brax's inverted_pendulum;
+    empty when the brax extra is missing."""
+    from jaxppo.bench import brax_task
+
+    try:
+        rows = [brax_task.measure_brax_task("brax:inverted_pendulum", plan.brax_steps)]
+    except ValueError:  # no brax extra: the table says so
+        return []
+    peers_dir = peers.find_peers_dir()
+    if plan.run_peers and peers_dir is not None:
+        rows.append(brax_task.peer_brax_task(peers_dir, "brax:inverted_pendulum", plan.brax_steps))
+    return rows
 
 
 def _render(results: dict) -> str:
@@ -210,6 +230,10 @@ def _render(results: dict) -> str:
             ],
         ),
         "",
+        "## brax's inverted_pendulum: jaxppo and brax's own PPO trainer (whole processes)",
+        "",
+        _brax_table(results.get("brax", [])),
+        "",
         "## num_envs at a 2048-step batch (one seed)",
         "",
         report.table(
@@ -243,6 +267,14 @@ def _render(results: dict) -> str:
             "",
         ]
     return "\n".join(parts)
+
+
+def _brax_table(rows: list[dict]) -> str:
+    if not rows:
+        return "Not measured: the brax extra is not installed (pip install -e '.[brax]')."
+    from jaxppo.bench import brax_task
+
+    return brax_task.table(rows)
 
 
 def _plots(results: dict, out_dir: Path, mode: str) -> None:

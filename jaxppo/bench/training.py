@@ -150,10 +150,15 @@ def _child_measure(spec: dict, core: int, barrier) -> dict:
     start = time.perf_counter()
     state = jax.block_until_ready(run(state))
     compile_s = time.perf_counter() - start  # compile plus a first (warming) run
-    barrier.wait(timeout=1800)
-    start = time.perf_counter()
-    jax.block_until_ready(run(state))
-    return {"compile_s": compile_s, "elapsed_s": time.perf_counter() - start}
+    # Two timed rounds, each started together, the faster kept: a first round can meet the
+    # other process's compile or cache write still finishing in the background.
+    elapsed = []
+    for _ in range(2):
+        barrier.wait(timeout=1800)
+        start = time.perf_counter()
+        state = jax.block_until_ready(run(state))
+        elapsed.append(time.perf_counter() - start)
+    return {"compile_s": compile_s, "elapsed_s": min(elapsed)}
 
 
 def whole_process(args: list[str], cache_dir: str | None) -> dict:

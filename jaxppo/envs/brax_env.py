@@ -63,13 +63,15 @@ def import_brax_envs(env_id: str = f"{PREFIX}<name>"):
     """`brax.envs`, imported without its import-time chatter.
 
     mujoco's mjx prints two "Failed to import warp" lines to stdout when the optional warp
-    package is absent; they would corrupt `jaxppo train --json`, so they are swallowed.
+    package is absent; they would corrupt `jaxppo train --json`, so they are swallowed, as is
+    jaxopt's deprecation warning (brax imports it).
 
     Raises:
       ValueError: brax is not installed (one line naming the extra).
     """
     try:
-        with contextlib.redirect_stdout(io.StringIO()):
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="JAXopt", category=DeprecationWarning)
             from brax import envs as brax_envs
     except ImportError:
         raise ValueError(f"{env_id} needs the brax extra: {INSTALL_HINT}") from None
@@ -112,7 +114,7 @@ def _raw_key(key: jax.Array) -> jax.Array:
 
 
 def _known_names() -> str:
-    return ", ".join(sorted(import_brax_envs()._envs))  # noqa: SLF001 -- brax's registry
+    return ", ".join(sorted(import_brax_envs()._envs))  # brax keeps no public list of its registry
 
 
 @functools.cache
@@ -120,7 +122,7 @@ def _build(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Built:
     """Builds brax's `name` with `kwargs` once per process; ValueError (one line) if it fails."""
     env_id = PREFIX + name
     brax_envs = import_brax_envs(env_id)
-    if name not in brax_envs._envs:  # noqa: SLF001
+    if name not in brax_envs._envs:
         raise ValueError(f"unknown brax env {name!r}; brax's envs: {_known_names()}")
     try:
         with warnings.catch_warnings():

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxppo import envs
 from jaxppo.config import Config
 from jaxppo.ppo.acting import make_act
 from jaxppo.ppo.seeding import key_from_seed
@@ -88,7 +89,8 @@ def load_run(run_dir: str | Path) -> LoadedRun:
     and last checkpoint. One-line `RunFolderError`/`CheckpointError` when unusable."""
     folder = RunFolder(run_dir)
     spec = folder.read_spec()
-    check_training_fits(spec.config, len(spec.members))
+    obs_dim, action_dim = envs.dims(spec.config.env, **dict(spec.config.env_kwargs))
+    check_training_fits(spec.config, len(spec.members), obs_dim, action_dim)
     if spec.processes > 1 and not folder.checkpoint_path.exists():
         from jaxppo.runs.distributed import load_shards
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxppo import envs
 from jaxppo.config import Config, ConfigError, HyperParams, stack_hparams
 from jaxppo.ppo.seeding import keys_from_seeds
 from jaxppo.ppo.update import Program, TrainState, UpdateMetrics, make_init, make_run_chunk
@@ -318,12 +319,17 @@ def check_trainable(spec: RunSpec, resume: bool) -> None:
             "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
         )
     if spec.config.env_backend == "gymnasium":
+        if envs.is_brax_id(spec.config.env):
+            raise ConfigError(
+                f"{spec.config.env} has no gymnasium twin; train with env_backend='jax'"
+            )
         from jaxppo.reference.gym_env import gymnasium_kwargs
 
         gymnasium_kwargs(spec.config.env, spec.config.env_kwargs)  # refuses what it cannot say
     from jaxppo.runs.resources import check_training_fits
 
-    check_training_fits(spec.config, len(spec.members))
+    obs_dim, action_dim = envs.dims(spec.config.env, **dict(spec.config.env_kwargs))
+    check_training_fits(spec.config, len(spec.members), obs_dim, action_dim)
 
 
 def train_locked(
@@ -440,7 +446,12 @@ def train_locked(
     return result
 
 
-SOLVED = {"Pendulum-v1": -200.0}  # the return that counts as solving the task
+# The return that counts as solving the task (drawn on the learning curve).
+SOLVED = {
+    "Pendulum-v1": -200.0,
+    "brax:inverted_pendulum": 950.0,
+    "brax:inverted_double_pendulum": 9300.0,
+}
 
 
 def write_outputs(folder: RunFolder, spec: RunSpec, result: TrainResult) -> None:

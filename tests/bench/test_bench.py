@@ -49,7 +49,7 @@ def test_missing_peer_venv_is_reported_not_raised(tmp_path):
 
 
 def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
-    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048)
+    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048, 4096)
     monkeypatch.setitem(suite.PLANS, "quick", tiny)
     # The rows' own commands are tested where they live (tests/runs); here, the tables.
     monkeypatch.setattr(
@@ -61,6 +61,7 @@ def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
         },
     )
     fake = {"wall_s": 2.0, "steps": 4096, "sps": 2048.0, "steady_sps": 4000.0}
+    monkeypatch.setattr(suite, "_brax_rows", lambda plan: [])
     monkeypatch.setattr(scale, "sweep_row", lambda steps: {**fake, "what": "sweep"})
     monkeypatch.setattr(
         scale,
