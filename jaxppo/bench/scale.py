@@ -174,3 +174,40 @@ def _row(what: str, wall: float, summary: dict) -> dict:
         "steady_sps": summary["steady_sps"],
         "compile_s": summary["compile_s"],
     }
+
+
+def tensorboard_cost(chunks: int = 25, updates_per_chunk: int = 40, agents: int = 1) -> dict:
+    """What writing TensorBoard costs a run: `chunks` writes of `updates_per_chunk` rows per
+    agent (the driver writes once per chunk, from host copies), into a temporary folder."""
+    from jaxppo.config import PRESETS, to_dict
+    from jaxppo.runs.run_folder import RunFolder
+    from jaxppo.runs.tensorboard import TensorBoardLog
+
+    names = RunFolder.metric_columns()
+    members = [(0, seed) for seed in range(agents)]
+    preset = PRESETS["fast"]
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        log = TensorBoardLog(out, members, to_dict(preset.config, preset.hparams))
+        built = time.perf_counter() - start
+        start = time.perf_counter()
+        for c in range(chunks):
+            rows = []
+            for u in range(updates_per_chunk):
+                update = c * updates_per_chunk + u + 1
+                for combo, seed in members:
+                    row = dict.fromkeys(names, 0.5)
+                    row.update(combo=combo, seed=seed, update=update, env_steps=update * 4096)
+                    row["wall_s"] = f"{0.01 * update:.3f}"
+                    rows.append(row)
+            log.write(rows)
+        log.close()
+        written = time.perf_counter() - start
+    return {
+        "agents": agents,
+        "chunks": chunks,
+        "rows": chunks * updates_per_chunk * agents,
+        "setup_ms": 1e3 * built,
+        "total_ms": 1e3 * written,
+        "per_chunk_ms": 1e3 * written / chunks,
+    }

@@ -135,13 +135,16 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     ]
     results["seeds"], results["num_envs"] = seed_rows, env_rows
 
+    results["tensorboard"] = [scale.tensorboard_cost(agents=n) for n in (1, 16)]
+
     _say("brax task ...", progress)
     results["brax"] = _brax_rows(plan)
 
     _say("env-only ...", progress)
     results["env_only"] = env_only.env_only_rows(plan.env_num_envs, plan.env_steps, plan.gym_steps)
 
-    for section in ("training", "seeds", "sweep", "distributed", "brax", "num_envs", "env_only"):
+    sections = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
+    for section in (*sections, "env_only"):
         for row in results[section]:
             row.setdefault("machine", info)  # every row says where and when it was measured
     text = _render(results)
@@ -227,6 +230,20 @@ def _render(results: dict) -> str:
                 ("sps", "steps / wall s"),
                 ("steady_sps", "steady SPS"),
                 ("vs_one_process", "x one process"),
+            ],
+        ),
+        "",
+        "## What TensorBoard costs a run (written between chunks, from host copies)",
+        "",
+        report.table(
+            results["tensorboard"],
+            [
+                ("agents", "agents"),
+                ("chunks", "chunks"),
+                ("rows", "rows"),
+                ("setup_ms", "setup ms"),
+                ("total_ms", "all writes ms"),
+                ("per_chunk_ms", "per chunk ms"),
             ],
         ),
         "",
