@@ -312,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_size_flags(
         check,
         quick="small learning budget, about three minutes",
-        full="the full check (default)",
+        full="the full check (default), with the article reference (needs the torch peer venv)",
     )
     check.add_argument(
         "--run",
