@@ -55,7 +55,12 @@ def peer_python(peers_dir: Path, name: str) -> Path:
 
 def setup_command(peers_dir: Path, name: str) -> str:
     """The command that builds peer `name`'s venv."""
-    return f"bash {peers_dir / 'setup.sh'} {name}"
+    script = (peers_dir / "setup.sh").resolve()
+    cwd = Path.cwd().resolve()
+    # Relative to the current folder when it holds the script: a report then names no
+    # machine's absolute path.
+    shown = script.relative_to(cwd) if script.is_relative_to(cwd) else script
+    return f"bash {shown} {name}"
 
 
 # Run as `python -c _PIN CPUS PROGRAM ARGS...`: pins itself, then becomes PROGRAM (the
