@@ -292,6 +292,20 @@ class Preset:
     summary: str
 
 
+# The recipe of the brax presets (see them below).
+_BRAX_CONFIG = Config(
+    env="brax:inverted_pendulum",
+    total_steps=2_000_000,
+    num_envs=64,
+    num_steps=64,
+    minibatch_size=512,
+    num_epochs=4,
+    shared_backbone=False,
+    anneal_lr=True,
+    normalize_obs=True,
+)
+_BRAX_HPARAMS = HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.0, reward_scale=0.1)
+
 PRESETS: dict[str, Preset] = {
     "article": Preset(
         Config(),
@@ -319,35 +333,17 @@ PRESETS: dict[str, Preset] = {
     # drifting into the rail's end at ~550 steps), 2M steps, GAE lambda 0.9; every seed of
     # 0-2 then keeps the pole up (deterministic return >= 986 of 1000).
     "brax-inverted-pendulum": Preset(
-        Config(
-            env="brax:inverted_pendulum",
-            total_steps=2_000_000,
-            num_envs=64,
-            num_steps=64,
-            minibatch_size=512,
-            num_epochs=4,
-            shared_backbone=False,
-            anneal_lr=True,
-            normalize_obs=True,
-        ),
-        HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.0, reward_scale=0.1),
+        _BRAX_CONFIG,
+        _BRAX_HPARAMS,
         "balance brax's inverted_pendulum for its 1000 steps (a mean return >= 950)",
     ),
     # The same recipe: ~9,340 of brax's inverted_double_pendulum's ~9,360 after 0.35M steps
     # (brax's published PPO: about 9,300 after 20M); 1M steps is a margin.
     "brax-inverted-double-pendulum": Preset(
-        Config(
-            env="brax:inverted_double_pendulum",
-            total_steps=1_000_000,
-            num_envs=64,
-            num_steps=64,
-            minibatch_size=512,
-            num_epochs=4,
-            shared_backbone=False,
-            anneal_lr=True,
-            normalize_obs=True,
+        dataclasses.replace(
+            _BRAX_CONFIG, env="brax:inverted_double_pendulum", total_steps=1_000_000
         ),
-        HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.0, reward_scale=0.1),
+        _BRAX_HPARAMS,
         "balance brax's inverted_double_pendulum (about 9,340 of 9,360) in about a minute",
     ),
 }
