@@ -347,14 +347,7 @@ def render(sections_: Sequence[Section]) -> str:
     """The sections as Markdown (for the standalone run; `jaxppo check` renders its own)."""
     lines = ["# jaxppo article reference", ""]
     for s in sections_:
-        lines += [f"## {s.line()}", ""]
-        lines += [
-            f"- {k}: {v:.6g}" if isinstance(v, float) else f"- {k}: {v}"
-            for k, v in s.figures.items()
-        ]
-        if s.notes:
-            lines += ["", f"Criterion: {s.notes}"]
-        lines.append("")
+        lines += s.markdown()
         if s.data.get("plot"):
             lines += [f"![{s.title}]({s.data['plot']})", ""]
     return "\n".join(lines)

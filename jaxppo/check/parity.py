@@ -42,6 +42,18 @@ class Section:
     def line(self) -> str:
         return f"{'PASS' if self.passed else 'FAIL'}  {self.title}"
 
+    def markdown(self) -> list[str]:
+        """The section as report lines: its verdict as a heading, its figures, the criterion."""
+        lines = [f"## {self.line()}", ""]
+        lines += [
+            f"- {k}: {v:.6g}" if isinstance(v, float) else f"- {k}: {v}"
+            for k, v in self.figures.items()
+        ]
+        if self.notes:
+            lines += ["", f"Criterion: {self.notes}"]
+        lines.append("")
+        return lines
+
 
 def _x64() -> bool:
     return bool(jax.config.jax_enable_x64)

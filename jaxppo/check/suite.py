@@ -206,14 +206,7 @@ def _render(
         "",
     ]
     for s in sections:
-        lines += [f"## {s.line()}", ""]
-        lines += [
-            f"- {k}: {v:.6g}" if isinstance(v, float) else f"- {k}: {v}"
-            for k, v in s.figures.items()
-        ]
-        if s.notes:
-            lines += ["", f"Criterion: {s.notes}"]
-        lines.append("")
+        lines += s.markdown()
     verdict = "PASS" if all(s.passed for s in sections) else "FAIL"
     lines += [
         f"Overall: {verdict}",
