@@ -318,7 +318,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--run",
         type=Path,
         metavar="RUN_DIR",
-        help="the policy to check (default: train the fast preset first)",
+        help="the policy to check (default: train the env's preset first)",
+    )
+    check.add_argument(
+        "--env",
+        default="Pendulum-v1",
+        metavar="ID",
+        help="the env to check against its gymnasium twin (default Pendulum-v1)",
     )
     check.add_argument(
         "--out",
@@ -346,7 +352,9 @@ def run_check(args: argparse.Namespace) -> int:
         from jaxppo.runs.policy import load_run
 
         load_run(args.run)  # a missing or corrupt run is a one-line error, before any work
-    passed, summary = check.run(args.mode or "full", args.out, args.run, args.env_kwargs)
+    passed, summary = check.run(
+        args.mode or "full", args.out, args.run, args.env_kwargs, env_id=args.env
+    )
     print(summary)
     return 0 if passed else 1
 

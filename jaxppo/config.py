@@ -348,6 +348,18 @@ PRESETS: dict[str, Preset] = {
     ),
 }
 DEFAULT_PRESET = "fast"
+# The preset that trains each native env (what `jaxppo check --env ID` trains and compares).
+ENV_PRESETS = {"Pendulum-v1": "fast"}
+
+
+def preset_for_env(env_id: str) -> str:
+    """The name of the preset that trains `env_id` (ConfigError for an env without one)."""
+    try:
+        return ENV_PRESETS[env_id]
+    except KeyError:
+        raise ConfigError(
+            f"env: no preset trains {env_id}; envs with one: {', '.join(ENV_PRESETS)}"
+        ) from None
 
 
 def get_preset(name: str) -> Preset:

@@ -5,8 +5,9 @@ Each function returns a `Section` with a PASS/FAIL verdict and the figures behin
 sections as JSON; `jaxppo check` runs it under `JAX_ENABLE_X64=1` in a subprocess.
 
 `env_kwargs` (a mapping or (name, value) pairs, as `Config.env_kwargs`) sets the environment's
-parameters on both sides: jaxppo's `envs.make(ENV_ID, **env_kwargs)` and gymnasium's twin from
-`reference.gym_env` (a `ConfigError` when gymnasium cannot express them).
+parameters on both sides: jaxppo's `envs.make(env_id, **env_kwargs)` and gymnasium's twin from
+`reference.gym_env` (a `ConfigError` when gymnasium cannot express them). Every section takes
+`env_id` (default Pendulum-v1) and asks only the env's `Twin` what to test and how closely.
 """
 
 from __future__ import annotations
@@ -22,13 +23,13 @@ import numpy as np
 from scipy import stats
 
 from jaxppo import envs
-from jaxppo.envs import PendulumParams
 from jaxppo.ppo.acting import ActFn
 from jaxppo.reference import bridge, gym_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
+from jaxppo.reference.twins import concat_cases
 from jaxppo.runs.evaluate import evaluate_jax
 
-ENV_ID = "Pendulum-v1"
+DEFAULT_ENV_ID = "Pendulum-v1"
 
 
 @dataclasses.dataclass
@@ -59,98 +60,129 @@ def _x64() -> bool:
     return bool(jax.config.jax_enable_x64)
 
 
-def _jax_env(env_kwargs) -> envs.Environment:
-    """jaxppo's env with `env_kwargs`, after checking that gymnasium's twin exists."""
-    gym_env.gymnasium_kwargs(ENV_ID, env_kwargs)  # ConfigError: unknown or inexpressible
-    items = env_kwargs.items() if isinstance(env_kwargs, Mapping) else env_kwargs
-    return envs.make(ENV_ID, **dict(items))
+def _items(env_kwargs) -> list[tuple[str, Any]]:
+    return list(env_kwargs.items() if isinstance(env_kwargs, Mapping) else env_kwargs)
+
+
+def _jax_env(env_id: str, env_kwargs) -> envs.Environment:
+    """jaxppo's env with `env_kwargs`, after checking that gymnasium's twin can express them."""
+    gym_env.gymnasium_kwargs(env_id, env_kwargs)  # ConfigError: no twin, unknown, inexpressible
+    return envs.make(env_id, **dict(_items(env_kwargs)))
 
 
 def describe_env_kwargs(env_kwargs) -> str:
     """`"g=9.81, max_episode_steps=300"`, or `"gymnasium's defaults"`."""
-    items = env_kwargs.items() if isinstance(env_kwargs, Mapping) else env_kwargs
-    return ", ".join(f"{k}={v}" for k, v in items) or "gymnasium's defaults"
+    return ", ".join(f"{k}={v}" for k, v in _items(env_kwargs)) or "gymnasium's defaults"
 
 
 # --- 1. dynamics ---------------------------------------------------------------------------
 
 
+def _within(errors: np.ndarray, bound) -> bool:
+    return bool(np.all(errors <= bound))
+
+
 def dynamics(
-    num_random: int = 10_000, num_episodes: int = 50, seed: int = 0, env_kwargs=()
+    num_random: int = 10_000,
+    num_episodes: int = 50,
+    seed: int = 0,
+    env_kwargs=(),
+    env_id: str = DEFAULT_ENV_ID,
 ) -> Section:
-    """Injected single steps and whole open-loop episodes against gymnasium."""
-    env = _jax_env(env_kwargs)
+    """Injected single steps (random and the twin's hard cases) and whole open-loop episodes
+    against gymnasium, with the twin's tolerances (x64: bit-exact wherever gymnasium's numpy
+    arithmetic allows, the reason stated where not)."""
+    env = _jax_env(env_id, env_kwargs)
+    twin = gym_env.check_twin(env_id)
     params = env.default_params
     horizon = int(params.max_episode_steps)
-    twin = gym_env.make_gymnasium(ENV_ID, env_kwargs)
-    cases = bridge.injected_cases(num_random, seed=seed)
-    if not _x64():  # give gymnasium the float32-representable states jaxppo holds
-        cases = bridge.InjectedCases(
-            cases.theta.astype(np.float32).astype(np.float64),
-            cases.theta_dot.astype(np.float32).astype(np.float64),
-            cases.action,
-        )
-    ours = bridge.jaxppo_steps(cases, params, env)
-    ref = bridge.gymnasium_steps(cases, env=twin)
-    ordinary = np.abs(cases.theta) <= 4 * np.pi
-    step = bridge.compare(
-        bridge.StepOutputs(*(x[ordinary] for x in ours)),
-        bridge.StepOutputs(*(x[ordinary] for x in ref)),
+    reference = gym_env.make_gymnasium(env_id, env_kwargs)
+    rng = np.random.default_rng(seed)
+    hard = twin.hard_cases(params)
+    cases = concat_cases(twin.random_cases(rng, num_random, params), hard)
+    x64 = _x64()
+    if not x64:  # give gymnasium the float32-representable states jaxppo holds
+        cases = bridge.float32_cases(cases)
+    tol = twin.x64 if x64 else twin.float32
+    scale = 1.0 if x64 else twin.float32_scale(cases)
+    ours = bridge.jaxppo_steps(env, params, cases, twin.fields)
+    ref = bridge.gymnasium_steps(twin, cases, reference)
+    errors = bridge.compare(ours, ref)
+    hard_mask = np.arange(cases.size) >= cases.size - hard.size
+    hard_errors = bridge.compare(ours.select(hard_mask), ref.select(hard_mask))
+    state_ok = all(
+        _within(np.abs(ours.state[f] - ref.state[f]), tol.state * scale) for f in twin.fields
     )
-    wide = bridge.compare(ours, ref)
-    rng = np.random.default_rng(seed + 1)
+    obs_gap = np.abs(ours.obs.astype(np.float64) - ref.obs).max(axis=-1)
+    obs_ok = _within(obs_gap, tol.obs * scale)
+    # In float32 a threshold itself rounds: at the twin's knife edges only the state counts.
+    edges = np.zeros(cases.size, bool) if x64 else twin.float32_knife_edges(ref.state, params)
+    reward_gap = np.where(edges, 0.0, np.abs(ours.reward - ref.reward))
+    reward_ok = _within(reward_gap, twin.reward_tolerance(cases, x64))
+    flips = int(np.sum((ours.terminated != ref.terminated) & ~edges))
+    steps_ok = state_ok and obs_ok and reward_ok and flips == 0
+
     episode_state = episode_reward = 0.0
-    obs_mismatch = 0
-    truncation_ok = True
+    same_ends = True
+    ended = {"terminated": 0, "truncated": 0}
     for _ in range(num_episodes):
-        theta0, theta_dot0 = rng.uniform(-np.pi, np.pi), rng.uniform(-1, 1)
-        actions = rng.uniform(-2.5, 2.5, (horizon + 10, 1)).astype(np.float32)
-        g = bridge.gymnasium_episode(theta0, theta_dot0, actions, env=twin)
-        j = bridge.jaxppo_episode(theta0, theta_dot0, actions, params)
-        truncation_ok &= len(g.reward) == len(j.reward) == horizon and bool(j.truncated[-1])
-        truncation_ok &= not j.truncated[:-1].any() and not j.terminated.any()
+        start = twin.episode_start(rng, params)
+        if not x64:
+            start = {f: float(np.float32(v)) for f, v in start.items()}
+        actions = twin.episode_actions(rng, horizon + 10, env.action_space)
+        g = bridge.gymnasium_episode(twin, reference, start, actions)
+        j = bridge.jaxppo_episode(env, params, twin.fields, start, actions)
         err = bridge.episode_errors(j, g)
+        same_ends &= err.termination_mismatches == 0 and len(j.reward) == len(g.reward)
+        if len(j.reward) == len(g.reward):
+            ended["terminated"] += int(g.terminated[-1])
+            ended["truncated"] += int(g.truncated[-1] and not g.terminated[-1])
         episode_state = max(episode_state, err.state)
         episode_reward = max(episode_reward, err.reward)
-        obs_mismatch += err.obs_mismatches
-    if _x64():
-        # gymnasium's float32 `u**2` (libm powf) may be an ulp off in near-ties.
-        reward_ok = bool(
-            np.all(np.abs(ours.reward - ref.reward) <= bridge.reward_tolerance(cases.action))
-        )
-        passed = (
-            wide.state <= 1e-12
-            and reward_ok
-            and wide.obs_mismatches == 0
-            and episode_state <= 1e-9
-            and episode_reward <= 1e-9
-            and obs_mismatch == 0
-        )
+    reference.close()
+    episodes_ok = same_ends and episode_state <= tol.episode_state
+    episodes_ok &= episode_reward <= tol.episode_reward
+    if x64:
         bounds = (
-            "state ≤ 1e-12, obs identical, reward within two float32 ulps of 0.001·u² "
-            "(gymnasium's powf; ≤ 9.3e-10); episodes ≤ 1e-9"
+            f"x64: state ≤ {tol.state:g}, obs ≤ {tol.obs:g} (0: bit-identical), reward within "
+            f"the twin's bound (≤ {tol.reward:g}), terminated identical; episodes end on the same "
+            f"step with the same flags, state ≤ {tol.episode_state:g}"
         )
+        if twin.exactness:
+            bounds += f". Not bit-exact: {twin.exactness}"
     else:
-        passed = step.state <= 1e-5 and step.obs <= 1e-5 and step.reward <= 1e-4
-        passed &= episode_state <= 1e-2  # 200 chaotic steps amplify float32 rounding
-        bounds = "|θ| ≤ 4π: state, obs ≤ 1e-5, reward ≤ 1e-4; episode drift ≤ 1e-2"
-    twin.close()
+        bounds = (
+            f"float32: state ≤ {tol.state:g}, obs ≤ {tol.obs:g}, reward ≤ {tol.reward:g} (scaled "
+            f"where a state's own float32 spacing is coarser), terminated identical except "
+            f"within a float32 ulp of a threshold; episodes end on the same step, drift ≤ "
+            f"{tol.episode_state:g}"
+        )
     return Section(
-        f"Dynamics ({'x64' if _x64() else 'float32'})",
-        bool(passed and truncation_ok),
+        f"Dynamics ({'x64' if x64 else 'float32'})",
+        bool(steps_ok and episodes_ok),
         {
+            "env": env_id,
             "env parameters": describe_env_kwargs(env_kwargs),
-            "injected steps": wide.steps,
-            "max state error": wide.state,
-            "max reward error": wide.reward,
-            "max obs error": wide.obs,
-            "obs not bit-identical": wide.obs_mismatches,
-            "max state error, |θ| ≤ 4π": step.state,
-            "max reward error, |θ| ≤ 4π": step.reward,
+            "injected steps": errors.steps,
+            "of which hard cases": hard.size,
+            "max state error": errors.state,
+            "states not bit-identical": errors.state_mismatches,
+            "max reward error" + ("" if x64 else " (off knife edges)"): float(reward_gap.max()),
+            "max obs error": errors.obs,
+            "obs not bit-identical": errors.obs_mismatches,
+            "terminated differs": errors.termination_mismatches,
+            "of which at float32 knife edges": errors.termination_mismatches - flips,
+            "max state error, hard cases": hard_errors.state,
+            "max state error / the twin's float32 scale": float(
+                max((np.abs(ours.state[f] - ref.state[f]) / scale).max() for f in twin.fields)
+            ),
             "episodes": num_episodes,
+            "episodes ended by termination / truncation": (
+                f"{ended['terminated']} / {ended['truncated']}"
+            ),
             "max episode state error": episode_state,
             "max episode reward error": episode_reward,
-            f"truncated exactly at step {horizon}, never terminated": truncation_ok,
+            "every episode ends on gymnasium's step with its flags": bool(same_ends),
         },
         bounds,
     )
@@ -160,30 +192,37 @@ def dynamics(
 
 
 def reset_distribution(
-    num_resets: int = 20_000, seed: int = 0, params: PendulumParams | None = None, env_kwargs=()
+    num_resets: int = 20_000,
+    seed: int = 0,
+    params: Any = None,
+    env_kwargs=(),
+    env_id: str = DEFAULT_ENV_ID,
 ) -> Section:
-    """jaxppo's resets (with `params`, default the env's) against gymnasium's reset bounds."""
-    env = _jax_env(env_kwargs)  # gymnasium's twin has its default reset bounds
+    """jaxppo's resets (with `params`, default the env's) against gymnasium's reset law, field
+    by field: a KS test for a uniform field, equality for a constant one."""
+    env = _jax_env(env_id, env_kwargs)
+    twin = gym_env.check_twin(env_id)
     params = params or env.default_params
     keys = jax.random.split(jax.random.key(seed), num_resets)
     _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
-    ref = PendulumParams()  # gymnasium's bounds
-    ks_theta = stats.kstest(np.asarray(state.theta), stats.uniform(-ref.x_init, 2 * ref.x_init).cdf)
-    ks_dot = stats.kstest(
-        np.asarray(state.theta_dot), stats.uniform(-ref.y_init, 2 * ref.y_init).cdf
-    )
-    passed = ks_theta.pvalue > 1e-3 and ks_dot.pvalue > 1e-3
+    figures: dict[str, Any] = {"env": env_id, "resets": num_resets}
+    passed = True
+    for field, law in twin.reset_distribution(env.default_params).items():
+        values = np.asarray(getattr(state, field), np.float64)
+        if isinstance(law, int | float):
+            same = bool(np.all(values == law))
+            figures[f"{field} == {law:g}"] = same
+            passed &= same
+            continue
+        ks = stats.kstest(values, law.cdf)
+        figures[f"KS {field}"] = float(ks.statistic)
+        figures[f"p {field}"] = float(ks.pvalue)
+        passed &= ks.pvalue > 1e-3
     return Section(
         "Reset distribution",
         bool(passed),
-        {
-            "resets": num_resets,
-            "KS θ": ks_theta.statistic,
-            "p θ": ks_theta.pvalue,
-            "KS θ̇": ks_dot.statistic,
-            "p θ̇": ks_dot.pvalue,
-        },
-        "uniform on gymnasium's bounds, p > 1e-3",
+        figures,
+        "each field: gymnasium's uniform law (KS p > 1e-3) or its constant",
     )
 
 
@@ -193,7 +232,7 @@ def reset_distribution(
 class PolicyUnderTest(NamedTuple):
     """A deterministic policy as both evaluators take it."""
 
-    act: ActFn  # act(params, stats, obs [N, 3], key) -> action [N, 1] (`make_act`)
+    act: ActFn  # act(params, stats, obs [N, O], key) -> env action [N, ...] (`make_act`)
     params: Any
     stats: Any
 
@@ -203,32 +242,32 @@ def evaluation_parity(
     num_injected: int = 100,
     num_episodes: int = 1000,
     seed: int = 0,
-    params: PendulumParams | None = None,
+    params: Any = None,
     env_kwargs=(),
+    env_id: str = DEFAULT_ENV_ID,
 ) -> Section:
     """(a) same injected starts: per-episode returns agree; (b) own resets: same distribution.
 
     Both sides simulate `env_kwargs`; `params`, when given, replaces jaxppo's side only (to
     show that the section detects a different system).
     """
-    env = _jax_env(env_kwargs)
+    env = _jax_env(env_id, env_kwargs)
+    twin = gym_env.check_twin(env_id)
     rng = np.random.default_rng(seed)
-    theta0 = rng.uniform(-np.pi, np.pi, num_injected)
-    theta_dot0 = rng.uniform(-1, 1, num_injected)
-    if not _x64():
-        theta0 = theta0.astype(np.float32).astype(np.float64)
-        theta_dot0 = theta_dot0.astype(np.float32).astype(np.float64)
-    starts = {"theta0": theta0, "theta_dot0": theta_dot0}
+    draws = [twin.episode_start(rng, env.default_params) for _ in range(num_injected)]
+    dtype = np.float64 if _x64() else np.float32
+    values = {f: np.asarray([d[f] for d in draws], dtype) for f in twin.fields}
+    starts = {"start_states": env.state_from(values, env.default_params)}
     # (a) calls the compiled policy once per step from Python on both sides, on batches of the
     # same shape, so identical observations get bit-identical actions.
     ours = evaluate_jax(
         *policy, env, num_injected, seed, env_params=params, host_loop=True, **starts
     ).returns
-    ref = evaluate_gymnasium(*policy, ENV_ID, num_injected, seed, env_kwargs, **starts).returns
+    ref = evaluate_gymnasium(*policy, env_id, num_injected, seed, env_kwargs, **starts).returns
     max_diff = float(np.max(np.abs(ours - ref)))
     tol = 1e-9 if _x64() else 1e-3
     own_ours = evaluate_jax(*policy, env, num_episodes, seed + 1, env_params=params).returns
-    own_ref = evaluate_gymnasium(*policy, ENV_ID, num_episodes, seed + 1, env_kwargs).returns
+    own_ref = evaluate_gymnasium(*policy, env_id, num_episodes, seed + 1, env_kwargs).returns
     ks = stats.ks_2samp(own_ours, own_ref)
     welch = stats.ttest_ind(own_ours, own_ref, equal_var=False)
     ci = welch.confidence_interval(0.99)
@@ -239,6 +278,7 @@ def evaluation_parity(
         f"Evaluation parity ({'x64' if _x64() else 'float32'})",
         bool(passed_a and passed_b),
         {
+            "env": env_id,
             "env parameters": describe_env_kwargs(env_kwargs),
             "injected starts": num_injected,
             "max |return difference|": max_diff,
@@ -268,7 +308,7 @@ def policy_functions(run_dir: str) -> PolicyUnderTest:
 
 def main(argv: list[str]) -> None:
     """x64 sections as JSON (run with JAX_ENABLE_X64=1):
-    `python -m jaxppo.check.parity [RUN_DIR] [--quick] [--env-kwargs g=9.81,...]`."""
+    `python -m jaxppo.check.parity [RUN_DIR] [--quick] [--env ID] [--env-kwargs g=9.81,...]`."""
     import argparse
 
     from jaxppo.config import parse_env_kwargs
@@ -276,10 +316,15 @@ def main(argv: list[str]) -> None:
     parser = argparse.ArgumentParser(prog="python -m jaxppo.check.parity")
     parser.add_argument("run_dir", nargs="?")
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--env", default=DEFAULT_ENV_ID)
     parser.add_argument("--env-kwargs", type=parse_env_kwargs, default=())
     args = parser.parse_args(argv)
-    quick, env_kwargs = args.quick, args.env_kwargs
-    sections = [dynamics(2_000 if quick else 10_000, 20 if quick else 50, env_kwargs=env_kwargs)]
+    quick, env_kwargs, env_id = args.quick, args.env_kwargs, args.env
+    sections = [
+        dynamics(
+            2_000 if quick else 10_000, 20 if quick else 50, env_kwargs=env_kwargs, env_id=env_id
+        )
+    ]
     if args.run_dir:
         sections.append(
             evaluation_parity(
@@ -287,6 +332,7 @@ def main(argv: list[str]) -> None:
                 num_injected=50 if quick else 100,
                 num_episodes=200 if quick else 1000,
                 env_kwargs=env_kwargs,
+                env_id=env_id,
             )
         )
     for section in sections:

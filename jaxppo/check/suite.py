@@ -1,8 +1,9 @@
 """`jaxppo check`: is a fast jaxppo result the same result gymnasium would give?
 
-Four sections, each PASS or FAIL with its figures: dynamics parity (float32 here, x64 in a
-subprocess), the reset distribution, evaluation parity of one trained policy, and learning
-parity of the same config trained on jaxppo's env and on gymnasium's. `--full` adds the
+Four sections for the env chosen with `--env ID` (default Pendulum-v1), each PASS or FAIL
+with its figures: dynamics parity (float32 here, x64 in a subprocess), the reset distribution,
+evaluation parity of one trained policy, and learning parity of the env's preset trained on
+jaxppo's env and on gymnasium's. `--full` adds the
 article reference (`check.article`: jaxppo against the article's PyTorch trainer). Writes
 `<out>/report.md` and plots; the exit status is 0 only if every section passes.
 
@@ -23,9 +24,10 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from jaxppo import envs
 from jaxppo.check import article, parity
 from jaxppo.check.parity import Section
-from jaxppo.config import PRESETS, Config, HyperParams
+from jaxppo.config import PRESETS, Config, ConfigError, HyperParams, preset_for_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.runs.run_folder import RunFolder
 from jaxppo.system.machine import describe, machine_info
@@ -52,9 +54,13 @@ PLANS = {
 }
 
 
-def _x64_sections(run_dir: Path | None, quick: bool, env_kwargs=()) -> list[Section]:
+def _x64_sections(
+    run_dir: Path | None, quick: bool, env_kwargs=(), env_id: str = ""
+) -> list[Section]:
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
     cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
+    if env_id:
+        cmd += ["--env", env_id]
     if quick:
         cmd.append("--quick")
     if env_kwargs:
@@ -105,8 +111,11 @@ def _mean_std(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
 
 
-def learning_parity(plan: CheckPlan, out: Path, env_kwargs=()) -> tuple[Section, dict]:
-    preset = PRESETS["fast"]
+def learning_parity(
+    plan: CheckPlan, out: Path, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID
+) -> tuple[Section, dict]:
+    preset_name = preset_for_env(env_id)
+    preset = PRESETS[preset_name]
     config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
     if plan.learn_steps is not None:
         config = dataclasses.replace(config, total_steps=plan.learn_steps)
@@ -124,7 +133,7 @@ def learning_parity(plan: CheckPlan, out: Path, env_kwargs=()) -> tuple[Section,
         "Learning parity (jax vs gymnasium backend)",
         bool(welch.pvalue > 0.01),
         {
-            "config": f"fast preset, {config.total_steps:,} steps",
+            "config": f"{preset_name} preset on {env_id}, {config.total_steps:,} steps",
             "seeds": plan.seeds,
             "final return, jax (mean ± std)": _mean_std(jax_final),
             "final return, gymnasium (mean ± std)": _mean_std(gym_final),
@@ -145,7 +154,7 @@ def learning_parity(plan: CheckPlan, out: Path, env_kwargs=()) -> tuple[Section,
     return section, curves
 
 
-def _plot_curves(curves: dict, path: Path) -> None:
+def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -162,7 +171,8 @@ def _plot_curves(curves: dict, path: Path) -> None:
         mean, std = ys.mean(axis=0), ys.std(axis=0)
         ax.plot(grid, mean, label=f"{name}, n={len(runs)}")
         ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
-    ax.axhline(-200, color="grey", ls="--", lw=1)
+    if solved is not None:
+        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
     ax.set_xlabel("environment steps")
     ax.set_ylabel("mean episode return (training)")
     ax.set_title("Learning parity: mean ± std over seeds")
@@ -180,7 +190,9 @@ def _plot_eval(data: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4), dpi=120)
-    bins = np.linspace(min(v.min() for v in data.values()), 0, 40)
+    low = min(v.min() for v in data.values())
+    high = max(v.max() for v in data.values())
+    bins = np.linspace(low, high if high > low else low + 1.0, 40)
     for name, values in data.items():
         ax.hist(values, bins=bins, alpha=0.5, label=f"{name} (mean {values.mean():.1f})")
     ax.set_xlabel("episode return (deterministic policy)")
@@ -193,14 +205,14 @@ def _plot_eval(data: dict, path: Path) -> None:
 
 
 def _render(
-    sections: list[Section], mode: str, elapsed: float, run_dir: Path, env_kwargs=()
+    sections: list[Section], mode: str, elapsed: float, run_dir: Path, env_kwargs=(), env_id=""
 ) -> str:
     lines = [
         f"# jaxppo check --{mode}",
         "",
         "Machine: " + describe(machine_info()),
         "",
-        f"Environment: {parity.ENV_ID} with {parity.describe_env_kwargs(env_kwargs)}.",
+        f"Environment: {env_id} with {parity.describe_env_kwargs(env_kwargs)}.",
         "",
         f"Policy under test: `{run_dir}`. Wall time {elapsed:.0f} s.",
         "",
@@ -220,43 +232,59 @@ def _render(
     return "\n".join(lines)
 
 
-def run(mode: str, out: Path, run_dir: Path | None = None, env_kwargs=()) -> tuple[bool, str]:
-    """Runs the check; `env_kwargs` (a mapping or pairs) are the environment's parameters.
+def run(
+    mode: str,
+    out: Path,
+    run_dir: Path | None = None,
+    env_kwargs=(),
+    env_id: str = parity.DEFAULT_ENV_ID,
+) -> tuple[bool, str]:
+    """Runs the check of `env_id`; `env_kwargs` (a mapping or pairs) are its parameters.
 
-    Raises `ConfigError` before any work when they are unknown or gymnasium cannot express them.
+    The policy under test is `run_dir`'s, or the env's preset trained first (in `out/runs/`).
+    Raises `ConfigError` before any work when the env has no twin, the kwargs are unknown or
+    gymnasium cannot express them, or `run_dir` trained another env.
     """
     from jaxppo.reference.gym_env import gymnasium_kwargs
     from jaxppo.runs.trainer import train
 
     plan = PLANS[mode]
     env_kwargs = Config(env_kwargs=env_kwargs).env_kwargs  # sorted (name, value) pairs
-    gymnasium_kwargs(parity.ENV_ID, env_kwargs)
+    gymnasium_kwargs(env_id, env_kwargs)
+    if run_dir is not None:
+        trained = RunFolder(run_dir).read_spec().config.env
+        if trained != env_id:
+            raise ConfigError(
+                f"env: {run_dir} trained {trained}, not {env_id}; pass --env {trained}"
+            )
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     if run_dir is None:
         suffix = "".join(f"-{k}={v}" for k, v in env_kwargs)  # one policy per system
-        run_dir = out / "runs" / f"policy{suffix}"
+        run_dir = out / "runs" / f"policy-{env_id}{suffix}"
         if not RunFolder(run_dir).checkpoint_path.exists():
-            preset = PRESETS["fast"]
+            preset = PRESETS[preset_for_env(env_id)]
             config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
     policy = parity.policy_functions(str(run_dir))
-    sections = [parity.dynamics(plan.num_cases, plan.num_episodes, env_kwargs=env_kwargs)]
-    x64 = _x64_sections(run_dir, quick=mode == "quick", env_kwargs=env_kwargs)
+    on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
+    sections = [parity.dynamics(plan.num_cases, plan.num_episodes, **on_env)]
+    x64 = _x64_sections(run_dir, quick=mode == "quick", **on_env)
     sections.append(x64[0])
-    sections.append(parity.reset_distribution(plan.num_resets, env_kwargs=env_kwargs))
+    sections.append(parity.reset_distribution(plan.num_resets, **on_env))
     evaluation = parity.evaluation_parity(
-        policy, plan.injected_starts, plan.eval_episodes, env_kwargs=env_kwargs
+        policy, plan.injected_starts, plan.eval_episodes, **on_env
     )
     sections.append(evaluation)
     sections += x64[1:]
-    learning, curves = learning_parity(plan, out, env_kwargs)
+    learning, curves = learning_parity(plan, out, **on_env)
     sections.append(learning)
-    if plan.article is not None:
+    if plan.article is not None and env_id == parity.DEFAULT_ENV_ID:  # the article's env
         sections += article.sections(plan.article, out, env_kwargs=env_kwargs)
-    _plot_curves(curves, out / "learning_parity.png")
+    solved = envs.make(env_id, **dict(env_kwargs)).solved_return
+    _plot_curves(curves, out / "learning_parity.png", solved)
     _plot_eval(evaluation.data, out / "eval_parity.png")
-    text = _render(sections, mode, time.perf_counter() - start, run_dir, env_kwargs)
+    text = _render(sections, mode, time.perf_counter() - start, run_dir, env_kwargs, env_id)
     (out / "report.md").write_text(text)
     summary = "\n".join(s.line() for s in sections)
     return all(s.passed for s in sections), summary + f"\nreport: {out / 'report.md'}"

@@ -5,11 +5,15 @@ from __future__ import annotations
 from jaxppo.envs.autoreset import AutoResetInfo, VecEnv
 from jaxppo.envs.brax_env import PREFIX as BRAX_PREFIX
 from jaxppo.envs.brax_env import is_brax_id
+from jaxppo.envs.cartpole import CartPole
 from jaxppo.envs.environment import Environment
+from jaxppo.envs.mountain_car import MountainCar, MountainCarContinuous
 from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState, angle_normalize
-from jaxppo.envs.spaces import Box
+from jaxppo.envs.spaces import Box, Discrete, Space
 
-_REGISTRY: dict[str, type[Environment]] = {"Pendulum-v1": Pendulum}
+_REGISTRY: dict[str, type[Environment]] = {
+    env.id: env for env in (Pendulum, CartPole, MountainCar, MountainCarContinuous)
+}
 
 
 def registered_ids() -> tuple[str, ...]:
@@ -48,13 +52,6 @@ def make(env_id: str, **kwargs) -> Environment:
     return env_cls.from_kwargs(**kwargs)
 
 
-def dims(env_id: str, **kwargs) -> tuple[int, int]:
-    """`(obs_dim, action_dim)` of `make(env_id, **kwargs)`, without building a network (a brax
-    env is built once per process, its shapes read by `jax.eval_shape`)."""
-    env = make(env_id, **kwargs)
-    return int(env.observation_space.shape[0]), int(env.action_space.shape[0])
-
-
 def to_brax(env: Environment, params=None):
     """`env` as a brax `Env` (needs the `brax` extra); brax's wrappers add the time limit."""
     from jaxppo.envs.brax_adapter import BraxAdapter
@@ -66,13 +63,17 @@ __all__ = [
     "BRAX_PREFIX",
     "AutoResetInfo",
     "Box",
+    "CartPole",
+    "Discrete",
     "Environment",
+    "MountainCar",
+    "MountainCarContinuous",
     "Pendulum",
     "PendulumParams",
     "PendulumState",
+    "Space",
     "VecEnv",
     "angle_normalize",
-    "dims",
     "is_brax_id",
     "is_env_id",
     "make",

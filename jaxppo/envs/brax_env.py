@@ -55,6 +55,11 @@ FASTEST_BACKEND = {
 }
 
 
+# jaxppo's own "solved" lines for brax's tasks (brax sets no thresholds): 95% of the
+# inverted pendulum's 1000 steps upright; about brax's published PPO on the double pendulum.
+SOLVED_RETURN = {"inverted_pendulum": 950.0, "inverted_double_pendulum": 9300.0}
+
+
 def is_brax_id(env_id: Any) -> bool:
     return isinstance(env_id, str) and env_id.startswith(PREFIX)
 
@@ -221,6 +226,15 @@ class BraxEnv(Environment[BraxEnvState, BraxParams]):
     def action_space(self) -> Box:
         high = np.ones((self.built.action_dim,), np.float32)
         return Box(low=-high, high=high, dtype=np.float32)
+
+    @property
+    def solved_return(self) -> tuple[float, str] | None:
+        value = SOLVED_RETURN.get(self.name)
+        return None if value is None else (value, f"solved ({value:g}, jaxppo's line)")
+
+    def observe(self, state: BraxEnvState, params: BraxParams | None = None) -> jax.Array:
+        """brax's observation held in the state (brax computes it in `reset`/`step`)."""
+        return jnp.asarray(self.brax_state(state).obs, jnp.float32)
 
     def brax_state(self, state: BraxEnvState):
         """brax's `State` held in `state`."""

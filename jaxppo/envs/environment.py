@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from typing import Any, Generic, TypeVar
 
 import jax
+import jax.numpy as jnp
 
-from jaxppo.envs.spaces import Box
+from jaxppo.envs.spaces import Box, Space
 
 TState = TypeVar("TState")
 TParams = TypeVar("TParams")
@@ -21,6 +24,9 @@ class Environment(Generic[TState, TParams]):
     """
 
     id: str
+    # gymnasium's registry value (`gymnasium.spec(id).reward_threshold`): the mean return that
+    # counts as solving the task; None where gymnasium sets none.
+    reward_threshold: float | None = None
     # True when `step` ignores its key (the dynamics draw no randomness): wrappers may then
     # spend that key elsewhere (the auto-reset uses it for the next episode's start).
     deterministic_step = False
@@ -41,12 +47,48 @@ class Environment(Generic[TState, TParams]):
         raise NotImplementedError
 
     @property
-    def action_space(self) -> Box:
+    def action_space(self) -> Space:
         raise NotImplementedError
+
+    @property
+    def solved_return(self) -> tuple[float, str] | None:
+        """`(return, label)` of the line a learning curve draws as "solved", or None.
+
+        gymnasium's `reward_threshold` where it has one; an env without one may set its own
+        line (and its label must say whose it is).
+        """
+        if self.reward_threshold is None:
+            return None
+        return float(
+            self.reward_threshold
+        ), f"gymnasium's reward threshold ({self.reward_threshold:g})"
 
     def reset(self, key: jax.Array, params: TParams) -> tuple[jax.Array, TState]:
         """Samples a start state. Returns `(obs, state)`."""
         raise NotImplementedError
+
+    def observe(self, state: TState, params: TParams) -> jax.Array:
+        """The observation of `state` (as gymnax's `get_obs`), so a caller can inject any state
+        (a state pytree, e.g. `state.replace(...)`) and see what the policy would."""
+        raise NotImplementedError
+
+    def state_from(self, values: Mapping[str, Any], params: TParams) -> TState:
+        """A batch of states with the given fields (arrays `[N]`) and every other field as a
+        reset sets it (a step counter of 0): how evaluators and parity checks inject a state.
+
+        Raises:
+          ValueError: for a name that is not a field of the env's state.
+        """
+        values = {k: jnp.asarray(v) for k, v in values.items()}
+        n = int(next(iter(values.values())).shape[0])
+        keys = jax.random.split(jax.random.key(0), n)
+        _, template = jax.vmap(self.reset, in_axes=(0, None))(keys, params)
+        unknown = sorted(set(values) - {f.name for f in dataclasses.fields(template)})
+        if unknown:
+            raise ValueError(f"{self.id}: the state has no field {unknown[0]!r}")
+        return template.replace(
+            **{k: v.astype(getattr(template, k).dtype) for k, v in values.items()}
+        )
 
     def step(
         self, key: jax.Array, state: TState, action: jax.Array, params: TParams

@@ -16,8 +16,6 @@ The state and the observation never depend on those squares.
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from collections.abc import Mapping
 from typing import Any
 
@@ -26,7 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxppo.envs import kwargs
 from jaxppo.envs.environment import Environment
+from jaxppo.envs.numerics import rounded
 from jaxppo.envs.spaces import Box, float_dtype
 
 
@@ -56,68 +56,34 @@ class PendulumState:
     time: jax.Array  # [] int32, steps taken since the last reset
 
 
-def _rounded(x: jax.Array) -> jax.Array:
-    """Makes XLA round the product `x` before it is added to anything (float64 only).
-
-    XLA's CPU compiler always lets LLVM contract a multiply followed by an add into one fused
-    multiply-add, which skips the product's rounding; numpy rounds every operation. Neither
-    `optimization_barrier` nor `reduce_precision` survives XLA's simplifier, but
-    `copysign(|x|, x)` (an identity for every x, NaN, ±0 and ±inf included) does, and it stands
-    between the multiply and the add. Under x64, where jaxppo promises bit-for-bit parity with
-    gymnasium, that is worth two cheap ops; in float32 the fused form is kept (faster, and no
-    less accurate). The x64 parity tests fail if a future XLA sees through this.
-    """
-    if x.dtype == jnp.float64:
-        return jnp.copysign(jnp.abs(x), x)
-    return x
-
-
 def angle_normalize(x: jax.Array) -> jax.Array:
     """Maps an angle to [-pi, pi) exactly as gymnasium does (floored modulo, like numpy's `%`)."""
     return jnp.remainder(x + jnp.pi, 2 * jnp.pi) - jnp.pi
 
 
-PARAM_NAMES = tuple(sorted(f.name for f in dataclasses.fields(PendulumParams)))
+PARAM_NAMES = kwargs.field_names(PendulumParams)
 _DEFAULTS = PendulumParams()
-_POSITIVE = ("dt", "l", "m")  # > 0
-_NON_NEGATIVE = ("max_speed", "max_torque", "x_init", "y_init")  # >= 0 (bounds of boxes)
+# Every physics constant is a parameter here (gymnasium's twin takes only `g` and the time
+# limit: `reference.gym_env` refuses the rest for comparisons).
+_RULES = {
+    name: kwargs.POSITIVE_INT
+    if name == "max_episode_steps"
+    else kwargs.POSITIVE
+    if name in ("dt", "l", "m")
+    else kwargs.NON_NEGATIVE
+    if name in ("max_speed", "max_torque", "x_init", "y_init")
+    else kwargs.NUMBER
+    for name in PARAM_NAMES
+}
 
 
-def _checked_value(env_id: str, name: str, value: Any) -> float | int:
-    """`value` as the Python number `PendulumParams.<name>` holds; ValueError when it is not one."""
-    if name == "max_episode_steps":
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-            raise ValueError(f"{env_id}: {name} must be a positive integer, got {value!r}")
-        return int(value)
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{env_id}: {name} must be a finite number, got {value!r}")
-    if name in _POSITIVE and value <= 0:
-        raise ValueError(f"{env_id}: {name} must be > 0, got {value!r}")
-    if name in _NON_NEGATIVE and value < 0:
-        raise ValueError(f"{env_id}: {name} must be >= 0, got {value!r}")
-    return float(value)
-
-
-def param_overrides(env_id: str, kwargs: Mapping[str, Any] | Any) -> tuple[tuple[str, Any], ...]:
+def param_overrides(env_id: str, overrides: Mapping[str, Any] | Any) -> tuple[tuple[str, Any], ...]:
     """Checked, canonical overrides of `PendulumParams`: sorted `(name, value)` pairs.
-
-    `kwargs` is a mapping or an iterable of pairs. Values equal to gymnasium's default are
-    dropped, so equal physics means an equal (and equally hashed) environment.
 
     Raises:
       ValueError: for an unknown name (the message lists the known ones) or a bad value.
     """
-    items = list(kwargs.items() if isinstance(kwargs, Mapping) else kwargs)
-    out = {}
-    for name, value in items:
-        if name not in PARAM_NAMES:
-            raise ValueError(
-                f"{env_id}: unknown parameter {name!r}; known parameters: {', '.join(PARAM_NAMES)}"
-            )
-        if name in out:
-            raise ValueError(f"{env_id}: parameter {name!r} is given twice")
-        out[name] = _checked_value(env_id, name, value)
-    return tuple(sorted((k, v) for k, v in out.items() if v != getattr(_DEFAULTS, k)))
+    return kwargs.checked_overrides(env_id, overrides, _DEFAULTS, _RULES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,7 +126,7 @@ class Pendulum(Environment[PendulumState, PendulumParams]):
         high = jnp.stack([jnp.asarray(params.x_init, dtype), jnp.asarray(params.y_init, dtype)])
         theta, theta_dot = jax.random.uniform(key, (2,), dtype, minval=-high, maxval=high)
         state = PendulumState(theta=theta, theta_dot=theta_dot, time=jnp.zeros((), jnp.int32))
-        return self.observe(state), state
+        return self.observe(state, params), state
 
     def step(
         self,
@@ -197,24 +163,27 @@ class Pendulum(Environment[PendulumState, PendulumParams]):
         torque_accel = (3.0 / (m * l * l)).astype(u_dtype) * u
         th_norm = angle_normalize(th)
         costs = (
-            _rounded(th_norm * th_norm)
-            + _rounded(0.1 * (thdot * thdot))
-            + torque_cost.astype(dtype)
+            rounded(th_norm * th_norm) + rounded(0.1 * (thdot * thdot)) + torque_cost.astype(dtype)
         )
 
-        gravity_accel = _rounded(3.0 * g / (2.0 * l) * jnp.sin(th))
-        accel_dt = _rounded((gravity_accel + torque_accel.astype(dtype)) * dt)
+        gravity_accel = rounded(3.0 * g / (2.0 * l) * jnp.sin(th))
+        accel_dt = rounded((gravity_accel + torque_accel.astype(dtype)) * dt)
         new_thdot = jnp.clip(thdot + accel_dt, -max_speed, max_speed)
-        new_th = th + _rounded(new_thdot * dt)
+        new_th = th + rounded(new_thdot * dt)
         time = state.time + 1
 
         new_state = PendulumState(theta=new_th, theta_dot=new_thdot, time=time)
         terminated = jnp.zeros((), jnp.bool_)
         truncated = time >= params.max_episode_steps
-        return self.observe(new_state), new_state, -costs, terminated, truncated, {}
+        return self.observe(new_state, params), new_state, -costs, terminated, truncated, {}
 
-    @staticmethod
-    def observe(state: PendulumState) -> jax.Array:
+    @property
+    def solved_return(self) -> tuple[float, str]:
+        # gymnasium's registry gives Pendulum-v1 no reward_threshold; -200 is jaxppo's own line
+        # (about where a swing-up policy holds the pendulum up from any start).
+        return -200.0, "solved (-200, jaxppo's line: gymnasium sets no threshold)"
+
+    def observe(self, state: PendulumState, params: PendulumParams | None = None) -> jax.Array:
         """`[cos θ, sin θ, θ̇]`, computed in the state's precision, returned as float32."""
         obs = jnp.stack([jnp.cos(state.theta), jnp.sin(state.theta), state.theta_dot])
         return obs.astype(jnp.float32)

@@ -1,4 +1,4 @@
-"""Box spaces that mirror gymnasium's, usable inside and outside `jit`."""
+"""Box and Discrete spaces that mirror gymnasium's, usable inside and outside `jit`."""
 
 from __future__ import annotations
 
@@ -60,6 +60,60 @@ class Box:
 
     def __repr__(self) -> str:
         return f"Box({self.low}, {self.high}, {self.shape}, {self.dtype})"
+
+
+@dataclasses.dataclass(frozen=True)
+class Discrete:
+    """`{start, start + 1, ..., start + n - 1}`, as `gymnasium.spaces.Discrete(n, start=start)`.
+
+    Actions are integers; gymnasium hands them to an env as `np.int64`, and jaxppo's envs take
+    any integer array (int32 inside `jit`). Frozen and hashable: static configuration.
+    """
+
+    n: int
+    start: int = 0
+
+    def __post_init__(self):
+        if isinstance(self.n, bool) or not isinstance(self.n, int | np.integer) or self.n < 1:
+            raise ValueError(f"Discrete: n must be a positive integer, got {self.n!r}")
+        if isinstance(self.start, bool) or not isinstance(self.start, int | np.integer):
+            raise ValueError(f"Discrete: start must be an integer, got {self.start!r}")
+        object.__setattr__(self, "n", int(self.n))
+        object.__setattr__(self, "start", int(self.start))
+
+    dtype = np.dtype(np.int64)  # a class attribute, not a field: gymnasium's dtype
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return ()
+
+    def contains(self, x) -> bool:
+        """Host-side membership test with gymnasium's semantics: an integer scalar (Python
+        int or a 0-d integer array) in `[start, start + n)`."""
+        if isinstance(x, bool):
+            return False
+        if isinstance(x, int):
+            value = x
+        else:
+            x = np.asarray(x)
+            if x.shape != () or not np.issubdtype(x.dtype, np.integer):
+                return False
+            value = int(x)
+        return self.start <= value < self.start + self.n
+
+    def to_gymnasium(self):
+        """The equivalent `gymnasium.spaces.Discrete`."""
+        import gymnasium
+
+        return gymnasium.spaces.Discrete(self.n, start=self.start)
+
+    def __repr__(self) -> str:
+        return (
+            f"Discrete({self.n})" if self.start == 0 else f"Discrete({self.n}, start={self.start})"
+        )
+
+
+Space = Box | Discrete
 
 
 def float_dtype() -> jnp.dtype:

@@ -1,9 +1,10 @@
-"""Acting with the policy: the one place an action is drawn from the network's Gaussian.
+"""Acting with the policy: the one place an action is drawn from the network's distribution.
 
-`sample_action` is what training does (an unclipped sample, its log-probability and V(obs));
-`make_act` is what evaluation and a loaded policy do (the mean or a sample, clipped to the
-action space). The jax rollout, the gymnasium rollout, the evaluators and `Policy` all act
-through these two.
+`sample_action` is what training does (a sample from pre-drawn noise, its log-probability and
+V(obs)); `make_act` is what evaluation and a loaded policy do (the mode or a sample, converted
+to what the env takes). The jax rollout, the gymnasium rollout, the evaluators and `Policy`
+all act through these two; the distribution itself (`ppo.distributions`) is chosen by the
+env's action space.
 """
 
 from __future__ import annotations
@@ -14,19 +15,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxppo.envs.spaces import Box
-from jaxppo.ppo.distributions import gaussian_log_prob
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats, normalize
 
-# `act(params, stats, obs [..., O], key) -> action [..., A]`, clipped to the action space.
+# `act(params, stats, obs [..., O], key) -> env action [..., *action_shape]`.
 ActFn = Callable[[jax.Array, RunningStats | None, jax.Array, jax.Array], jax.Array]
 
 
 class ActionSample(NamedTuple):
     """One draw from the policy for a batch of observations `[..., O]`."""
 
-    action: jax.Array  # [..., A] unclipped Gaussian sample (the env clips it)
+    action: jax.Array  # [..., *action_shape]: a Box's unclipped sample, a Discrete's index
     log_prob: jax.Array  # [...] log π(action | obs)
     value: jax.Array  # [...] V(obs)
 
@@ -43,31 +42,32 @@ def sample_action(
     obs: jax.Array,
     noise: jax.Array,
 ) -> ActionSample:
-    """`mean + std * noise` for raw observations `obs [..., O]` and standard normal `noise
-    [..., A]`, with its log-probability and the critic's value."""
+    """A sample for raw observations `obs [..., O]` from pre-drawn `noise` (the
+    distribution's `noise_shape`: normals `[..., A]` or Gumbels `[..., n]`), with its
+    log-probability and the critic's value."""
     out = network.apply(params, policy_inputs(stats, obs))
-    action = out.mean + jnp.exp(out.log_std) * noise
-    return ActionSample(action, gaussian_log_prob(action, out.mean, out.log_std), out.value)
+    dist = network.distribution
+    action = dist.sample(out.dist, noise)
+    return ActionSample(action, dist.log_prob(out.dist, action), out.value)
 
 
-def make_act(network: Network, action_space: Box, stochastic: bool = False) -> ActFn:
-    """Returns `act(params, stats, obs [..., O], key) -> action [..., A]`, clipped to the space.
+def make_act(network: Network, stochastic: bool = False) -> ActFn:
+    """Returns `act(params, stats, obs [..., O], key) -> action`, as the env takes it.
 
-    Deterministic acting takes the Gaussian mean (and ignores `key`); stochastic acting
-    samples with `noise = normal(key, [..., A])`, one independent draw per observation. The
-    action has the space's dtype.
+    Deterministic acting takes the distribution's mode (and ignores `key`); stochastic acting
+    samples with noise drawn from `key`, one independent draw per observation. The action is
+    the distribution's `to_env` conversion: clipped and in the space's dtype for a Box, the
+    integer action for a Discrete.
     """
-    low, high = jnp.asarray(action_space.low), jnp.asarray(action_space.high)
+    dist = network.distribution
 
     def act(params, stats, obs, key):
         obs = obs.astype(jnp.float32)
         if stochastic:
-            noise = jax.random.normal(key, obs.shape[:-1] + action_space.shape)
+            noise = dist.draw_noise(key, obs.shape[:-1])
             action = sample_action(network, params, stats, obs, noise).action
         else:
-            action = network.apply(params, policy_inputs(stats, obs)).mean
-        # In the space's dtype (float32) even when x64 makes the noise float64, as gymnasium's
-        # float32 action space would hand it to the env.
-        return jnp.clip(action, low, high).astype(action_space.dtype)
+            action = dist.mode(network.apply(params, policy_inputs(stats, obs)).dist)
+        return dist.to_env(action)
 
     return act

@@ -8,7 +8,6 @@ import jax
 import jax.numpy as jnp
 
 from jaxppo.config import HyperParams
-from jaxppo.ppo.distributions import gaussian_entropy, gaussian_log_prob
 from jaxppo.ppo.networks import Network
 
 
@@ -16,7 +15,7 @@ class Minibatch(NamedTuple):
     """One minibatch of rollout samples, `[N, ...]`."""
 
     obs: jax.Array  # [N, O] network inputs (already normalised, if normalising)
-    action: jax.Array  # [N, A] the unclipped sampled actions
+    action: jax.Array  # [N, *action_shape] the sampled actions (a Box's unclipped)
     log_prob: jax.Array  # [N] log π_old(a|s)
     advantage: jax.Array  # [N] GAE advantages (not yet normalised)
     target: jax.Array  # [N] value targets
@@ -54,14 +53,16 @@ def ppo_loss(
     Returns `(loss [], LossTerms)`; differentiate with `has_aux=True`.
     """
     out = network.apply(params, batch.obs)
-    log_prob = gaussian_log_prob(batch.action, out.mean, out.log_std)
+    dist = network.distribution
+    log_prob = dist.log_prob(out.dist, batch.action)
     log_ratio = log_prob - batch.log_prob
     ratio = jnp.exp(log_ratio)
     advantage = normalize_advantages(batch.advantage)
 
     policy_loss = clipped_surrogate_loss(ratio, advantage, hparams.clip_eps).mean()
     value_loss = 0.5 * jnp.mean(jnp.square(out.value - batch.target))
-    entropy = gaussian_entropy(out.log_std)  # state-independent std: the same for every sample
+    # A Gaussian's std is state-independent (one entropy for all); a categorical's varies.
+    entropy = jnp.mean(dist.entropy(out.dist))
     loss = policy_loss + hparams.vf_coef * value_loss - hparams.ent_coef * entropy
 
     terms = LossTerms(

@@ -17,6 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from jaxppo.ppo.distributions import ActionDistribution, DistParams
+
 _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "tanh": jnp.tanh,
     "relu": nn.relu,
@@ -48,43 +50,52 @@ class _Torso(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """The article's actor-critic: an MLP torso, a Gaussian policy head and a value head.
+    """The article's actor-critic: an MLP torso, a policy head and a value head.
 
+    The policy head has `head_size` outputs (a Gaussian's mean, or a categorical's logits),
+    plus `log_std_size` state-independent log-std parameters (0 for a categorical).
     Initialisation follows the article (and CleanRL): hidden layers orthogonal with gain √2,
-    the policy mean with gain 0.01, the value head with gain 1, zero biases, log-std 0.
+    the policy head with gain 0.01, the value head with gain 1, zero biases, log-std 0.
     """
 
-    action_dim: int
+    head_size: int
+    log_std_size: int
     hidden_sizes: Sequence[int] = (64, 64)
     activation: str = "tanh"
     shared_backbone: bool = True
 
     @nn.compact
-    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """Args: obs `[..., obs_dim]`. Returns `(mean [..., A], log_std [A], value [...])`."""
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array | None, jax.Array]:
+        """Args: obs `[..., obs_dim]`. Returns `(head [..., H], log_std [A] or None, value
+        [...])`."""
         actor_features = _Torso(self.hidden_sizes, self.activation, name="torso")(obs)
         if self.shared_backbone:
             critic_features = actor_features
         else:
             critic_features = _Torso(self.hidden_sizes, self.activation, name="critic_torso")(obs)
-        mean = _dense(self.action_dim, 0.01, "policy_mean")(actor_features)
-        log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
+        # The Gaussian keeps the names (and so the flat layout) of jaxppo's first network.
+        head_name = "policy_mean" if self.log_std_size else "policy_logits"
+        head = _dense(self.head_size, 0.01, head_name)(actor_features)
+        log_std = None
+        if self.log_std_size:
+            log_std = self.param("log_std", nn.initializers.zeros, (self.log_std_size,))
         value = _dense(1, 1.0, "value")(critic_features)[..., 0]
-        return mean, log_std, value
+        return head, log_std, value
 
 
 class NetworkOutput(NamedTuple):
-    mean: jax.Array  # [..., A]
-    log_std: jax.Array  # [A]
+    dist: DistParams  # the policy's distribution parameters for `[...]` observations
     value: jax.Array  # [...]
 
 
 @dataclasses.dataclass(frozen=True)
 class Network:
-    """`init(key) -> flat params [P]` and `apply(flat params, obs [..., O]) -> NetworkOutput`."""
+    """`init(key) -> flat params [P]` and `apply(flat params, obs [..., O]) -> NetworkOutput`;
+    `distribution` is the action distribution its policy head parameterises."""
 
     module: ActorCritic
     obs_dim: int
+    distribution: ActionDistribution
     unravel: Callable[[jax.Array], dict]
 
     def init(self, key: jax.Array) -> jax.Array:
@@ -94,21 +105,28 @@ class Network:
 
     def apply(self, flat_params: jax.Array, obs: jax.Array) -> NetworkOutput:
         params = self.unravel(flat_params)
-        return NetworkOutput(*self.module.apply({"params": params}, obs))
+        head, log_std, value = self.module.apply({"params": params}, obs)
+        return NetworkOutput(DistParams(head, log_std), value)
 
 
 def make_network(
     obs_dim: int,
-    action_dim: int,
+    distribution: ActionDistribution,
     hidden_sizes: Sequence[int] = (64, 64),
     activation: str = "tanh",
     shared_backbone: bool = True,
 ) -> Network:
-    """Builds the actor-critic and the flat-parameter view of it."""
-    module = ActorCritic(action_dim, tuple(hidden_sizes), activation, shared_backbone)
+    """Builds the actor-critic for `distribution` and the flat-parameter view of it."""
+    module = ActorCritic(
+        distribution.head_size,
+        distribution.log_std_size,
+        tuple(hidden_sizes),
+        activation,
+        shared_backbone,
+    )
     shapes = jax.eval_shape(
         lambda: module.init(jax.random.key(0), jnp.zeros((1, obs_dim), jnp.float32))
     )
     template = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes["params"])
     _, unravel = ravel_pytree(template)
-    return Network(module=module, obs_dim=obs_dim, unravel=unravel)
+    return Network(module=module, obs_dim=obs_dim, distribution=distribution, unravel=unravel)

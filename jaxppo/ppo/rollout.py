@@ -10,6 +10,7 @@ import jax.numpy as jnp
 
 from jaxppo.envs import VecEnv
 from jaxppo.ppo.acting import sample_action
+from jaxppo.ppo.distributions import ActionDistribution
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats
 
@@ -18,7 +19,7 @@ class Transition(NamedTuple):
     """What one step of `B` environments records; the rollout stacks it to `[T, B, ...]`."""
 
     obs: jax.Array  # [B, O] raw observation the action was chosen from
-    action: jax.Array  # [B, A] unclipped Gaussian sample (the env clips it)
+    action: jax.Array  # [B, *action_shape] the sample (a Box's unclipped, a Discrete's index)
     log_prob: jax.Array  # [B] log π_old(action | obs)
     value: jax.Array  # [B] V(obs)
     reward: jax.Array  # [B]
@@ -40,7 +41,7 @@ def empty_transition(
     num_steps: int,
     num_envs: int,
     obs_shape: tuple[int, ...],
-    action_shape: tuple[int, ...],
+    distribution: ActionDistribution,
 ) -> Transition:
     """Zeros shaped and typed like one rollout, leaves `[T, B, ...]` (e.g. to compile `learn`
     ahead of time without collecting a rollout)."""
@@ -50,7 +51,7 @@ def empty_transition(
     flag = jnp.zeros(batch, bool)
     return Transition(
         obs=obs,
-        action=jnp.zeros(batch + tuple(action_shape), jnp.float32),
+        action=jnp.zeros(batch + distribution.action_shape, distribution.action_dtype),
         log_prob=scalar,
         value=scalar,
         reward=scalar,
@@ -65,7 +66,7 @@ def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, para
     noise, key = inputs
     action, log_prob, value = sample_action(network, params, stats, carry.obs, noise)
     next_obs, env_state, reward, terminated, truncated, info = vec_env.step(
-        key, carry.env_state, action, env_params
+        key, carry.env_state, network.distribution.to_env(action), env_params
     )
     reward = reward.astype(jnp.float32)
     running = carry.episode_return + reward
@@ -99,14 +100,14 @@ def rollout(
 ) -> tuple[EnvCarry, Transition]:
     """Runs the current policy for `num_steps` steps in every environment.
 
-    The Gaussian noise for the whole rollout is drawn in one call before the scan.
+    The action noise for the whole rollout (`[T, B, ...]`, the distribution's) is drawn in
+    one call before the scan.
 
     Returns:
       `(carry after the rollout, Transition with leaves [T, B, ...])`.
     """
     noise_key, env_key = jax.random.split(key)
-    action_dim = vec_env.env.action_space.shape[0]
-    noise = jax.random.normal(noise_key, (num_steps, vec_env.num_envs, action_dim))
+    noise = network.distribution.draw_noise(noise_key, (num_steps, vec_env.num_envs))
     # One call draws every env's key for every step: [T, B] keys, no split inside the loop.
     env_keys = jax.random.split(env_key, (num_steps, vec_env.num_envs))
     step = functools.partial(

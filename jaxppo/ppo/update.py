@@ -20,6 +20,7 @@ from flax import struct
 from jaxppo import envs
 from jaxppo.config import Config, ConfigError, HyperParams
 from jaxppo.ppo.acting import policy_inputs
+from jaxppo.ppo.distributions import distribution_for
 from jaxppo.ppo.gae import gae
 from jaxppo.ppo.losses import Minibatch, ppo_loss
 from jaxppo.ppo.networks import Network, make_network
@@ -81,7 +82,7 @@ def make_components(config: Config) -> Components:
     env = envs.make(config.env, **dict(config.env_kwargs))
     network = make_network(
         obs_dim=env.observation_space.shape[0],
-        action_dim=env.action_space.shape[0],
+        distribution=distribution_for(env.action_space),
         hidden_sizes=config.hidden_sizes,
         activation=config.activation,
         shared_backbone=config.shared_backbone,

@@ -57,7 +57,7 @@ def compile_gymnasium(spec, length: int):
         config.num_steps,
         config.num_envs,
         parts.env.observation_space.shape,
-        parts.env.action_space.shape,
+        parts.network.distribution,
     )
     keys = split_update_key(state.key)
     learn = learn.lower(state, example, state.env, keys.epochs).compile()

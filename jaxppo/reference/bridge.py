@@ -1,38 +1,41 @@
-"""Side-by-side runs of jaxppo's Pendulum and gymnasium's, for parity tests and `jaxppo check`.
+"""Side-by-side steps of a jaxppo env and its gymnasium twin, for parity tests and `jaxppo check`.
 
-gymnasium is the reference: states are injected into `env.unwrapped.state` before each step,
-as gymnax's parity tests do, so that every comparison starts from the same state.
+gymnasium is the reference. States are injected into `env.unwrapped` before each step, as
+gymnax's parity tests do, so that every comparison starts from the same state; the env's
+`Twin` (`reference.twins`) says how. Everything here is generic over the env.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState
+from jaxppo.envs.environment import Environment
 from jaxppo.envs.spaces import float_dtype
-
-
-class InjectedCases(NamedTuple):
-    """Start states and float32 actions, `[N]`, `[N]`, `[N, 1]`."""
-
-    theta: np.ndarray
-    theta_dot: np.ndarray
-    action: np.ndarray
+from jaxppo.reference.twins import Cases, Twin
 
 
 class StepOutputs(NamedTuple):
-    """One step from each case: next state `[N]`, reward `[N]`, float32 observation `[N, 3]`."""
+    """One step from each case: next state `field -> [N]`, reward `[N]`, float32 observation
+    `[N, O]`, terminated `[N]`."""
 
-    theta: np.ndarray
-    theta_dot: np.ndarray
+    state: dict[str, np.ndarray]
     reward: np.ndarray
     obs: np.ndarray
+    terminated: np.ndarray
+
+    def select(self, mask: np.ndarray) -> StepOutputs:
+        return StepOutputs(
+            {f: v[mask] for f, v in self.state.items()},
+            self.reward[mask],
+            self.obs[mask],
+            self.terminated[mask],
+        )
 
 
 class ParityErrors(NamedTuple):
@@ -43,190 +46,147 @@ class ParityErrors(NamedTuple):
     reward: float
     obs: float
     obs_mismatches: int  # observations not bit-identical
+    state_mismatches: int  # next states not bit-identical (any field)
+    termination_mismatches: int  # steps where `terminated` differs
 
 
-def make_reference(params: PendulumParams | None = None) -> gymnasium.Env:
-    """`gymnasium.make("Pendulum-v1")` with the physics constants of `params`."""
-    params = params or PendulumParams()
-    env = gymnasium.make(
-        "Pendulum-v1", g=float(params.g), max_episode_steps=int(params.max_episode_steps)
-    )
-    base = env.unwrapped
-    base.max_speed = float(params.max_speed)
-    base.max_torque = float(params.max_torque)
-    base.dt = float(params.dt)
-    base.m = float(params.m)
-    base.l = float(params.l)
-    return env
-
-
-def injected_cases(num_random: int, seed: int = 0) -> InjectedCases:
-    """Random (state, action) pairs plus the hard cases of the dynamics.
-
-    Hard cases: actions outside ±2 (clipped), |θ̇| at and just below 8 (the speed clip), θ at
-    multiples of π (where `angle_normalize` wraps), |θ| ≫ 2π (θ is never wrapped).
-    """
-    rng = np.random.default_rng(seed)
-    theta = [rng.uniform(-2 * np.pi, 2 * np.pi, num_random)]
-    theta_dot = [rng.uniform(-8.0, 8.0, num_random)]
-    action = [rng.uniform(-2.5, 2.5, num_random)]
-
-    below_8 = np.nextafter(8.0, 0.0)
-    speeds = np.array([8.0, -8.0, below_8, -below_8, 7.999, -7.999, 0.0])
-    angles = np.concatenate([np.arange(-6, 7) * np.pi, [1e3, -1e3, 12345.678, -98765.4321]])
-    actions = np.array([-10.0, -2.5, -2.0, -1.0, 0.0, 1.0, 2.0, 2.5, 10.0])
-    grid = np.stack(np.meshgrid(angles, speeds, actions, indexing="ij")).reshape(3, -1)
-    theta.append(grid[0])
-    theta_dot.append(grid[1])
-    action.append(grid[2])
-    return InjectedCases(
-        theta=np.concatenate(theta),
-        theta_dot=np.concatenate(theta_dot),
-        action=np.concatenate(action).astype(np.float32)[:, None],
+def float32_cases(cases: Cases) -> Cases:
+    """The cases with float32-representable states: what jaxppo holds in float32 mode, given
+    to gymnasium too so that both sides start from identical inputs."""
+    return Cases(
+        {f: v.astype(np.float32).astype(np.float64) for f, v in cases.states.items()},
+        cases.actions,
     )
 
 
-def gymnasium_steps(
-    cases: InjectedCases, params: PendulumParams | None = None, env: gymnasium.Env | None = None
-) -> StepOutputs:
-    """One gymnasium step from each injected case, in `env` (default `make_reference(params)`)."""
-    env = env if env is not None else make_reference(params)
+def gymnasium_steps(twin: Twin, cases: Cases, env: gymnasium.Env) -> StepOutputs:
+    """One step of gymnasium's `env` (its unwrapped core) from each injected case."""
     env.reset(seed=0)
     base = env.unwrapped
-    n = len(cases.theta)
-    out = StepOutputs(np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3), np.float32))
-    for i, (th, thdot, u) in enumerate(
-        zip(cases.theta, cases.theta_dot, cases.action, strict=True)
-    ):
-        base.state = np.array([th, thdot])
-        obs, reward, *_ = base.step(u)
-        out.theta[i], out.theta_dot[i] = base.state
-        out.reward[i] = reward
-        out.obs[i] = obs
-    return out
+    n = cases.size
+    state = {f: np.empty(n) for f in twin.fields}
+    reward, terminated, obs = np.empty(n), np.empty(n, bool), []
+    for i in range(n):
+        twin.inject(env, {f: cases.states[f][i] for f in twin.fields})
+        o, r, term, _, _ = base.step(cases.actions[i])
+        for f, v in twin.read(env).items():
+            state[f][i] = v
+        reward[i], terminated[i] = r, term
+        obs.append(np.asarray(o, np.float32))
+    return StepOutputs(state, reward, np.stack(obs), terminated)
 
 
 def jaxppo_steps(
-    cases: InjectedCases, params: PendulumParams | None = None, env: Pendulum | None = None
+    env: Environment, params: Any, cases: Cases, fields: tuple[str, ...]
 ) -> StepOutputs:
-    """One jaxppo step from each injected case, vmapped and jitted."""
-    env = env or Pendulum()
-    params = params or env.default_params
+    """One jaxppo step from each case (`fields` of the state to report), vmapped and jitted."""
     dtype = float_dtype()
-    state = PendulumState(
-        theta=jnp.asarray(cases.theta, dtype),
-        theta_dot=jnp.asarray(cases.theta_dot, dtype),
-        time=jnp.zeros(len(cases.theta), jnp.int32),
-    )
-    step = jax.jit(jax.vmap(env.step, in_axes=(None, 0, 0, None)))
-    obs, nxt, reward, *_ = step(jax.random.key(0), state, jnp.asarray(cases.action), params)
+    state = env.state_from({f: jnp.asarray(cases.states[f], dtype) for f in fields}, params)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    keys = jax.random.split(jax.random.key(0), cases.size)
+    obs, nxt, reward, terminated, *_ = step(keys, state, jnp.asarray(cases.actions), params)
     return StepOutputs(
-        theta=np.asarray(nxt.theta, np.float64),
-        theta_dot=np.asarray(nxt.theta_dot, np.float64),
-        reward=np.asarray(reward, np.float64),
-        obs=np.asarray(obs),
+        {f: np.asarray(getattr(nxt, f), np.float64) for f in fields},
+        np.asarray(reward, np.float64),
+        np.asarray(obs),
+        np.asarray(terminated),
     )
-
-
-def reward_tolerance(action: np.ndarray, max_torque: float = 2.0) -> np.ndarray:
-    """Per-step bound on |reward - gymnasium's reward| under x64, `[N]` for actions `[N, 1]`.
-
-    gymnasium computes `0.001 * u**2` in float32 with numpy's scalar `**` (libm `powf`), which
-    is one float32 ulp off `u²` in rare near-ties; jaxppo's square is correctly rounded. After
-    the float32 product with 0.001 the two can differ by up to two float32 ulps of `0.001·u²`
-    (≤ 9.3e-10 at |u| = 2; 1.5e-11 at |u| = 0.29), plus the float64 `pow` of the other two
-    squares (≲ 1e-14).
-    """
-    u = np.clip(np.asarray(action, np.float32)[..., 0], -max_torque, max_torque)
-    torque_cost = np.float32(0.001) * (u * u)
-    return 2.0 * np.spacing(torque_cost).astype(np.float64) + 1e-13
 
 
 def compare(ours: StepOutputs, ref: StepOutputs) -> ParityErrors:
     """Max absolute errors of `ours` against the reference `ref`."""
-    state_err = max(
-        np.max(np.abs(ours.theta - ref.theta)), np.max(np.abs(ours.theta_dot - ref.theta_dot))
-    )
+    diffs = [np.abs(ours.state[f] - ref.state[f]) for f in ref.state]
+    state_differs = np.zeros(ref.reward.size, bool)
+    for f in ref.state:
+        state_differs |= ours.state[f] != ref.state[f]
     return ParityErrors(
         steps=int(ref.reward.size),
-        state=float(state_err),
-        reward=float(np.max(np.abs(ours.reward - ref.reward))),
-        obs=float(np.max(np.abs(ours.obs.astype(np.float64) - ref.obs))),
+        state=float(max((d.max(initial=0.0) for d in diffs), default=0.0)),
+        reward=float(np.max(np.abs(ours.reward - ref.reward), initial=0.0)),
+        obs=float(np.max(np.abs(ours.obs.astype(np.float64) - ref.obs), initial=0.0)),
         obs_mismatches=int(np.sum(np.any(ours.obs != ref.obs, axis=-1))),
+        state_mismatches=int(state_differs.sum()),
+        termination_mismatches=int(np.sum(ours.terminated != ref.terminated)),
     )
 
 
 class EpisodeTrace(NamedTuple):
-    """A whole open-loop episode: per-step state, reward, obs and flags, `[T, ...]`."""
+    """A whole open-loop episode: per-step state `field -> [T]`, reward, obs and flags."""
 
-    theta: np.ndarray
-    theta_dot: np.ndarray
+    state: dict[str, np.ndarray]
     reward: np.ndarray
     obs: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
 
+    def steps(self, mask: np.ndarray) -> StepOutputs:
+        return StepOutputs(
+            {f: v[mask] for f, v in self.state.items()},
+            self.reward[mask],
+            self.obs[mask],
+            self.terminated[mask],
+        )
+
 
 def gymnasium_episode(
-    theta0: float,
-    theta_dot0: float,
-    actions: np.ndarray,
-    params: PendulumParams | None = None,
-    env: gymnasium.Env | None = None,
+    twin: Twin, env: gymnasium.Env, start: dict[str, float], actions: np.ndarray
 ) -> EpisodeTrace:
-    """Runs `actions` ([T, 1] float32) through gymnasium from an injected start state,
-    with the `TimeLimit` wrapper in place (so `truncated` is gymnasium's own).
-
-    `env` is a `gymnasium.make` env to use (and reuse: it is reset first); by default
-    `make_reference(params)`."""
-    env = env if env is not None else make_reference(params)
+    """Runs `actions` (`[T, ...]`, as gymnasium takes them) through `env` (a `gymnasium.make`
+    env, with its `TimeLimit`) from an injected start state, until it terminates or truncates."""
     env.reset(seed=0)
-    env.unwrapped.state = np.array([theta0, theta_dot0])
+    twin.inject(env, start)
     rows = []
-    for u in actions:
-        obs, reward, terminated, truncated, _ = env.step(u)
-        rows.append((*env.unwrapped.state, reward, obs, terminated, truncated))
+    for action in actions:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        rows.append((twin.read(env), reward, obs, terminated, truncated))
         if terminated or truncated:
             break
-    cols = list(zip(*rows, strict=True))
-    return EpisodeTrace(*(np.asarray(c) for c in cols))
+    return EpisodeTrace(
+        {f: np.array([r[0][f] for r in rows]) for f in twin.fields},
+        np.array([r[1] for r in rows], np.float64),
+        np.stack([np.asarray(r[2], np.float32) for r in rows]),
+        np.array([r[3] for r in rows], bool),
+        np.array([r[4] for r in rows], bool),
+    )
 
 
 def jaxppo_episode(
-    theta0: float, theta_dot0: float, actions: np.ndarray, params: PendulumParams | None = None
+    env: Environment, params: Any, fields: tuple[str, ...], start: dict[str, float], actions
 ) -> EpisodeTrace:
-    """The same open-loop episode with jaxppo's env, as one `lax.scan`."""
-    env = Pendulum()
-    params = params or env.default_params
+    """The same open-loop episode with jaxppo's env, as one `lax.scan`, cut where gymnasium
+    would stop (at the first terminated or truncated step)."""
     dtype = float_dtype()
-    start = PendulumState(
-        theta=jnp.asarray(theta0, dtype),
-        theta_dot=jnp.asarray(theta_dot0, dtype),
-        time=jnp.zeros((), jnp.int32),
-    )
+    state = env.state_from({f: jnp.asarray([start[f]], dtype) for f in fields}, params)
+    state = jax.tree_util.tree_map(lambda x: x[0], state)
 
-    def body(state, action):
-        obs, state, reward, terminated, truncated, _ = env.step(None, state, action, params)
-        return state, (state.theta, state.theta_dot, reward, obs, terminated, truncated)
+    def body(state, inputs):
+        key, action = inputs
+        obs, state, reward, terminated, truncated, _ = env.step(key, state, action, params)
+        values = {f: getattr(state, f) for f in fields}
+        return state, (values, reward, obs, terminated, truncated)
 
-    _, trace = jax.jit(lambda s, a: jax.lax.scan(body, s, a))(start, jnp.asarray(actions))
-    trace = EpisodeTrace(*(np.asarray(x) for x in trace))
-    # Cut where gymnasium would stop: at the first terminated or truncated step.
-    ends = np.flatnonzero(trace.terminated | trace.truncated)
+    keys = jax.random.split(jax.random.key(1), len(actions))
+    run = jax.jit(lambda s, xs: jax.lax.scan(body, s, xs))
+    _, (values, reward, obs, terminated, truncated) = run(state, (keys, jnp.asarray(actions)))
+    terminated, truncated = np.asarray(terminated), np.asarray(truncated)
+    ends = np.flatnonzero(terminated | truncated)
     length = int(ends[0]) + 1 if ends.size else len(actions)
-    return EpisodeTrace(*(x[:length] for x in trace))
+    return EpisodeTrace(
+        {f: np.asarray(v, np.float64)[:length] for f, v in values.items()},
+        np.asarray(reward, np.float64)[:length],
+        np.asarray(obs)[:length],
+        terminated[:length],
+        truncated[:length],
+    )
 
 
 def episode_errors(ours: EpisodeTrace, ref: EpisodeTrace) -> ParityErrors:
-    """Max absolute errors over a whole episode (lengths must agree)."""
+    """Max absolute errors over a whole episode; infinite when the lengths differ (the two
+    sides did not end on the same step)."""
     if len(ours.reward) != len(ref.reward):
-        return ParityErrors(len(ref.reward), math.inf, math.inf, math.inf, len(ref.reward))
-    return compare(
-        StepOutputs(
-            ours.theta.astype(np.float64),
-            ours.theta_dot.astype(np.float64),
-            ours.reward.astype(np.float64),
-            ours.obs,
-        ),
-        StepOutputs(ref.theta, ref.theta_dot, ref.reward, ref.obs),
-    )
+        n = len(ref.reward)
+        return ParityErrors(n, math.inf, math.inf, math.inf, n, n, n)
+    everything = np.ones(len(ref.reward), bool)
+    errors = compare(ours.steps(everything), ref.steps(everything))
+    flags_differ = int(np.sum(ours.truncated != ref.truncated))
+    return errors._replace(termination_mismatches=errors.termination_mismatches + flags_differ)

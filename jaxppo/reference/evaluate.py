@@ -6,20 +6,21 @@ and `evaluate_gymnasium` here. Both take the policy as `act(params, stats, obs [
 `batch_size`, accept injected start states, and call the policy with the same key at the same
 step of the same batch (`batch_keys`, `act_key`), so that identical observations get identical
 actions, stochastic or not. Each episode lasts until the env ends it: gymnasium's `TimeLimit`
-here, `params.max_episode_steps` on jaxppo's side.
+here, `params.max_episode_steps` on jaxppo's side. Injected start states are jaxppo's state
+pytree for the env, handed to gymnasium through the env's twin.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxppo.ppo.seeding import key_from_seed
-from jaxppo.reference.gym_env import make_gymnasium
+from jaxppo.reference.gym_env import check_twin, make_gymnasium
 
 EVAL_BATCH = 10_000  # episodes simulated at once, so that 10^7 episodes stay a few MB at a time
 
@@ -73,21 +74,26 @@ def act_key(keys: BatchKeys, t: jax.Array | int) -> jax.Array:
     return jax.random.fold_in(keys.act, t)
 
 
-def check_starts(
-    episodes: int, theta0: np.ndarray | None, theta_dot0: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """Injected start states as float64 arrays `[episodes]` each, or None when not injected."""
-    if theta0 is None and theta_dot0 is None:
+def check_starts(episodes: int, start_states: Any) -> Any:
+    """Injected start states (an env state pytree, leaves `[episodes]`), or None.
+
+    Raises:
+      ValueError: when a leaf does not have `episodes` rows.
+    """
+    if start_states is None:
         return None
-    if theta0 is None or theta_dot0 is None:
-        raise ValueError("inject both theta0 and theta_dot0, or neither")
-    theta0, theta_dot0 = np.asarray(theta0, np.float64), np.asarray(theta_dot0, np.float64)
-    if theta0.shape != (episodes,) or theta_dot0.shape != (episodes,):
-        raise ValueError(
-            f"theta0 and theta_dot0 must have shape ({episodes},), "
-            f"got {theta0.shape} and {theta_dot0.shape}"
-        )
-    return theta0, theta_dot0
+    for leaf in jax.tree_util.tree_leaves(start_states):
+        if np.shape(leaf)[:1] != (episodes,):
+            raise ValueError(
+                f"start_states must have {episodes} rows (one per episode), got a leaf of "
+                f"shape {np.shape(leaf)}"
+            )
+    return start_states
+
+
+def take(start_states: Any, first: int, n: int) -> Any:
+    """Rows `first .. first + n - 1` of a batch of states."""
+    return jax.tree_util.tree_map(lambda x: x[first : first + n], start_states)
 
 
 def evaluate_gymnasium(
@@ -99,21 +105,22 @@ def evaluate_gymnasium(
     seed: int,
     env_kwargs=(),
     *,
-    theta0: np.ndarray | None = None,
-    theta_dot0: np.ndarray | None = None,
+    start_states: Any = None,
     batch_size: int = EVAL_BATCH,
 ) -> EvalResult:
     """Runs `episodes` episodes of gymnasium's `env_id`, `batch_size` at a time in a sync
     vector env; episode `i` is reset with seed `seed + i`.
 
     Args:
-      act: `act(params, stats, obs [N, O], key) -> action [N, A]`, jittable.
+      act: `act(params, stats, obs [N, O], key) -> env action [N, ...]`, jittable.
       env_kwargs: the env's parameters (a mapping or (name, value) pairs, as
         `Config.env_kwargs`); gymnasium's twin gets them, or `ConfigError` says it cannot.
-      theta0, theta_dot0: `[episodes]` start states to inject after the resets (Pendulum).
+      start_states: jaxppo's state pytree for the env, leaves `[episodes]` (e.g. from
+        `env.state_from`), injected after the resets through the env's twin.
       batch_size: episodes simulated at once.
     """
-    starts = check_starts(episodes, theta0, theta_dot0)
+    starts = check_starts(episodes, start_states)
+    twin = check_twin(env_id)
     act = jax.jit(act)
     returns = []
     for start, n in batches(episodes, batch_size):
@@ -122,15 +129,16 @@ def evaluate_gymnasium(
         try:
             obs, _ = env.reset(seed=seed + start)
             if starts is not None:
+                rows = take(starts, start, n)
                 for i, sub in enumerate(env.envs):
-                    sub.unwrapped.state = np.array(
-                        [starts[0][start + i], starts[1][start + i]], np.float64
-                    )
-                obs = np.stack([sub.unwrapped._get_obs() for sub in env.envs])
+                    twin.inject(sub, {f: float(getattr(rows, f)[i]) for f in twin.fields})
+                obs = np.stack([twin.observe(sub) for sub in env.envs])
             total, alive, t = np.zeros(n), np.ones(n, bool), 0
             while alive.any():  # until gymnasium's TimeLimit (or a termination) ends each one
-                action = act(params, stats, jnp.asarray(obs), act_key(keys, t))
-                obs, reward, terminated, truncated, _ = env.step(np.asarray(action, np.float32))
+                action = np.asarray(act(params, stats, jnp.asarray(obs), act_key(keys, t)))
+                if np.issubdtype(action.dtype, np.integer):
+                    action = action.astype(np.int64)  # as gymnasium's Discrete hands it over
+                obs, reward, terminated, truncated, _ = env.step(action)
                 total += np.where(alive, reward, 0.0)
                 alive &= ~(terminated | truncated)
                 t += 1

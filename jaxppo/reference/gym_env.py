@@ -2,8 +2,9 @@
 
 Every comparison with gymnasium (the gymnasium training backend, `jaxppo eval --backend
 gymnasium`, `jaxppo check`) builds its environments here, so that both sides simulate one
-system. gymnasium's Pendulum-v1 takes `g` as a make kwarg and every env takes
-`max_episode_steps`; any other parameter that differs from gymnasium's default (a different
+system. Each env's twin (`reference.twins`) names the make kwargs its gymnasium env takes
+(Pendulum-v1's `g`, CartPole-v1's `sutton_barto_reward`, ...) and every env takes
+`max_episode_steps`; any other parameter that differs from gymnasium's default (Pendulum's
 `max_torque`, say) has no gymnasium spelling, and is refused rather than compared against a
 different system.
 """
@@ -16,10 +17,8 @@ from typing import Any
 
 from jaxppo import envs
 from jaxppo.config import ConfigError
+from jaxppo.reference import twins
 
-# Parameters each env's gymnasium constructor accepts (besides `max_episode_steps`, which
-# `gymnasium.make` itself takes for every env).
-MAKE_KWARGS: dict[str, tuple[str, ...]] = {"Pendulum-v1": ("g",)}
 TIME_LIMIT = "max_episode_steps"
 
 EnvKwargs = Mapping[str, Any] | tuple[tuple[str, Any], ...]
@@ -44,13 +43,16 @@ def _changed(env_id: str, env_kwargs: EnvKwargs) -> list[tuple[str, Any]]:
     ]
 
 
-def check_twin(env_id: str) -> None:
-    """Refuses, in one line, an env gymnasium has no twin of (brax's)."""
+def check_twin(env_id: str) -> twins.Twin:
+    """The twin of `env_id`; refuses, in one line, an env gymnasium has no twin of (brax's)."""
     if envs.is_brax_id(env_id):
         name = env_id[len(envs.BRAX_PREFIX) :]
         raise ConfigError(
             f"gymnasium has no twin of brax's {name}; evaluate on jaxppo's env (--backend jax)"
         )
+    if not twins.has_twin(env_id):
+        raise ConfigError(f"gymnasium has no twin of {env_id}; use jaxppo's env (--backend jax)")
+    return twins.get(env_id)
 
 
 def inexpressible(env_id: str, env_kwargs: EnvKwargs = ()) -> tuple[tuple[str, Any], ...]:
@@ -59,8 +61,7 @@ def inexpressible(env_id: str, env_kwargs: EnvKwargs = ()) -> tuple[tuple[str, A
     Raises:
       ConfigError: for an env without a gymnasium twin (`check_twin`).
     """
-    check_twin(env_id)
-    allowed = (*MAKE_KWARGS.get(env_id, ()), TIME_LIMIT)
+    allowed = (*check_twin(env_id).make_kwargs, TIME_LIMIT)
     return tuple((k, v) for k, v in _changed(env_id, env_kwargs) if k not in allowed)
 
 

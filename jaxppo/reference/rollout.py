@@ -1,7 +1,7 @@
 """Rollouts from gymnasium's own vector env, feeding the same jitted `learn` as the jax backend.
 
-This is the reference backend (`env_backend="gymnasium"`): gymnasium's Pendulum-v1 with its own
-RNG, float64 state and `TimeLimit`, stepped from Python. The vector env runs in gymnasium's
+This is the reference backend (`env_backend="gymnasium"`): gymnasium's twin of the env with its
+own RNG, float64 state and `TimeLimit`, stepped from Python. The vector env runs in gymnasium's
 SAME_STEP auto-reset mode, so every stored transition is a real one and the observation a
 truncating step reached arrives in `info["final_obs"]`, exactly the contract of jaxppo's
 `VecEnv`: a truncation still bootstraps from V(final obs).
@@ -23,6 +23,13 @@ from jaxppo.ppo.rollout import EnvCarry, Transition
 from jaxppo.reference.gym_env import make_gymnasium
 
 
+def _sample_for_env(network: Network, params, stats, obs, noise):
+    """`sample_action` plus the env's form of the action: `(action, env action, log_prob,
+    value)`."""
+    sample = sample_action(network, params, stats, obs, noise)
+    return sample.action, network.distribution.to_env(sample.action), *sample[1:]
+
+
 class GymnasiumRollout:
     """`num_envs` gymnasium environments and a jitted policy, collecting `[T, B]` batches."""
 
@@ -36,9 +43,10 @@ class GymnasiumRollout:
             vector_kwargs={"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP},
         )
         self.num_envs = num_envs
-        self.action_dim = int(np.prod(self.env.single_action_space.shape))
-        # The jax rollout's own draw: (action [B, A] unclipped, log_prob [B], value [B]).
-        self._act = jax.jit(functools.partial(sample_action, network))
+        self.distribution = network.distribution
+        # The jax rollout's own draw, (action [B, ...], log_prob [B], value [B]), and the
+        # conversion to what the env takes (the same `to_env` as the jax rollout's).
+        self._act = jax.jit(functools.partial(_sample_for_env, network))
         obs, _ = self.env.reset(seed=seed)
         self._first_obs = obs.astype(np.float32)
 
@@ -60,21 +68,21 @@ class GymnasiumRollout:
     ) -> tuple[EnvCarry, Transition]:
         """Steps every environment `num_steps` times with the current policy.
 
-        The action noise is drawn exactly as the jax backend draws it (one normal batch from
-        the rollout key's first split); the environments' randomness is gymnasium's own.
+        The action noise is drawn exactly as the jax backend draws it (one batch from the
+        rollout key's first split); the environments' randomness is gymnasium's own.
         """
         noise_key, _ = jax.random.split(key)
-        noise = np.asarray(
-            jax.random.normal(noise_key, (num_steps, self.num_envs, self.action_dim))
-        )
+        noise = np.asarray(self.distribution.draw_noise(noise_key, (num_steps, self.num_envs)))
         obs = np.asarray(carry.obs, np.float32)
         running = np.asarray(carry.episode_return, np.float32).copy()
         rows = {name: [] for name in Transition._fields}
         for t in range(num_steps):
-            action, log_prob, value = (
+            action, env_action, log_prob, value = (
                 np.asarray(x) for x in self._act(params, stats, obs, noise[t])
             )
-            next_obs, reward, terminated, truncated, info = self.env.step(action)
+            if np.issubdtype(env_action.dtype, np.integer):
+                env_action = env_action.astype(np.int64)  # as gymnasium's Discrete hands it over
+            next_obs, reward, terminated, truncated, info = self.env.step(env_action)
             reward = reward.astype(np.float32)
             final_obs = next_obs.astype(np.float32).copy()
             ended = np.flatnonzero(info.get("_final_obs", np.zeros(self.num_envs, bool)))
@@ -96,13 +104,10 @@ class GymnasiumRollout:
                 rows[name].append(value_t)
             running = np.where(done, 0.0, running).astype(np.float32)
             obs = next_obs.astype(np.float32)
+        dtypes = {"terminated": bool, "truncated": bool, "action": self.distribution.action_dtype}
         traj = Transition(
             **{
-                name: jnp.asarray(
-                    np.stack(values).astype(
-                        bool if name in ("terminated", "truncated") else np.float32
-                    )
-                )
+                name: jnp.asarray(np.stack(values).astype(dtypes.get(name, np.float32)))
                 for name, values in rows.items()
             }
         )

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jaxppo import envs
 from jaxppo.runs.plotting import pyplot, save_figure, seed_band
 from jaxppo.runs.run_folder import RunFolder, RunFolderError
 
@@ -173,13 +174,24 @@ def plot_curves(curves: Sequence[Curve], out: str | Path, x_axis: str = "steps")
         ax.plot(c.x[keep], c.mean[keep], lw=1.6, color=color, label=label)
         if len(c.seeds) > 1:
             ax.fill_between(c.x[keep], c.low[keep], c.high[keep], color=color, alpha=0.2, lw=0)
-    if curves and all(c.env == "Pendulum-v1" for c in curves):
-        ax.axhline(-200, color="grey", ls="--", lw=1, label="solved (-200)")
+    solved = _solved_line({c.env for c in curves})
+    if solved is not None:
+        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
     ax.set_xlabel(X_LABELS[x_axis])
     ax.set_ylabel("episode return")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     return save_figure(fig, out)
+
+
+def _solved_line(env_ids: set[str]) -> tuple[float, str] | None:
+    """The env's "solved" line when every run trained the same env (and it can be built)."""
+    if len(env_ids) != 1:
+        return None
+    try:
+        return envs.make(next(iter(env_ids))).solved_return
+    except ValueError:  # e.g. a brax env without the brax extra: no line rather than no plot
+        return None
 
 
 def compare(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,18 +26,19 @@ from jaxppo.reference.evaluate import (
     batches,
     check_starts,
     evaluate_gymnasium,
+    take,
 )
 from jaxppo.runs.stats import iqm_interval
 
 __all__ = ["EVAL_BATCH", "EvalResult", "evaluate_gymnasium", "evaluate_jax"]
 
 
-def _start(env, env_params, keys: BatchKeys, n: int, theta0, theta_dot0):
-    """`(obs [n, O], state)` of a batch: `reset`, then the injected start states if given."""
+def _start(env, env_params, keys: BatchKeys, n: int, starts):
+    """`(obs [n, O], state)` of a batch: `reset`, or the injected start states if given."""
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(keys.reset, n), env_params)
-    if theta0 is not None:
-        state = state.replace(theta=theta0, theta_dot=theta_dot0)
-        obs = jax.vmap(env.observe)(state)
+    if starts is not None:
+        state = starts
+        obs = jax.vmap(env.observe, in_axes=(0, None))(state, env_params)
     return obs, state
 
 
@@ -47,9 +48,9 @@ def _step(env, env_params, keys: BatchKeys, state, action, t):
     return jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, state, action, env_params)
 
 
-def _fused_batch(act, env, horizon, params, stats, env_params, keys, n, theta0, theta_dot0):
+def _fused_batch(act, env, horizon, params, stats, env_params, keys, n, starts):
     """One batch's returns `[n]`: the policy and the env fused into one scan of `horizon`."""
-    obs, state = _start(env, env_params, keys, n, theta0, theta_dot0)
+    obs, state = _start(env, env_params, keys, n, starts)
 
     def body(carry, t):
         obs, state, total, alive = carry
@@ -75,8 +76,7 @@ def evaluate_jax(
     seed: int,
     *,
     env_params=None,
-    theta0: np.ndarray | None = None,
-    theta_dot0: np.ndarray | None = None,
+    start_states: Any = None,
     host_loop: bool = False,
     batch_size: int = EVAL_BATCH,
 ) -> EvalResult:
@@ -86,10 +86,11 @@ def evaluate_jax(
     env's own limit); the return counts the rewards up to that step.
 
     Args:
-      act: `act(params, stats, obs [N, O], key) -> action [N, A]`, jittable
+      act: `act(params, stats, obs [N, O], key) -> env action [N, ...]`, jittable
         (`jaxppo.ppo.acting.make_act`).
       env_params: the env's parameters (default `env.default_params`).
-      theta0, theta_dot0: `[episodes]` start states to inject after the resets (Pendulum).
+      start_states: the env's state pytree, leaves `[episodes]` (e.g. `env.state_from`), to
+        start the episodes from instead of resets.
       host_loop: call the compiled policy once per step from Python, as `evaluate_gymnasium`
         does, so that identical observations get bit-identical actions (XLA may round a
         policy fused into the env's scan differently); else one compiled scan per batch.
@@ -97,10 +98,7 @@ def evaluate_jax(
     """
     env_params = env.default_params if env_params is None else env_params
     horizon = int(env_params.max_episode_steps)
-    starts = check_starts(episodes, theta0, theta_dot0)
-    if starts is not None and not hasattr(env, "observe"):
-        raise ValueError(f"{env.id} does not support injected start states")
-    dtype = np.dtype(float_dtype())
+    starts = check_starts(episodes, start_states)
     fused = jax.jit(functools.partial(_fused_batch, act, env, horizon), static_argnames="n")
     act_c = jax.jit(act)
     start_c = jax.jit(functools.partial(_start, env), static_argnames="n")
@@ -108,15 +106,12 @@ def evaluate_jax(
     returns = []
     for start, n in batches(episodes, batch_size):
         keys = batch_keys(seed, start)
-        th0 = thd0 = None
-        if starts is not None:
-            th0 = starts[0][start : start + n].astype(dtype)
-            thd0 = starts[1][start : start + n].astype(dtype)
+        rows = None if starts is None else take(starts, start, n)
         if not host_loop:
-            total = fused(params, stats, env_params, keys, n=n, theta0=th0, theta_dot0=thd0)
+            total = fused(params, stats, env_params, keys, n=n, starts=rows)
             returns.append(np.asarray(total, np.float64))
             continue
-        obs, state = start_c(env_params, keys, n=n, theta0=th0, theta_dot0=thd0)
+        obs, state = start_c(env_params, keys, n=n, starts=rows)
         total, alive = np.zeros(n), np.ones(n, bool)
         for t in range(horizon):
             action = act_c(params, stats, obs, act_key(keys, t))

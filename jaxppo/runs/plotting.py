@@ -53,11 +53,11 @@ def plot_learning_curve(
     curves: dict[str, np.ndarray],
     path: str | Path,
     title: str = "",
-    solved: float | None = None,
+    solved: tuple[float, str] | None = None,
 ) -> Path:
     """Saves a PNG of episode return against env steps, one curve per entry of `curves`
     (label -> returns `[S, U]`): with several seeds, their mean, a 95% band and a thin line
-    per seed. `solved` draws the env's "solved" threshold."""
+    per seed. `solved` is the env's `solved_return`, `(return, label)`, drawn as a line."""
     plt = pyplot()
     steps = np.asarray(env_steps, float)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
@@ -84,7 +84,7 @@ def plot_learning_curve(
         if rets.shape[0] > 1:
             ax.fill_between(steps[keep], low[keep], high[keep], alpha=0.2, color=color)
     if solved is not None:
-        ax.axhline(solved, color="grey", ls="--", lw=1, label=f"solved ({solved:g})")
+        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
     ax.set_xlabel("environment steps (per agent)")
     ax.set_ylabel("episode return (training)")
     ax.set_title(title)

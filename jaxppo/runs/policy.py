@@ -23,8 +23,10 @@ from jaxppo.runs.trainer import state_template
 class Policy:
     """The deterministic policy of a run: `policy(obs) -> action`, numpy in, numpy out.
 
-    `obs` is `[O]` or `[N, O]` (float32); the action is `[A]` or `[N, A]`, float32, the
-    Gaussian mean clipped to the action space. `stochastic=True` samples instead.
+    `obs` is `[O]` or `[N, O]` (float32). For a Box env the action is `[A]` or `[N, A]`,
+    float32, the Gaussian mean clipped to the space; for a Discrete env an integer (`np.int64`,
+    as gymnasium's `Discrete.contains` accepts) or `[N]` int64, the most likely action.
+    `stochastic=True` samples instead.
     """
 
     def __init__(self, config: Config, state: TrainState, stochastic: bool = False, seed: int = 0):
@@ -34,7 +36,7 @@ class Policy:
         self.obs_stats = acting_stats(config, state)
         self.observation_space = parts.env.observation_space
         self.action_space = parts.env.action_space
-        self.act_fn = jax.jit(make_act(parts.network, parts.env.action_space, stochastic))
+        self.act_fn = jax.jit(make_act(parts.network, stochastic))
         # `act_fn(params, stats, obs, key) -> action`: the compiled policy, for evaluators.
         self._key = key_from_seed(seed)
 
@@ -51,9 +53,11 @@ class Policy:
                 f"[N, {self.observation_space.shape[0]}], got {obs.shape}"
             )
         self._key, sub = jax.random.split(self._key)
-        return np.asarray(
-            self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub), np.float32
-        )
+        action = np.asarray(self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub))
+        if isinstance(self.action_space, envs.Discrete):
+            action = action.astype(np.int64)
+            return action[()] if action.ndim == 0 else action  # one obs: an np.int64 scalar
+        return action.astype(np.float32)
 
 
 class LoadedRun(NamedTuple):
@@ -89,8 +93,7 @@ def load_run(run_dir: str | Path) -> LoadedRun:
     and last checkpoint. One-line `RunFolderError`/`CheckpointError` when unusable."""
     folder = RunFolder(run_dir)
     spec = folder.read_spec()
-    obs_dim, action_dim = envs.dims(spec.config.env, **dict(spec.config.env_kwargs))
-    check_training_fits(spec.config, len(spec.members), obs_dim, action_dim)
+    check_training_fits(spec.config, len(spec.members))
     if spec.processes > 1 and not folder.checkpoint_path.exists():
         from jaxppo.runs.distributed import load_shards
 

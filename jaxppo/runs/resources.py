@@ -11,7 +11,11 @@ from __future__ import annotations
 import os
 from typing import NamedTuple
 
+import numpy as np
+
+from jaxppo import envs
 from jaxppo.config import Config, ConfigError
+from jaxppo.ppo.distributions import ActionDistribution, distribution_for
 
 FLOAT = 4  # bytes
 SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the state
@@ -31,14 +35,21 @@ def available_memory() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
-def num_params(obs_dim: int, action_dim: int, hidden: tuple[int, ...], shared: bool) -> int:
-    """Parameters of the actor-critic (see `ppo.networks`)."""
+def num_params(
+    obs_dim: int, dist: ActionDistribution, hidden: tuple[int, ...], shared: bool
+) -> int:
+    """Parameters of the actor-critic (see `ppo.networks`) whose head parameterises `dist`."""
     torso, width = 0, obs_dim
     for h in hidden:
         torso += width * h + h
         width = h
-    heads = width * action_dim + action_dim + action_dim + width + 1  # mean, log-std, value
-    return torso * (1 if shared else 2) + heads
+    policy = width * dist.head_size + dist.head_size + dist.log_std_size
+    return torso * (1 if shared else 2) + policy + width + 1  # + the value head
+
+
+def _env_sizes(config: Config) -> tuple[int, ActionDistribution]:
+    env = envs.make(config.env, **dict(config.env_kwargs))
+    return int(np.prod(env.observation_space.shape)), distribution_for(env.action_space)
 
 
 class Estimate(NamedTuple):
@@ -61,14 +72,18 @@ class Estimate(NamedTuple):
         return f"{self.total / GIB:.1f} GiB (mostly {biggest[0]}: {biggest[1] / GIB:.1f} GiB)"
 
 
-def estimate_training(config: Config, num_seeds: int = 1, obs_dim: int = 3, action_dim: int = 1):
-    """The memory a run of `config` with `num_seeds` stacked seeds needs, in bytes."""
+def estimate_training(config: Config, num_seeds: int = 1) -> Estimate:
+    """The memory a run of `config` with `num_seeds` stacked seeds needs, in bytes (the
+    network's head and the rollout's actions and noise sized from the env's distribution)."""
+    obs_dim, dist = _env_sizes(config)
     hidden = tuple(config.hidden_sizes)
-    p = num_params(obs_dim, action_dim, hidden, config.shared_backbone)
+    p = num_params(obs_dim, dist, hidden, config.shared_backbone)
     params = 8 * p * FLOAT  # params, Adam's two moments, grads, updates, host copy, ...
-    per_sample = 2 * obs_dim + 2 * action_dim + 10  # obs, final obs, action, noise, scalars
+    action = int(np.prod(dist.action_shape, dtype=int))
+    noise = int(np.prod(dist.noise_shape(()), dtype=int))
+    per_sample = 2 * obs_dim + action + noise + 10  # obs, final obs, action, noise, scalars
     rollout = config.batch_size * per_sample * FLOAT
-    minibatches = config.num_epochs * config.batch_size * (obs_dim + action_dim + 4) * FLOAT
+    minibatches = config.num_epochs * config.batch_size * (obs_dim + action + 4) * FLOAT
     torsos = 1 if config.shared_backbone else 2
     widest = max(config.minibatch_size, config.num_envs, config.batch_size)  # whole-batch loss
     activations = 3 * widest * sum(hidden) * torsos * FLOAT
@@ -76,11 +91,9 @@ def estimate_training(config: Config, num_seeds: int = 1, obs_dim: int = 3, acti
     return Estimate(params, rollout, minibatches, activations, total)
 
 
-def check_training_fits(
-    config: Config, num_seeds: int = 1, obs_dim: int = 3, action_dim: int = 1
-) -> Estimate:
+def check_training_fits(config: Config, num_seeds: int = 1) -> Estimate:
     """Raises `ConfigError` in one line when the run would not fit in memory."""
-    estimate = estimate_training(config, num_seeds, obs_dim, action_dim)
+    estimate = estimate_training(config, num_seeds)
     limit = int(USABLE * available_memory())
     if estimate.total > limit:
         raise ConfigError(

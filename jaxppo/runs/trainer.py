@@ -328,8 +328,7 @@ def check_trainable(spec: RunSpec, resume: bool) -> None:
         gymnasium_kwargs(spec.config.env, spec.config.env_kwargs)  # refuses what it cannot say
     from jaxppo.runs.resources import check_training_fits
 
-    obs_dim, action_dim = envs.dims(spec.config.env, **dict(spec.config.env_kwargs))
-    check_training_fits(spec.config, len(spec.members), obs_dim, action_dim)
+    check_training_fits(spec.config, len(spec.members))
 
 
 def train_locked(
@@ -446,14 +445,6 @@ def train_locked(
     return result
 
 
-# The return that counts as solving the task (drawn on the learning curve).
-SOLVED = {
-    "Pendulum-v1": -200.0,
-    "brax:inverted_pendulum": 950.0,
-    "brax:inverted_double_pendulum": 9300.0,
-}
-
-
 def write_outputs(folder: RunFolder, spec: RunSpec, result: TrainResult) -> None:
     """curve.png (a band across seeds per combination) and summary.json of a finished call."""
     members, columns = result.members, result.metrics
@@ -472,7 +463,7 @@ def write_outputs(folder: RunFolder, spec: RunSpec, result: TrainResult) -> None
         curves,
         folder.curve_path,
         title=f"{spec.config.env} ({_seed_label(spec.seeds)})",
-        solved=SOLVED.get(spec.config.env),
+        solved=envs.make(spec.config.env, **dict(spec.config.env_kwargs)).solved_return,
     )
     folder.write_summary(result.to_json())
 

@@ -14,7 +14,7 @@ from tests.helpers import trained_fast_preset
 def policy():
     config, state = trained_fast_preset(150_000)
     parts = make_components(config)
-    act = jax.jit(make_act(parts.network, parts.env.action_space))
+    act = jax.jit(make_act(parts.network))
     return parity.PolicyUnderTest(act, state.params, acting_stats(config, state))
 
 

@@ -1,5 +1,6 @@
 """VecEnv's auto-reset contract: a fresh reset on the ending step, the true final obs in info."""
 
+import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.envs import PendulumState, VecEnv
-from jaxppo.reference import bridge
+from jaxppo.reference import bridge, twins
 
 
 def _run(wrapper, state, actions, params, key):
@@ -35,13 +36,15 @@ def _check_final_obs_and_fresh_reset(gymnasium_atol):
     )
     # Drop the env axis: [200, 1, ...] -> [200, ...].
     obs, states, info = jax.tree_util.tree_map(lambda x: x[:, 0], (obs, states, info))
-    ref = bridge.gymnasium_episode(theta0, theta_dot0, actions)
+    twin = twins.get("Pendulum-v1")
+    start_values = {"theta": theta0, "theta_dot": theta_dot0}
+    ref = bridge.gymnasium_episode(twin, gymnasium.make("Pendulum-v1"), start_values, actions)
     assert ref.truncated[-1] and len(ref.reward) == 200
 
     assert bool(info["truncated"][-1]) and not bool(np.any(info["truncated"][:-1]))
     assert not bool(np.any(info["terminated"]))
     # info carries the observation the 200th step reached...
-    plain = bridge.jaxppo_episode(theta0, theta_dot0, actions)
+    plain = bridge.jaxppo_episode(env, params, twin.fields, start_values, actions)
     np.testing.assert_array_equal(info["final_obs"][-1], plain.obs[-1])
     np.testing.assert_allclose(info["final_obs"][-1], ref.obs[-1], rtol=0, atol=gymnasium_atol)
     np.testing.assert_array_equal(info["final_obs"][:-1], obs[:-1])
@@ -50,7 +53,7 @@ def _check_final_obs_and_fresh_reset(gymnasium_atol):
     assert abs(float(states.theta[-1])) <= np.pi and abs(float(states.theta_dot[-1])) <= 1.0
     assert not np.allclose(obs[-1], info["final_obs"][-1])
     np.testing.assert_array_equal(
-        obs[-1], env.observe(jax.tree_util.tree_map(lambda x: x[-1], states))
+        obs[-1], env.observe(jax.tree_util.tree_map(lambda x: x[-1], states), params)
     )
 
 

@@ -90,7 +90,8 @@ def test_fast_spaces_params_and_hashing(brax_envs):
     assert env == envs.make("brax:fast", episode_length=5)
     assert hash(env) == hash(envs.make("brax:fast", episode_length=5))
     assert env != envs.make("brax:fast", episode_length=6)
-    assert envs.dims("brax:fast") == (2, 1)
+    fast = envs.make("brax:fast")
+    assert (fast.observation_space.shape, fast.action_space.shape) == ((2,), (1,))
 
 
 def test_fast_truncates_at_the_episode_limit_and_vec_env_resets(brax_envs):
@@ -239,7 +240,7 @@ def test_short_training_balances_the_pendulum_longer(brax_envs):
     config = dataclasses.replace(preset.config, total_steps=300_000)
     state, _ = jax.jit(make_train(config))(jax.random.key(0), preset.hparams)
     parts = make_components(config)
-    act = make_act(parts.network, parts.env.action_space)
+    act = make_act(parts.network)
     trained = evaluate_jax(act, state.params, acting_stats(config, state), parts.env, 32, 0)
 
     def still(params, stats, obs, key):

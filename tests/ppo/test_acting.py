@@ -32,7 +32,7 @@ def params(network):
     init = network.init(jax.random.key(1))
     flat = 2.0 * jax.random.normal(jax.random.key(0), init.shape, init.dtype)
     tree = network.unravel(flat)
-    median = jnp.median(network.apply(flat, OBS).mean)
+    median = jnp.median(network.apply(flat, OBS).dist.head)
     tree["policy_mean"]["bias"] = tree["policy_mean"]["bias"] - median
     return jax.flatten_util.ravel_pytree(tree)[0]
 
@@ -47,11 +47,11 @@ def obs_stats():
 @pytest.mark.parametrize("normalized", [False, True])
 def test_deterministic_act_is_the_clipped_mean(network, params, obs_stats, jit, normalized):
     stats = obs_stats if normalized else None
-    act = make_act(network, ENV.action_space)
+    act = make_act(network)
     act = jax.jit(act) if jit else act
     action = np.asarray(act(params, stats, OBS, jax.random.key(4)))
     inputs = normalize(obs_stats, OBS) if normalized else OBS
-    mean = np.asarray(network.apply(params, inputs).mean)
+    mean = np.asarray(network.apply(params, inputs).dist.head)
     assert action.shape == (50, 1) and action.dtype == np.float32
     assert (np.abs(mean) > 2).any() and (np.abs(mean) < 2).any()  # both cases are exercised
     np.testing.assert_allclose(action, np.clip(mean, -2.0, 2.0), rtol=1e-6, atol=1e-6)
@@ -62,7 +62,7 @@ def test_deterministic_act_is_the_clipped_mean(network, params, obs_stats, jit, 
 
 @pytest.mark.parametrize("jit", [False, True])
 def test_stochastic_act_is_the_clipped_sample(network, params, obs_stats, jit):
-    act = make_act(network, ENV.action_space, stochastic=True)
+    act = make_act(network, stochastic=True)
     act = jax.jit(act) if jit else act
     key = jax.random.key(6)
     action = np.asarray(act(params, obs_stats, OBS, key))
@@ -78,8 +78,8 @@ def test_sample_matches_its_log_prob_and_value(network, params, obs_stats, jit):
     noise = jax.random.normal(jax.random.key(8), (50, 1))
     action, log_prob, value = draw(network, params, obs_stats, OBS, noise)
     out = network.apply(params, policy_inputs(obs_stats, OBS))
-    std = np.exp(np.asarray(out.log_std, np.float64))
-    mean = np.asarray(out.mean, np.float64)
+    std = np.exp(np.asarray(out.dist.log_std, np.float64))
+    mean = np.asarray(out.dist.head, np.float64)
     np.testing.assert_allclose(action, mean + std * np.asarray(noise), rtol=1e-5, atol=1e-6)
     expected = scipy_stats.norm.logpdf(np.asarray(action, np.float64), mean, std).sum(-1)
     np.testing.assert_allclose(log_prob, expected, rtol=1e-5, atol=1e-5)
@@ -105,7 +105,7 @@ def test_rollout_records_what_sample_action_draws(network, params):
     )
     _, traj = run(jax.random.key(10), carry)
     out = network.apply(params, traj.obs)
-    noise = (traj.action - out.mean) / jnp.exp(out.log_std)
+    noise = (traj.action - out.dist.head) / jnp.exp(out.dist.log_std)
     again = sample_action(network, params, None, traj.obs, noise)
     np.testing.assert_allclose(again.log_prob, traj.log_prob, rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(again.value, traj.value, rtol=1e-5, atol=1e-5)
@@ -129,7 +129,7 @@ def test_empty_transition_is_shaped_like_a_rollout():
         )
     )
     empty = empty_transition(
-        TINY.num_steps, TINY.num_envs, ENV.observation_space.shape, ENV.action_space.shape
+        TINY.num_steps, TINY.num_envs, ENV.observation_space.shape, parts.network.distribution
     )
     for name in shapes._fields:
         ours, theirs = getattr(empty, name), getattr(shapes, name)

@@ -22,7 +22,7 @@ def _random_policy_return(env, episodes=100):
 def test_short_default_run_beats_random_policy():
     config, state = trained_fast_preset(300_000)
     parts = make_components(config)
-    act = make_act(parts.network, parts.env.action_space)
+    act = make_act(parts.network)
     trained = evaluate_jax(
         act, state.params, acting_stats(config, state), parts.env, 100, seed=5
     ).mean
@@ -37,7 +37,7 @@ def test_default_preset_solves_pendulum_in_gymnasium():
     preset = PRESETS["fast"]
     _, state = trained_fast_preset(preset.config.total_steps)
     parts = make_components(preset.config)
-    act = make_act(parts.network, parts.env.action_space)
+    act = make_act(parts.network)
     result = evaluate_gymnasium(
         act, state.params, acting_stats(preset.config, state), "Pendulum-v1", 100, seed=0
     )

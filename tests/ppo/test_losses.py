@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxppo import envs
 from jaxppo.config import HyperParams
-from jaxppo.ppo.distributions import gaussian_entropy, gaussian_log_prob
+from jaxppo.ppo.distributions import distribution_for, gaussian_entropy, gaussian_log_prob
 from jaxppo.ppo.losses import Minibatch, clipped_surrogate_loss, normalize_advantages, ppo_loss
 from jaxppo.ppo.networks import make_network
 
@@ -49,18 +50,18 @@ def _batch(network, params, n=32, seed=0):
     rng = np.random.default_rng(seed)
     obs = jnp.asarray(rng.normal(size=(n, 3)), jnp.float32)
     out = network.apply(params, obs)
-    action = out.mean + jnp.asarray(rng.normal(size=(n, 1)), jnp.float32)
+    action = out.dist.head + jnp.asarray(rng.normal(size=(n, 1)), jnp.float32)
     return Minibatch(
         obs=obs,
         action=action,
-        log_prob=gaussian_log_prob(action, out.mean, out.log_std),
+        log_prob=gaussian_log_prob(action, out.dist.head, out.dist.log_std),
         advantage=jnp.asarray(rng.normal(size=n), jnp.float32),
         target=jnp.asarray(rng.normal(size=n), jnp.float32),
     )
 
 
 def test_ppo_loss_terms_match_closed_forms():
-    network = make_network(3, 1)
+    network = make_network(3, distribution_for(envs.make("Pendulum-v1").action_space))
     params = network.init(jax.random.key(0))
     batch = _batch(network, params)
     hp = HyperParams(vf_coef=0.5, ent_coef=0.01)

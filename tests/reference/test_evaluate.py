@@ -29,6 +29,13 @@ def untrained():
     return network, params
 
 
+def pendulum_starts(theta0, theta_dot0) -> dict:
+    """`start_states=` for both evaluators: Pendulum states injected through `state_from`."""
+    dtype = np.float64 if X64 else np.float32
+    values = {"theta": np.asarray(theta0, dtype), "theta_dot": np.asarray(theta_dot0, dtype)}
+    return {"start_states": ENV.state_from(values, ENV.default_params)}
+
+
 def test_batches_cover_every_episode_once():
     assert list(batches(25, 10)) == [(0, 10), (10, 10), (20, 5)]
     assert list(batches(3)) == [(0, 3)]
@@ -47,22 +54,23 @@ def test_injected_starts_give_the_known_returns(host_loop):
         ENV,
         3,
         seed=0,
-        theta0=theta0,
-        theta_dot0=theta_dot0,
         host_loop=host_loop,
+        **pendulum_starts(theta0, theta_dot0),
     )
     ref = evaluate_gymnasium(
-        zero_torque, None, None, "Pendulum-v1", 3, seed=0, theta0=theta0, theta_dot0=theta_dot0
+        zero_torque, None, None, "Pendulum-v1", 3, seed=0, **pendulum_starts(theta0, theta_dot0)
     )
     assert isinstance(ours, EvalResult) and ours.backend == "jax" and ref.backend == "gymnasium"
     expected = np.array([0.0, -200 * np.pi**2, 0.0])
     np.testing.assert_allclose(ours.returns, expected, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(ref.returns, expected, rtol=1e-12, atol=1e-12)
+    # gymnasium gets the state jaxppo holds: float32's π unless under x64.
+    exact = 1e-12 if X64 else 1e-6
+    np.testing.assert_allclose(ref.returns, expected, rtol=exact, atol=1e-12)
 
 
 def test_episodes_last_the_envs_own_limit():
     params = ENV.default_params.replace(max_episode_steps=50)
-    starts = {"theta0": np.array([np.pi]), "theta_dot0": np.zeros(1)}
+    starts = pendulum_starts(np.array([np.pi]), np.zeros(1))
     for host_loop in (False, True):
         result = evaluate_jax(
             zero_torque, None, None, ENV, 1, 0, env_params=params, host_loop=host_loop, **starts
@@ -74,18 +82,18 @@ def test_episodes_last_the_envs_own_limit():
     ref = evaluate_gymnasium(
         zero_torque, None, None, "Pendulum-v1", 1, 0, {"max_episode_steps": 50}, **starts
     )
-    np.testing.assert_allclose(ref.returns, [-50 * np.pi**2], rtol=1e-12)
+    np.testing.assert_allclose(ref.returns, [-50 * np.pi**2], rtol=1e-12 if X64 else 1e-6)
 
 
 def test_batching_does_not_change_the_episodes(untrained):
     network, params = untrained
-    act = make_act(network, ENV.action_space)
+    act = make_act(network)
     rng = np.random.default_rng(0)
     theta0, theta_dot0 = rng.uniform(-np.pi, np.pi, 23), rng.uniform(-1, 1, 23)
     if not X64:
         theta0 = theta0.astype(np.float32).astype(np.float64)
         theta_dot0 = theta_dot0.astype(np.float32).astype(np.float64)
-    starts = {"theta0": theta0, "theta_dot0": theta_dot0}
+    starts = pendulum_starts(theta0, theta_dot0)
     whole = evaluate_jax(act, params, None, ENV, 23, 0, **starts).returns
     batched = evaluate_jax(act, params, None, ENV, 23, 0, batch_size=5, **starts).returns
     assert whole.shape == batched.shape == (23,)
@@ -109,7 +117,7 @@ def test_batching_does_not_change_the_episodes(untrained):
 def test_fused_and_host_loop_agree(untrained):
     network, params = untrained
     for stochastic in (False, True):
-        act = make_act(network, ENV.action_space, stochastic)
+        act = make_act(network, stochastic)
         fused = evaluate_jax(act, params, None, ENV, 6, 2).returns
         host = evaluate_jax(act, params, None, ENV, 6, 2, host_loop=True).returns
         np.testing.assert_allclose(host, fused, rtol=1e-3, atol=1e-2)
@@ -117,8 +125,8 @@ def test_fused_and_host_loop_agree(untrained):
 
 def test_stochastic_policy_draws_its_noise_from_the_seed(untrained):
     network, params = untrained
-    act = make_act(network, ENV.action_space, stochastic=True)
-    starts = {"theta0": np.zeros(4), "theta_dot0": np.zeros(4)}
+    act = make_act(network, stochastic=True)
+    starts = pendulum_starts(np.zeros(4), np.zeros(4))
     a = evaluate_jax(act, params, None, ENV, 4, 0, **starts).returns
     b = evaluate_jax(act, params, None, ENV, 4, 0, **starts).returns
     c = evaluate_jax(act, params, None, ENV, 4, 1, **starts).returns
@@ -128,21 +136,22 @@ def test_stochastic_policy_draws_its_noise_from_the_seed(untrained):
 
 
 def test_injected_starts_are_checked():
-    with pytest.raises(ValueError, match="both"):
-        evaluate_jax(zero_torque, None, None, ENV, 2, 0, theta0=np.zeros(2))
-    with pytest.raises(ValueError, match="shape"):
-        evaluate_gymnasium(
-            zero_torque, None, None, "Pendulum-v1", 2, 0, theta0=np.zeros(3), theta_dot0=np.zeros(3)
-        )
+    three = pendulum_starts(np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="3 rows|2 rows"):
+        evaluate_jax(zero_torque, None, None, ENV, 2, 0, **three)
+    with pytest.raises(ValueError, match="2 rows"):
+        evaluate_gymnasium(zero_torque, None, None, "Pendulum-v1", 2, 0, **three)
+    with pytest.raises(ValueError, match="no field 'phi'"):
+        ENV.state_from({"phi": np.zeros(2)}, ENV.default_params)
 
 
 @pytest.mark.x64
 @pytest.mark.parametrize("stochastic", [False, True])
 def test_x64_host_loop_matches_gymnasium_episode_by_episode(untrained, stochastic):
     network, params = untrained
-    act = make_act(network, ENV.action_space, stochastic)
+    act = make_act(network, stochastic)
     rng = np.random.default_rng(1)
-    starts = {"theta0": rng.uniform(-np.pi, np.pi, 12), "theta_dot0": rng.uniform(-1, 1, 12)}
+    starts = pendulum_starts(rng.uniform(-np.pi, np.pi, 12), rng.uniform(-1, 1, 12))
     ours = evaluate_jax(act, params, None, ENV, 12, 0, host_loop=True, **starts).returns
     ref = evaluate_gymnasium(act, params, None, "Pendulum-v1", 12, 0, **starts).returns
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9)

@@ -83,7 +83,8 @@ def test_dynamics_section_passes_with_kwargs():
     )
     assert section.passed, section.figures
     assert section.figures["env parameters"] == "g=12.0, max_episode_steps=60"
-    assert section.figures["truncated exactly at step 60, never terminated"] is True
+    assert section.figures["every episode ends on gymnasium's step with its flags"] is True
+    assert section.figures["episodes ended by termination / truncation"] == "0 / 2"
 
 
 @pytest.fixture(scope="module")
@@ -100,17 +101,18 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
     rng = np.random.default_rng(3)
     n = 8
     # float32-representable starts: the state jaxppo holds (float32) is the one gymnasium gets.
-    starts = {
-        "theta0": rng.uniform(-np.pi, np.pi, n).astype(np.float32).astype(np.float64),
-        "theta_dot0": rng.uniform(-1, 1, n).astype(np.float32).astype(np.float64),
+    values = {
+        "theta": rng.uniform(-np.pi, np.pi, n).astype(np.float32),
+        "theta_dot": rng.uniform(-1, 1, n).astype(np.float32),
     }
+    env10 = envs.make("Pendulum-v1")
+    starts = {"start_states": env10.state_from(values, env10.default_params)}
     g12 = {"g": 12.0}
     env12 = envs.make("Pendulum-v1", **g12)
     ours = evaluate_jax(*trained_policy, env12, n, 0, host_loop=True, **starts).returns
     ref = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, g12, **starts).returns
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-3)  # evaluation_parity's bound
     # ... and g=12 is not the system the policy was trained on, on either side.
-    env10 = envs.make("Pendulum-v1")
     ours10 = evaluate_jax(*trained_policy, env10, n, 0, host_loop=True, **starts).returns
     ref10 = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, **starts).returns
     assert np.max(np.abs(ours - ours10)) > 1.0 and np.max(np.abs(ref - ref10)) > 1.0

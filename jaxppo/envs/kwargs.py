@@ -1,0 +1,69 @@
+"""Checked constructor parameters (gymnasium's make kwargs) for jaxppo's native envs.
+
+Each env declares which parameters it takes and what each must be; `checked_overrides` turns
+the kwargs a user gave into sorted `(name, value)` pairs, so the env stays hashable (a valid
+static argument of `jit`) and equal physics means an equal env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+# What a parameter must be (each rule's text is how the error says it).
+POSITIVE_INT = "a positive integer"
+BOOL = "true or false"
+NUMBER = "a finite number"
+POSITIVE = "> 0"  # and finite
+NON_NEGATIVE = ">= 0"  # and finite
+
+
+def _checked(env_id: str, name: str, rule: str, value: Any) -> Any:
+    def bad(what: str = rule) -> ValueError:
+        return ValueError(f"{env_id}: {name} must be {what}, got {value!r}")
+
+    if rule == BOOL:
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if rule == POSITIVE_INT:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise bad()
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise bad(NUMBER)
+    if (rule == POSITIVE and value <= 0) or (rule == NON_NEGATIVE and value < 0):
+        raise bad()
+    return float(value)
+
+
+def checked_overrides(
+    env_id: str, kwargs: Mapping[str, Any] | Any, defaults: Any, rules: Mapping[str, str]
+) -> tuple[tuple[str, Any], ...]:
+    """Checked, canonical overrides of the params dataclass `defaults`: sorted `(name, value)`.
+
+    `kwargs` is a mapping or an iterable of pairs; `rules` maps each accepted name to its rule
+    (`POSITIVE_INT`, `BOOL`, `NUMBER`, `POSITIVE`, `NON_NEGATIVE`). Values equal to the
+    default are dropped.
+
+    Raises:
+      ValueError: one line naming the env and the parameter, for an unknown name (listing the
+        known ones), a name given twice or a bad value.
+    """
+    items = list(kwargs.items() if isinstance(kwargs, Mapping) else kwargs)
+    known = ", ".join(sorted(rules)) or "none"
+    out: dict[str, Any] = {}
+    for name, value in items:
+        if name not in rules:
+            raise ValueError(f"{env_id}: unknown parameter {name!r}; known parameters: {known}")
+        if name in out:
+            raise ValueError(f"{env_id}: parameter {name!r} is given twice")
+        out[name] = _checked(env_id, name, rules[name], value)
+    return tuple(sorted((k, v) for k, v in out.items() if v != getattr(defaults, k)))
+
+
+def field_names(params_cls: type) -> tuple[str, ...]:
+    return tuple(sorted(f.name for f in dataclasses.fields(params_cls)))
