@@ -222,6 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, metavar="DIR", help="default sweeps/<timestamp>")
     sweep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sweep.add_argument("--processes", type=int, metavar="K", help="as for train")
+    sweep.add_argument(
+        "--env", metavar="ID", help="the env every combination trains (default: the preset's)"
+    )
+    sweep.add_argument(
+        "--env-kwargs",
+        type=_parse_env_kwargs,
+        metavar="NAME=VALUE,...",
+        help="the env's parameters, for every combination",
+    )
     for title, fields in (
         ("hyperparameters (traced)", HPARAM_FIELDS),
         ("static config", CONFIG_FIELDS),
@@ -541,6 +550,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     config, hparams = preset.config, preset.hparams
     if args.config is not None:
         config, hparams = apply_overrides(config, hparams, load_toml(args.config))
+    fixed = {k: getattr(args, k) for k in ("env", "env_kwargs") if getattr(args, k) is not None}
+    config, hparams = apply_overrides(config, hparams, fixed)
     traced, static = {}, {}
     for name in HPARAM_FIELDS:
         text = getattr(args, name, None)

@@ -219,13 +219,24 @@ def test_check_refuses_what_gymnasium_cannot_express_before_any_work(tmp_path, c
 def test_check_passes_its_env_kwargs_to_the_suite(tmp_path, monkeypatch):
     captured = {}
 
-    def fake_run(mode, out, run_dir=None, env_kwargs=()):
-        captured.update(mode=mode, env_kwargs=env_kwargs)
+    def fake_run(mode, out, run_dir=None, env_kwargs=(), env_id="Pendulum-v1"):
+        captured.update(mode=mode, env_kwargs=env_kwargs, env_id=env_id)
         return True, "PASS  everything"
 
     monkeypatch.setattr("jaxppo.check.suite.run", fake_run)
     assert main(["check", "--quick", "--env-kwargs", "g=9.81", "--out", str(tmp_path)]) == 0
-    assert captured == {"mode": "quick", "env_kwargs": (("g", 9.81),)}
+    assert captured == {"mode": "quick", "env_kwargs": (("g", 9.81),), "env_id": "Pendulum-v1"}
+    argv = ["check", "--quick", "--env", "CartPole-v1", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert captured == {"mode": "quick", "env_kwargs": (), "env_id": "CartPole-v1"}
+
+
+def test_check_refuses_an_env_without_a_twin_or_preset_in_one_line(tmp_path, capsys):
+    argv = ["check", "--quick", "--env", "CartPole-v9", "--out", str(tmp_path / "c")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jaxppo: error:") and "CartPole-v9" in err and "\n" not in err
+    assert not (tmp_path / "c").exists()
 
 
 def test_config_json_records_env_kwargs_and_eval_uses_them(tmp_path, capsys):

@@ -251,6 +251,7 @@ def run(
     plan = PLANS[mode]
     env_kwargs = Config(env_kwargs=env_kwargs).env_kwargs  # sorted (name, value) pairs
     gymnasium_kwargs(env_id, env_kwargs)
+    preset_for_env(env_id)  # learning parity trains the env's preset
     if run_dir is not None:
         trained = RunFolder(run_dir).read_spec().config.env
         if trained != env_id:

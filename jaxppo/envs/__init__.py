@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from jaxppo.envs.acrobot import Acrobot
 from jaxppo.envs.autoreset import AutoResetInfo, VecEnv
 from jaxppo.envs.brax_env import PREFIX as BRAX_PREFIX
 from jaxppo.envs.brax_env import is_brax_id
@@ -12,7 +13,7 @@ from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState, angle_
 from jaxppo.envs.spaces import Box, Discrete, Space
 
 _REGISTRY: dict[str, type[Environment]] = {
-    env.id: env for env in (Pendulum, CartPole, MountainCar, MountainCarContinuous)
+    env.id: env for env in (Pendulum, CartPole, Acrobot, MountainCar, MountainCarContinuous)
 }
 
 
@@ -60,6 +61,7 @@ def to_brax(env: Environment, params=None):
 
 
 __all__ = [
+    "Acrobot",
     "BRAX_PREFIX",
     "AutoResetInfo",
     "Box",

@@ -83,7 +83,7 @@ def test_dynamics_section_passes_with_kwargs():
     )
     assert section.passed, section.figures
     assert section.figures["env parameters"] == "g=12.0, max_episode_steps=60"
-    assert section.figures["every episode ends on gymnasium's step with its flags"] is True
+    assert section.figures["episodes ending on gymnasium's step with its flags"] == "2 of 2"
     assert section.figures["episodes ended by termination / truncation"] == "0 / 2"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from jaxppo.reference.twins.acrobot import AcrobotTwin
 from jaxppo.reference.twins.base import Cases, Tolerances, Twin, concat_cases
 from jaxppo.reference.twins.cartpole import CartPoleTwin
 from jaxppo.reference.twins.mountain_car import MountainCarContinuousTwin, MountainCarTwin
@@ -9,7 +10,13 @@ from jaxppo.reference.twins.pendulum import PendulumTwin
 
 _TWINS: dict[str, Twin] = {
     twin.env_id: twin
-    for twin in (PendulumTwin(), CartPoleTwin(), MountainCarTwin(), MountainCarContinuousTwin())
+    for twin in (
+        PendulumTwin(),
+        CartPoleTwin(),
+        AcrobotTwin(),
+        MountainCarTwin(),
+        MountainCarContinuousTwin(),
+    )
 }
 
 

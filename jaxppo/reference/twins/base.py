@@ -65,6 +65,9 @@ class Twin:
     float32: Tolerances
     # Where x64 is not bit-exact, and why (shown in the check's report); "" when it is.
     exactness: str = ""
+    # In float32, the share of open-loop episodes that must end on gymnasium's step with its
+    # flags (a chaotic system's float32 trajectory may part from float64's; x64 needs all).
+    float32_same_ends: float = 1.0
 
     # --- the border --------------------------------------------------------------------------
 

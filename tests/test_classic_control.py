@@ -1,0 +1,166 @@
+"""gymnasium's classic-control family end to end: every native env trains, evaluates in
+gymnasium, renders and plots; Discrete policies hand gymnasium integers; both backends draw
+the same action noise."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import gymnasium
+import jax
+import numpy as np
+import pytest
+
+from jaxppo import envs
+from jaxppo.config import Config, HyperParams
+from jaxppo.ppo.acting import sample_action
+from jaxppo.ppo.update import make_components, make_init
+from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.runs.evaluate import evaluate_gymnasium
+from jaxppo.runs.policy import load_policy
+from jaxppo.runs.trainer import train
+
+NEW_ENVS = ("CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0")
+TINY = Config(
+    total_steps=2 * 256,
+    num_envs=4,
+    num_steps=64,
+    minibatch_size=64,
+    num_epochs=1,
+    hidden_sizes=(8, 8),
+)
+
+
+def _ids():
+    return [e for e in NEW_ENVS if e in envs.registered_ids()]
+
+
+@pytest.mark.parametrize("env_id", _ids())
+def test_each_env_trains_and_its_policy_acts_in_gymnasium(env_id, tmp_path):
+    config = dataclasses.replace(TINY, env=env_id)
+    result = train(config, HyperParams(), seed=0, out_dir=tmp_path / "run", progress=False)
+    assert (tmp_path / "run" / "curve.png").is_file()
+    policy = load_policy(result.run_dir)
+    gym = gymnasium.make(env_id)
+    obs, _ = gym.reset(seed=0)
+    action = policy(obs)
+    assert gym.action_space.contains(action), (action, type(action))
+    batch = policy(np.stack([obs, obs]))
+    assert batch.shape == (2, *gym.action_space.shape)
+    if isinstance(gym.action_space, gymnasium.spaces.Discrete):
+        assert isinstance(action, np.int64) and batch.dtype == np.int64
+    else:
+        assert action.dtype == np.float32
+    gym.step(action)
+    gym.close()
+    parts = make_components(config)
+    result = evaluate_gymnasium(policy.act_fn, policy.params, policy.obs_stats, env_id, 2, seed=0)
+    assert result.returns.shape == (2,) and np.all(np.isfinite(result.returns))
+    del parts
+
+
+def test_gymnasium_rollout_draws_the_jax_backends_gumbel_noise():
+    config = dataclasses.replace(TINY, env="CartPole-v1")
+    parts = make_components(config)
+    state = jax.jit(make_init(config))(jax.random.key(0), HyperParams())
+    gym = GymnasiumRollout("CartPole-v1", config.num_envs, parts.network, seed=3)
+    key = jax.random.key(7)
+    _, traj = gym.collect(key, gym.initial_carry(), state.params, None, config.num_steps)
+    gym.close()
+    noise_key, _ = jax.random.split(key)
+    noise = parts.network.distribution.draw_noise(noise_key, (config.num_steps, config.num_envs))
+    again = jax.vmap(lambda o, n: sample_action(parts.network, state.params, None, o, n))(
+        traj.obs, noise
+    )
+    np.testing.assert_array_equal(np.asarray(traj.action), np.asarray(again.action))
+    assert traj.action.dtype == np.int32 and set(np.unique(traj.action)) <= {0, 1}
+    # CartPole terminates (never truncates this early); the final obs is past the threshold.
+    terminated = np.asarray(traj.terminated)
+    assert terminated.any() and not np.asarray(traj.truncated).any()
+    final = np.asarray(traj.final_obs)[terminated]
+    assert np.all((np.abs(final[:, 0]) > 2.4) | (np.abs(final[:, 2]) > 12 * 2 * np.pi / 360))
+
+
+def test_gymnasium_backend_trains_a_discrete_env(tmp_path):
+    config = dataclasses.replace(TINY, env="CartPole-v1", env_backend="gymnasium")
+    result = train(config, HyperParams(), seed=0, out_dir=tmp_path / "gym", progress=False)
+    assert np.isfinite(result.metrics["policy_loss"]).all()
+    assert result.metrics["episodes"].sum() > 0
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxppo.cli", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+SMALL_FLAGS = [
+    "--env",
+    "CartPole-v1",
+    "--total-steps",
+    "1024",
+    "--num-envs",
+    "4",
+    "--num-steps",
+    "64",
+    "--minibatch-size",
+    "64",
+    "--num-epochs",
+    "1",
+    "--hidden-sizes",
+    "8,8",
+    "--no-progress",
+]
+
+
+def test_cartpole_from_the_command_line_seeds_sweep_eval_plot(tmp_path):
+    run, sweep = tmp_path / "seeds", tmp_path / "sweep"
+    done = _cli("train", *SMALL_FLAGS, "--num-seeds", "2", "--processes", "1", "--out", str(run))
+    assert done.returncode == 0, done.stderr
+    done = _cli("eval", str(run), "--backend", "gymnasium", "--episodes", "3", "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert [r["seed"] for r in report["per_seed"]] == [0, 1]
+    assert all(r["episodes"] == 3 for r in report["per_seed"])
+    done = _cli(
+        "sweep",
+        *SMALL_FLAGS,
+        "--lr",
+        "1e-3,3e-3",
+        "--num-seeds",
+        "1",
+        "--processes",
+        "1",
+        "--out",
+        str(sweep),
+    )
+    assert done.returncode == 0, done.stderr
+    assert (sweep / "sweep.md").is_file() and (sweep / "best.toml").is_file()
+    (sweep_run,) = (sweep / "runs").iterdir()  # one static group
+    done = _cli("plot", str(run), str(sweep_run), "--out", str(tmp_path / "curves.png"))
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "curves.png").is_file()
+
+
+def test_cartpole_renders_with_gymnasiums_renderer(tmp_path):
+    pytest.importorskip("pygame")
+    run = tmp_path / "run"
+    assert _cli("train", *SMALL_FLAGS, "--out", str(run)).returncode == 0
+    gif = tmp_path / "episode.gif"
+    done = _cli("eval", str(run), "--render", str(gif), "--render-size", "120")
+    assert done.returncode == 0, done.stderr
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.n_frames >= 8 and image.size[0] == 120  # CartPole falls within 8+ steps
+
+
+def test_jax_backend_is_refused_nowhere_and_unknown_ids_list_the_family():
+    with pytest.raises(ValueError, match="CartPole-v1"):
+        envs.make("CartPole-v9")
+    for env_id in _ids():
+        env = envs.make(env_id)
+        assert env.solved_return[0] == gymnasium.spec(env_id).reward_threshold
+    pendulum = envs.make("Pendulum-v1").solved_return
+    assert pendulum[0] == -200 and "jaxppo" in pendulum[1]
