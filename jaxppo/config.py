@@ -346,10 +346,86 @@ PRESETS: dict[str, Preset] = {
         _BRAX_HPARAMS,
         "balance brax's inverted_double_pendulum (about 9,340 of 9,360) in about a minute",
     ),
+    # gymnasium's classic control (the presets' 5-seed results: benchmarks/results/
+    # classic_control.md, written by benchmarks/classic_control.py).
+    # rl-zoo's tuned PPO for CartPole-v1 (8 envs x 32 steps, one 256-sample minibatch, 20
+    # epochs, lr 1e-3 annealed, gamma 0.98, lambda 0.8, no entropy bonus, 100k steps), less its
+    # annealed clip range (jaxppo's clip is constant): every seed of 0-4 balances all 500 steps.
+    "cartpole": Preset(
+        Config(
+            env="CartPole-v1",
+            total_steps=100_000,
+            num_envs=8,
+            num_steps=32,
+            minibatch_size=256,
+            num_epochs=20,
+            anneal_lr=True,
+        ),
+        HyperParams(lr=1e-3, gamma=0.98, gae_lambda=0.8, ent_coef=0.0),
+        "balance CartPole-v1 for its 500 steps (gymnasium's threshold 475) in seconds",
+    ),
+    # The fast preset's batch shape (16 x 128, 512-sample minibatches, 4 epochs), lr 2.5e-3
+    # annealed, rewards scaled by 0.1, raw observations (the two recipes tried with normalised
+    # ones stayed at -500). Every seed of 0-4 swings up in about 80 steps (threshold -100).
+    "acrobot": Preset(
+        Config(
+            env="Acrobot-v1",
+            total_steps=300_000,
+            num_envs=16,
+            num_steps=128,
+            minibatch_size=512,
+            num_epochs=4,
+            anneal_lr=True,
+        ),
+        HyperParams(lr=2.5e-3, reward_scale=0.1),
+        "swing Acrobot-v1's tip above the bar in about 80 steps (gymnasium's threshold -100)",
+    ),
+    # MountainCar-v0 is the known hard case of PPO's dithering exploration: uniformly random
+    # actions reach the flag in 0 of 20,000 episodes of 200 steps (1 in 4,000 of 1,000
+    # steps), so the learner never sees a reward other than -1. rl-zoo's PPO recipe (16 x 16,
+    # normalised observations, lambda 0.98, no entropy bonus, 1M steps) is kept as the
+    # preset; it reaches -200 on every seed (benchmarks/results/classic_control.md).
+    "mountain-car": Preset(
+        Config(
+            env="MountainCar-v0",
+            total_steps=1_000_000,
+            num_envs=16,
+            num_steps=16,
+            minibatch_size=64,
+            num_epochs=4,
+            normalize_obs=True,
+        ),
+        HyperParams(gae_lambda=0.98, ent_coef=0.0),
+        "rl-zoo's PPO recipe for MountainCar-v0; PPO's exploration does not reach the flag",
+    ),
+    # What did it: normalised observations. Gaussian noise of std 1 reaches the flag in about
+    # 1.5% of random episodes; with raw observations (velocity ~0.07, position ~1) the policy
+    # learns to stop pushing (return 0) before it credits those, with normalised ones every
+    # seed of 0-4 learns to swing (about 93). The entropy bonus is a margin (without it two
+    # seeds tried still solved).
+    "mountain-car-continuous": Preset(
+        Config(
+            env="MountainCarContinuous-v0",
+            total_steps=1_000_000,
+            num_envs=32,
+            num_steps=256,
+            minibatch_size=1024,
+            num_epochs=4,
+            normalize_obs=True,
+        ),
+        HyperParams(lr=1e-3),
+        "drive MountainCarContinuous-v0 up the hill (gymnasium's threshold 90)",
+    ),
 }
 DEFAULT_PRESET = "fast"
 # The preset that trains each native env (what `jaxppo check --env ID` trains and compares).
-ENV_PRESETS = {"Pendulum-v1": "fast"}
+ENV_PRESETS = {
+    "Pendulum-v1": "fast",
+    "CartPole-v1": "cartpole",
+    "Acrobot-v1": "acrobot",
+    "MountainCar-v0": "mountain-car",
+    "MountainCarContinuous-v0": "mountain-car-continuous",
+}
 
 
 def preset_for_env(env_id: str) -> str:

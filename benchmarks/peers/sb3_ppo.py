@@ -1,10 +1,21 @@
-"""Stable-Baselines3 PPO with the article's hyperparameters, as a benchmark peer.
+"""Stable-Baselines3 PPO, as a benchmark peer: the article's hyperparameters on Pendulum-v1
+(the default), rl-zoo's tuned ones on CartPole-v1 (`--env CartPole-v1`).
 
-SB3's own defaults are kept where the article is silent: separate 64-64 tanh actor and critic
-networks (SB3 has no shared-torso option for PPO any more), orthogonal init, Adam eps 1e-5,
-and bootstrapping from the final observation at time limits. One CPU thread.
+Pendulum-v1: SB3's own defaults are kept where the article is silent: separate 64-64 tanh actor
+and critic networks (SB3 has no shared-torso option for PPO any more), orthogonal init, Adam
+eps 1e-5, and bootstrapping from the final observation at time limits.
+
+CartPole-v1: rl-zoo's tuned entry (DLR-RM/rl-baselines3-zoo, `hyperparams/ppo.yml`,
+`CartPole-v1:`): n_envs 8, policy MlpPolicy, n_steps 32, batch_size 256, gae_lambda 0.8,
+gamma 0.98, n_epochs 20, ent_coef 0.0, learning_rate lin_1e-3, clip_range lin_0.2 (rl-zoo's
+`lin_X`: X times the progress remaining, from X to 0 over the run); everything else is SB3's
+default (vf_coef 0.5, max_grad_norm 0.5, separate 64-64 tanh actor and critic). rl-zoo trains
+it for 1e5 steps; `--total-steps` sets the run's length (the bench gives jaxppo's).
+
+One CPU thread. `--eval`: 100 deterministic gymnasium episodes (reset seeds 0..99).
 
     python sb3_ppo.py --num-envs 1 --num-steps 2048 --total-steps 1048576 [--eval]
+    python sb3_ppo.py --env CartPole-v1 --total-steps 200000 --eval
 """
 
 from __future__ import annotations
@@ -13,39 +24,80 @@ import argparse
 import json
 import time
 
-import gymnasium as gym
-import numpy as np
-import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.env_util import make_vec_env
+ENVS = ("Pendulum-v1", "CartPole-v1")
+# (num_envs, num_steps) when the flags do not say.
+LAYOUTS = {"Pendulum-v1": (1, 2048), "CartPole-v1": (8, 32)}
 
 
-def main():
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--num-envs", type=int, default=1)
-    parser.add_argument("--num-steps", type=int, default=2048)
+def linear(initial: float):
+    """rl-zoo's `lin_<initial>`: `initial` times SB3's progress remaining (1 -> 0)."""
+    return lambda progress_remaining: progress_remaining * initial
+
+
+def hyperparams(env_id: str) -> dict:
+    """SB3 `PPO` keyword arguments (besides env, n_steps, seed) for `env_id`."""
+    if env_id == "CartPole-v1":  # rl-zoo hyperparams/ppo.yml, tuned
+        return {
+            "batch_size": 256,
+            "n_epochs": 20,
+            "learning_rate": linear(1e-3),
+            "gamma": 0.98,
+            "gae_lambda": 0.8,
+            "clip_range": linear(0.2),
+            "ent_coef": 0.0,
+        }
+    import torch
+
+    return {  # the article's
+        "batch_size": 64,
+        "n_epochs": 10,
+        "learning_rate": 3e-4,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "ent_coef": 0.01,
+        "vf_coef": 0.5,
+        "max_grad_norm": 0.5,
+        "policy_kwargs": {"net_arch": [64, 64], "activation_fn": torch.nn.Tanh},
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", choices=ENVS, default="Pendulum-v1")
+    parser.add_argument("--num-envs", type=int, default=None, help="default: the env's layout")
+    parser.add_argument("--num-steps", type=int, default=None, help="default: the env's layout")
     parser.add_argument("--total-steps", type=int, default=1_048_576)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval", action="store_true")
-    args = parser.parse_args()
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    args = build_parser().parse_args(argv)
+    num_envs, num_steps = LAYOUTS[args.env]
+    args.num_envs = num_envs if args.num_envs is None else args.num_envs
+    args.num_steps = num_steps if args.num_steps is None else args.num_steps
+    return args
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
     torch.set_num_threads(1)
 
     start = time.perf_counter()
-    env = make_vec_env("Pendulum-v1", n_envs=args.num_envs, seed=args.seed)
+    env = make_vec_env(args.env, n_envs=args.num_envs, seed=args.seed)
     model = PPO(
         "MlpPolicy",
         env,
         n_steps=args.num_steps,
-        batch_size=64,
-        n_epochs=10,
-        learning_rate=3e-4,
-        gamma=0.99,
-        gae_lambda=0.95,
-        clip_range=0.2,
-        ent_coef=0.01,
-        vf_coef=0.5,
-        max_grad_norm=0.5,
-        policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh},
+        **hyperparams(args.env),
         seed=args.seed,
         device="cpu",
         verbose=0,
@@ -62,8 +114,11 @@ def main():
         "train_s": train_s,
         "steady_sps": steps / train_s,
     }
+    if args.env != "Pendulum-v1":
+        out["env"] = args.env
     if args.eval:
-        eval_env = gym.make("Pendulum-v1")
+        eval_start = time.perf_counter()
+        eval_env = gym.make(args.env)
         totals = []
         for i in range(100):
             obs, _ = eval_env.reset(seed=i)
@@ -75,6 +130,7 @@ def main():
                 done = term or trunc
             totals.append(total)
         out["eval_mean"], out["eval_std"] = float(np.mean(totals)), float(np.std(totals))
+        out["eval_s"] = time.perf_counter() - eval_start
     print(json.dumps(out))
 
 

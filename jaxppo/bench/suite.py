@@ -1,7 +1,9 @@
 """`jaxppo bench`: the whole benchmark, as tables on stdout and files in a results folder.
 
 `--quick` (about two minutes) measures small sizes and skips the peers; `--full` runs the
-article's workload (1,048,576 steps) for jaxppo and for every peer whose venv exists.
+article's workload (1,048,576 steps) for jaxppo and for every peer whose venv exists, and
+CartPole-v1 at the `cartpole` preset's total steps for jaxppo, rejax, SB3 and SBX. Env-only
+rows cover every registered env (gymnasium's classic control), against gymnax and gymnasium.
 """
 
 from __future__ import annotations
@@ -29,10 +31,17 @@ class Plan(NamedTuple):
     run_peers: bool
     scale_steps: int  # env steps per agent of the sweep and jax.distributed rows
     brax_steps: int  # env steps of the brax-task rows (jaxppo and brax's own trainer)
+    # env steps of the CartPole-v1 rows (at most the `cartpole` preset's total_steps, which
+    # None means)
+    cartpole_steps: int | None = None
+    # env ids of the env-only rows; None: every registered env (`env_only.env_ids()`)
+    env_ids: tuple[str, ...] | None = None
 
 
 PLANS = {
-    "quick": Plan(65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False, 32_768, 262_144),
+    "quick": Plan(
+        65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False, 32_768, 262_144, 16_384
+    ),
     "full": Plan(
         1_048_576,
         16,
@@ -93,8 +102,9 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
             }
         )
     peer_rows = []
-    if peers_json is not None:
-        peer_rows = json.loads(peers_json.read_text())
+    saved_rows = json.loads(peers_json.read_text()) if peers_json is not None else None
+    if saved_rows is not None:  # the article's rows here, CartPole's in their own table
+        peer_rows = [r for r in saved_rows if r.get("env", "Pendulum-v1") == "Pendulum-v1"]
     elif plan.run_peers:
         peers_dir = peers.find_peers_dir()
         for run_spec in peers.peer_runs(plan.total_steps) if peers_dir else []:
@@ -140,11 +150,24 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     _say("brax task ...", progress)
     results["brax"] = _brax_rows(plan)
 
+    _say("CartPole-v1 ...", progress)
+    cartpole_saved = None
+    if saved_rows is not None:
+        cartpole_saved = [r for r in saved_rows if r.get("env") == "CartPole-v1"]
+    results["cartpole"], results["cartpole_peer_errors"] = _cartpole_rows(
+        plan, cartpole_saved, progress
+    )
+    for row in results["cartpole"]:
+        versions = row.get("versions") or {"jax": info["jax"]}
+        row["stack"] = ", ".join(f"{k} {v}" for k, v in versions.items() if k != "gymnasium")
+
     _say("env-only ...", progress)
-    results["env_only"] = env_only.env_only_rows(plan.env_num_envs, plan.env_steps, plan.gym_steps)
+    results["env_only"] = env_only.env_only_rows(
+        plan.env_num_envs, plan.env_steps, plan.gym_steps, plan.env_ids or env_only.env_ids()
+    )
 
     sections = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
-    for section in (*sections, "env_only"):
+    for section in (*sections, "cartpole", "env_only"):
         for row in results[section]:
             row.setdefault("machine", info)  # every row says where and when it was measured
     text = _render(results)
@@ -152,6 +175,61 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
     _plots(results, out_dir, mode)
     return text
+
+
+# The hyperparameters each CartPole-v1 row trains with (by the peer's script).
+CARTPOLE_RECIPES = {
+    "jaxppo": "jaxppo's cartpole preset",
+    "rejax PPO": "jaxppo's cartpole preset, as far as rejax takes it",
+    "Stable-Baselines3 PPO (1 thread)": "rl-zoo's tuned CartPole-v1",
+    "SBX PPO": "rl-zoo's tuned CartPole-v1",
+}
+
+
+def _cartpole_rows(
+    plan: Plan, saved: list[dict] | None, progress: bool
+) -> tuple[list[dict], list[dict]]:
+    """jaxppo's `cartpole` preset as whole processes (`jaxppo train`, compile cache off, then
+    `jaxppo eval --backend gymnasium`), and the CartPole-v1 peers at the same total steps
+    (run here on `plan.run_peers`, or the `saved` rows). Returns (rows, peer error rows)."""
+    preset = PRESETS["cartpole"]
+    total = preset.config.total_steps
+    if plan.cartpole_steps is not None:  # a smaller size, never more than the preset's
+        total = min(plan.cartpole_steps, total)
+    args = ["--preset", "cartpole", "--total-steps", str(total), "--json"]
+    _say(f"jaxppo train {' '.join(args)} ...", progress)
+    with tempfile.TemporaryDirectory(prefix="jaxppo-bench-cartpole-") as out:
+        run_dir = Path(out) / "run"
+        ours = training.whole_process(args, cache_dir=None, run_dir=run_dir)
+        evaluation = training.eval_process(run_dir, backend="gymnasium", episodes=100)
+    config = preset.config
+    rows = [
+        {
+            "system": "jaxppo",
+            "env": "CartPole-v1",
+            "layout": f"{config.num_envs} env x {config.num_steps}",
+            **ours,
+            **evaluation,
+            "command": "jaxppo train " + " ".join(args),
+        }
+    ]
+    peer_rows = list(saved or [])
+    if saved is None and plan.run_peers:
+        peers_dir = peers.find_peers_dir()
+        for run_spec in peers.cartpole_peer_runs(total, preset) if peers_dir else []:
+            _say(f"peer {run_spec.name} {' '.join(run_spec.args)} ...", progress)
+            peer_rows.append(peers.run_peer(peers_dir, run_spec))
+    rows += [r for r in peer_rows if "error" not in r]
+    base = rows[0]
+    for row in rows:
+        row.setdefault("recipe", CARTPOLE_RECIPES.get(row["system"]))
+        # Whole-process seconds of the training alone: a peer's process ends with its
+        # in-process evaluation (jaxppo's is a process of its own).
+        row["train_process_s"] = row["process_s"] - (row.get("eval_s") or 0.0)
+        per_step = row["train_process_s"] / row["steps"]
+        row["process_vs_jaxppo"] = per_step / (base["train_process_s"] / base["steps"])
+        row["sps_vs_jaxppo"] = base["steady_sps"] / row["steady_sps"]
+    return rows, [r for r in peer_rows if "error" in r]
 
 
 def _brax_rows(plan: Plan) -> list[dict]:
@@ -263,27 +341,79 @@ def _render(results: dict) -> str:
             ],
         ),
         "",
-        "## Env only (random actions, auto-reset)",
+    ]
+    parts += _cartpole_section(results)
+    parts += _env_only_section(results["env_only"])
+    return "\n".join(parts)
+
+
+def _cartpole_section(results: dict) -> list[str]:
+    rows = results.get("cartpole", [])
+    if not rows:
+        return []
+    ours = rows[0]
+    parts = [
+        "## CartPole-v1: jaxppo and its peers (whole processes)",
+        "",
+        f"jaxppo: `{ours['command']}` (compile cache off), then `jaxppo eval RUN --backend "
+        "gymnasium`. rejax: the same preset's hyperparameters as far as rejax takes them "
+        "(benchmarks/peers/rejax_ppo.py says what differs); SB3 and SBX: rl-zoo's tuned "
+        "CartPole-v1 hyperparameters (hyperparams/ppo.yml). Final return: the mean of 100 "
+        "deterministic gymnasium episodes (reset seeds 0-99) after training. Whole-process "
+        "seconds leave out that evaluation; the ratios are per env step.",
         "",
         report.table(
-            results["env_only"],
+            rows,
             [
-                ("num_envs", "num_envs"),
-                ("jaxppo_sps", "jaxppo SPS"),
-                ("gymnax_sps", "gymnax SPS"),
-                ("gymnasium_sps", "gymnasium vector SPS"),
-                ("vs_gymnax", "x gymnax"),
-                ("vs_gymnasium", "x gymnasium"),
+                ("system", "system"),
+                ("layout", "layout"),
+                ("recipe", "hyperparameters"),
+                ("steps", "env steps"),
+                ("train_process_s", "whole process s"),
+                ("compile_s", "compile/setup s"),
+                ("train_s", "train s"),
+                ("steady_sps", "steady SPS"),
+                ("eval_mean", "final gymnasium return"),
+                ("process_vs_jaxppo", "jaxppo is x faster (whole process)"),
+                ("sps_vs_jaxppo", "jaxppo is x faster (steady SPS)"),
+                ("stack", "versions"),
             ],
         ),
-        "",
     ]
-    if not any(r.get("gymnax_sps") for r in results["env_only"]):
+    errors = results.get("cartpole_peer_errors") or []
+    if errors:
+        parts += ["", "Peers not run: " + "; ".join(f"{r['system']}: {r['error']}" for r in errors)]
+    return [*parts, ""]
+
+
+def _env_only_section(rows: list[dict]) -> list[str]:
+    parts = []
+    for env_id in dict.fromkeys(r.get("env", env_only.DEFAULT_ENV) for r in rows):
+        env_rows = [r for r in rows if r.get("env", env_only.DEFAULT_ENV) == env_id]
+        mode = env_rows[0].get("gymnasium_mode", "sync")
         parts += [
-            "gymnax columns: — because gymnax is not installed (pip install -e '.[bench]').",
+            f"## Env only: {env_id} (random actions, auto-reset)",
+            "",
+            f"gymnasium: `make_vec(vectorization_mode={mode!r})`.",
+            "",
+            report.table(
+                env_rows,
+                [
+                    ("num_envs", "num_envs"),
+                    ("jaxppo_sps", "jaxppo SPS"),
+                    ("gymnax_sps", "gymnax SPS"),
+                    ("gymnasium_sps", "gymnasium vector SPS"),
+                    ("vs_gymnax", "x gymnax"),
+                    ("vs_gymnasium", "x gymnasium"),
+                ],
+            ),
             "",
         ]
-    return "\n".join(parts)
+    if not any(r.get("gymnax_sps") for r in rows):
+        notes = [r.get("gymnax_note") for r in rows if r.get("gymnax_note")]
+        reason = notes[0] if notes else "gymnax is not installed (pip install -e '.[bench]')."
+        parts += [f"gymnax columns: — because {reason}", ""]
+    return parts
 
 
 def _brax_table(rows: list[dict]) -> str:
@@ -325,20 +455,34 @@ def _plots(results: dict, out_dir: Path, mode: str) -> None:
         "num_envs",
         "steady SPS",
     )
-    env_rows = results["env_only"]
-    series = {
-        "jaxppo": ([r["num_envs"] for r in env_rows], [r["jaxppo_sps"] for r in env_rows]),
-        "gymnasium vector env": (
-            [r["num_envs"] for r in env_rows],
-            [r["gymnasium_sps"] for r in env_rows],
-        ),
-    }
-    if all(r["gymnax_sps"] for r in env_rows):
-        series["gymnax"] = ([r["num_envs"] for r in env_rows], [r["gymnax_sps"] for r in env_rows])
-    report.line_chart(
-        series,
-        out_dir / f"env_only_{mode}.png",
-        "Pendulum-v1, env steps only",
-        "num_envs",
-        "steps / s",
-    )
+    for env_id in dict.fromkeys(r.get("env", env_only.DEFAULT_ENV) for r in results["env_only"]):
+        env_rows = [r for r in results["env_only"] if r.get("env", env_only.DEFAULT_ENV) == env_id]
+        xs = [r["num_envs"] for r in env_rows]
+        vec_mode = env_rows[0].get("gymnasium_mode", "sync")
+        series = {
+            "jaxppo": (xs, [r["jaxppo_sps"] for r in env_rows]),
+            f"gymnasium vector env ({vec_mode})": (xs, [r["gymnasium_sps"] for r in env_rows]),
+        }
+        if all(r["gymnax_sps"] for r in env_rows):
+            series["gymnax"] = (xs, [r["gymnax_sps"] for r in env_rows])
+        # Pendulum's plot keeps its old name; every other env's names its env.
+        name = "" if env_id == env_only.DEFAULT_ENV else f"{env_id}_"
+        report.line_chart(
+            series,
+            out_dir / f"env_only_{name}{mode}.png",
+            f"{env_id}, env steps only",
+            "num_envs",
+            "steps / s",
+        )
+    cartpole = results.get("cartpole", [])
+    if cartpole:
+        report.bar_chart(
+            [
+                f"{r['system']} ({r['layout']}), return {report.fmt(r.get('eval_mean'))}"
+                for r in cartpole
+            ],
+            [r["steps"] / r["train_process_s"] for r in cartpole],
+            out_dir / f"cartpole_{mode}.png",
+            "CartPole-v1: env steps per second of the whole process",
+            "steps / s (process wall, compile included)",
+        )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import multiprocessing
 import os
 import queue
@@ -10,6 +11,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -161,13 +163,17 @@ def _child_measure(spec: dict, core: int, barrier) -> dict:
     return {"compile_s": compile_s, "elapsed_s": min(elapsed)}
 
 
-def whole_process(args: list[str], cache_dir: str | None) -> dict:
-    """Runs `jaxppo train ARGS` as a user would; reads the run's `summary.json`."""
+def whole_process(args: list[str], cache_dir: str | None, run_dir: Path | None = None) -> dict:
+    """Runs `jaxppo train ARGS` as a user would; reads the run's `summary.json`.
+
+    `cache_dir` None turns the compile cache off (`JAXPPO_COMPILE_CACHE=0`). The run folder
+    is a temporary one, deleted after, unless `run_dir` names where to keep it (for `eval`).
+    """
     from jaxppo.runs.run_folder import RunFolder
 
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": cache_dir or "0"}
     with tempfile.TemporaryDirectory() as out:
-        folder = RunFolder(f"{out}/run")
+        folder = RunFolder(run_dir if run_dir is not None else f"{out}/run")
         start = time.perf_counter()
         subprocess.run(
             [
@@ -193,6 +199,33 @@ def whole_process(args: list[str], cache_dir: str | None) -> dict:
         "process_s": wall,
         "steps": summary["total_env_steps"],
         "compile_s": summary["compile_s"],
+        "train_s": summary["total_s"] - summary["compile_s"],
         "steady_sps": summary["steady_sps"],
         "final_return": summary["final_return"],
+    }
+
+
+def eval_process(run_dir: Path, backend: str = "gymnasium", episodes: int = 100) -> dict:
+    """Runs `jaxppo eval RUN_DIR --backend BACKEND --json` (compile cache off) as a user
+    would: the policy's deterministic mean return over `episodes` episodes (seeds 0, 1, ...)."""
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    command = [sys.executable, "-m", "jaxppo.cli", "eval", str(run_dir), "--backend", backend,
+               "--episodes", str(episodes), "--json"]  # fmt: skip
+    start = time.perf_counter()
+    proc = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    wall = time.perf_counter() - start
+    line = [x for x in proc.stdout.splitlines() if x.startswith("{")][-1]
+    report = json.loads(line)
+    return {
+        "eval_mean": report["mean_return"],
+        "eval_std": report["std_return"],
+        "eval_episodes": report["episodes"],
+        "eval_backend": report["backend"],
+        "eval_process_s": wall,
     }

@@ -37,6 +37,50 @@ def peer_runs(total_steps: int) -> list[PeerRun]:
     ]
 
 
+def rejax_flags(config, hparams) -> tuple[str, ...]:
+    """`rejax_ppo.py` flags for a jaxppo `Config` and `HyperParams` (concrete floats): what
+    rejax can take of them. Not expressible there (its docstring lists rejax's own choices):
+    a shared torso, global-norm clipping, reward_scale, truncation bootstrapping."""
+    flags = [
+        "--env",
+        config.env,
+        "--num-envs",
+        str(config.num_envs),
+        "--num-steps",
+        str(config.num_steps),
+        "--minibatch-size",
+        str(config.minibatch_size),
+        "--num-epochs",
+        str(config.num_epochs),
+        "--hidden-sizes",
+        ",".join(str(h) for h in config.hidden_sizes),
+        "--activation",
+        config.activation,
+    ]
+    for name in ("lr", "gamma", "gae_lambda", "clip_eps", "ent_coef", "vf_coef", "max_grad_norm"):
+        flags += ["--" + name.replace("_", "-"), repr(float(getattr(hparams, name)))]
+    if config.anneal_lr:
+        flags.append("--anneal-lr")
+    if config.normalize_obs:
+        flags.append("--normalize-obs")
+    return tuple(flags)
+
+
+def cartpole_peer_runs(total_steps: int, preset) -> list[PeerRun]:
+    """The CartPole-v1 peers: rejax with jaxppo's `preset` (a `config.Preset`) as flags; SB3
+    and SBX with rl-zoo's tuned CartPole-v1 hyperparameters (their scripts' own). Each ends
+    with 100 deterministic gymnasium episodes (`--eval`)."""
+    steps = ("--total-steps", str(total_steps))
+    env = ("--env", "CartPole-v1")
+    return [
+        PeerRun(
+            "rejax", "rejax_ppo.py", (*rejax_flags(preset.config, preset.hparams), *steps, "--eval")
+        ),
+        PeerRun("sb3", "sb3_ppo.py", (*env, *steps, "--eval")),
+        PeerRun("sbx", "sbx_ppo.py", (*env, *steps, "--eval")),
+    ]
+
+
 def find_peers_dir(start: Path | None = None) -> Path | None:
     """`benchmarks/peers` of the source checkout (or under the current folder)."""
     candidates = [
@@ -85,6 +129,8 @@ def run_peer(
     `process_s`, or a row with `error`."""
     python = peer_python(peers_dir, run.name)
     row = {"system": run.name, "layout": " ".join(run.args)}
+    if "--env" in run.args[:-1]:  # rows of another env than the default say which
+        row["env"] = run.args[run.args.index("--env") + 1]
     if not python.is_file():
         return {**row, "error": f"no venv (run {setup_command(peers_dir, run.name)})"}
     start = time.perf_counter()
