@@ -383,6 +383,8 @@ def _cartpole_section(results: dict) -> list[str]:
     errors = results.get("cartpole_peer_errors") or []
     if errors:
         parts += ["", "Peers not run: " + "; ".join(f"{r['system']}: {r['error']}" for r in errors)]
+    elif len(rows) == 1:
+        parts += ["", "No peer rows: --quick skips the peers (--full runs every installed one)."]
     return [*parts, ""]
 
 

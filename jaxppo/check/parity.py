@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 from collections.abc import Mapping
 from typing import Any, NamedTuple
@@ -73,6 +74,35 @@ def _jax_env(env_id: str, env_kwargs) -> envs.Environment:
 def describe_env_kwargs(env_kwargs) -> str:
     """`"g=9.81, max_episode_steps=300"`, or `"gymnasium's defaults"`."""
     return ", ".join(f"{k}={v}" for k, v in _items(env_kwargs)) or "gymnasium's defaults"
+
+
+class Welch(NamedTuple):
+    """Welch's t-test of two samples' means, with the interval of their difference."""
+
+    statistic: float
+    df: float
+    pvalue: float
+    low: float
+    high: float
+
+
+def welch(a: np.ndarray, b: np.ndarray, confidence: float) -> Welch:
+    """scipy's Welch test, and its limit where both samples are constant (a discrete env's
+    returns often are: every episode 500): equal constants agree (p = 1, interval [0, 0]),
+    different ones do not (p = 0), where scipy would answer NaN."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        diff = float(a[0] - b[0])
+        return Welch(
+            0.0 if diff == 0 else math.copysign(math.inf, diff),
+            math.nan,
+            1.0 if diff == 0 else 0.0,
+            diff,
+            diff,
+        )
+    test = stats.ttest_ind(a, b, equal_var=False)
+    ci = test.confidence_interval(confidence)
+    return Welch(float(test.statistic), float(test.df), float(test.pvalue), ci.low, ci.high)
 
 
 # --- 1. dynamics ---------------------------------------------------------------------------
@@ -278,11 +308,10 @@ def evaluation_parity(
     own_ours = evaluate_jax(*policy, env, num_episodes, seed + 1, env_params=params).returns
     own_ref = evaluate_gymnasium(*policy, env_id, num_episodes, seed + 1, env_kwargs).returns
     ks = stats.ks_2samp(own_ours, own_ref)
-    welch = stats.ttest_ind(own_ours, own_ref, equal_var=False)
-    ci = welch.confidence_interval(0.99)
+    means = welch(own_ours, own_ref, 0.99)
     diff = float(own_ours.mean() - own_ref.mean())
     passed_a = max_diff <= tol
-    passed_b = ks.pvalue > 0.01 and ci.low <= 0.0 <= ci.high
+    passed_b = ks.pvalue > 0.01 and means.low <= 0.0 <= means.high
     return Section(
         f"Evaluation parity ({'x64' if _x64() else 'float32'})",
         bool(passed_a and passed_b),
@@ -296,8 +325,8 @@ def evaluation_parity(
             "jaxppo mean": float(own_ours.mean()),
             "gymnasium mean": float(own_ref.mean()),
             "difference of means": diff,
-            "99% CI (Welch)": f"[{ci.low:.3f}, {ci.high:.3f}]",
-            "Welch df": float(welch.df),
+            "99% CI (Welch)": f"[{means.low:.3f}, {means.high:.3f}]",
+            "Welch df": means.df,
             "KS statistic": float(ks.statistic),
             "KS p": float(ks.pvalue),
         },

@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from jaxppo import envs
 from jaxppo.check import article, parity
@@ -126,9 +125,8 @@ def learning_parity(
     gym_curves, gym_final = _train_seeds(
         gym_config, preset.hparams, plan.seeds, out / "runs" / "gymnasium", plan.final_eval_episodes
     )
-    welch = stats.ttest_ind(jax_final, gym_final, equal_var=False)
+    welch = parity.welch(jax_final, gym_final, 0.95)
     diff = float(jax_final.mean() - gym_final.mean())
-    ci = welch.confidence_interval(0.95)
     section = Section(
         "Learning parity (jax vs gymnasium backend)",
         bool(welch.pvalue > 0.01),
@@ -138,10 +136,10 @@ def learning_parity(
             "final return, jax (mean ± std)": _mean_std(jax_final),
             "final return, gymnasium (mean ± std)": _mean_std(gym_final),
             "difference of means": diff,
-            "95% CI": f"[{ci.low:.1f}, {ci.high:.1f}]",
-            "Welch t": float(welch.statistic),
-            "Welch df": float(welch.df),
-            "Welch p": float(welch.pvalue),
+            "95% CI": f"[{welch.low:.1f}, {welch.high:.1f}]",
+            "Welch t": welch.statistic,
+            "Welch df": welch.df,
+            "Welch p": welch.pvalue,
         },
         f"final return: deterministic policy, {plan.final_eval_episodes} gymnasium episodes "
         "per seed; PASS when Welch p > 0.01",

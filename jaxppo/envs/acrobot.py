@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -96,15 +95,6 @@ _DEFAULTS = AcrobotParams()
 _RULES = {"max_episode_steps": kwargs.POSITIVE_INT}
 
 
-def param_overrides(env_id: str, overrides: Mapping[str, Any] | Any) -> tuple[tuple[str, Any], ...]:
-    """Checked, canonical make kwargs of Acrobot: sorted `(name, value)` pairs.
-
-    Raises:
-      ValueError: for an unknown name (the message lists the known ones) or a bad value.
-    """
-    return kwargs.checked_overrides(env_id, overrides, _DEFAULTS, _RULES)
-
-
 def pow2(x: jax.Array) -> jax.Array:
     """`x ** 2` as numpy squares a float64 scalar: libm's `pow(x, 2.0)` (float64 only).
 
@@ -144,7 +134,7 @@ def wrap(x: jax.Array, low: jax.Array, high: jax.Array) -> jax.Array:
 
 
 @dataclasses.dataclass(frozen=True)
-class Acrobot(Environment[AcrobotState, AcrobotParams]):
+class Acrobot(kwargs.FromKwargs, Environment[AcrobotState, AcrobotParams]):
     """Gymnasium's Acrobot-v1 with its 500-step time limit built in as `truncated`.
 
     `overrides` holds the make kwargs (`max_episode_steps`) as sorted `(name, value)` pairs,
@@ -154,20 +144,11 @@ class Acrobot(Environment[AcrobotState, AcrobotParams]):
 
     id: str = "Acrobot-v1"
     overrides: tuple[tuple[str, Any], ...] = ()
+    params_cls = AcrobotParams
+    kwarg_rules = _RULES
     reward_threshold = -100.0  # gymnasium's registry value for Acrobot-v1
     # gymnasium's `torque_noise_max` is 0: the step draws nothing.
     deterministic_step = True  # class attribute, not a field
-
-    def __post_init__(self):
-        object.__setattr__(self, "overrides", param_overrides(self.id, self.overrides))
-
-    @classmethod
-    def from_kwargs(cls, **kwargs) -> Acrobot:
-        return cls(overrides=tuple(kwargs.items()))
-
-    @property
-    def default_params(self) -> AcrobotParams:
-        return AcrobotParams(**dict(self.overrides))
 
     @property
     def observation_space(self) -> Box:

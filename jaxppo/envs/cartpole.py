@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -86,15 +85,6 @@ _DEFAULTS = CartPoleParams()
 _RULES = {"sutton_barto_reward": kwargs.BOOL, "max_episode_steps": kwargs.POSITIVE_INT}
 
 
-def param_overrides(env_id: str, overrides: Mapping[str, Any] | Any) -> tuple[tuple[str, Any], ...]:
-    """Checked, canonical make kwargs of CartPole: sorted `(name, value)` pairs.
-
-    Raises:
-      ValueError: for an unknown name (the message lists the known ones) or a bad value.
-    """
-    return kwargs.checked_overrides(env_id, overrides, _DEFAULTS, _RULES)
-
-
 def _product(*factors: jax.Array) -> jax.Array:
     """`factors[0] * factors[1] * ...` multiplied left to right and rounded at each step, as
     numpy does: XLA would otherwise reassociate a chain whose factors include constants or
@@ -126,7 +116,7 @@ def _true_divisor(divisor: jax.Array, batched: jax.Array) -> jax.Array:
 
 
 @dataclasses.dataclass(frozen=True)
-class CartPole(Environment[CartPoleState, CartPoleParams]):
+class CartPole(kwargs.FromKwargs, Environment[CartPoleState, CartPoleParams]):
     """Gymnasium's CartPole-v1 with its 500-step time limit built in as `truncated`.
 
     `overrides` holds the make kwargs (`sutton_barto_reward`, `max_episode_steps`) as sorted
@@ -136,19 +126,10 @@ class CartPole(Environment[CartPoleState, CartPoleParams]):
 
     id: str = "CartPole-v1"
     overrides: tuple[tuple[str, Any], ...] = ()
+    params_cls = CartPoleParams
+    kwarg_rules = _RULES
     reward_threshold = 475.0  # gymnasium's registry value for CartPole-v1
     deterministic_step = True  # class attribute, not a field: the dynamics draw nothing
-
-    def __post_init__(self):
-        object.__setattr__(self, "overrides", param_overrides(self.id, self.overrides))
-
-    @classmethod
-    def from_kwargs(cls, **kwargs) -> CartPole:
-        return cls(overrides=tuple(kwargs.items()))
-
-    @property
-    def default_params(self) -> CartPoleParams:
-        return CartPoleParams(**dict(self.overrides))
 
     @property
     def observation_space(self) -> Box:

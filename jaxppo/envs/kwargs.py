@@ -11,7 +11,7 @@ import dataclasses
 import math
 import numbers
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 # What a parameter must be (each rule's text is how the error says it).
 POSITIVE_INT = "a positive integer"
@@ -67,3 +67,28 @@ def checked_overrides(
 
 def field_names(params_cls: type) -> tuple[str, ...]:
     return tuple(sorted(f.name for f in dataclasses.fields(params_cls)))
+
+
+class FromKwargs:
+    """What a native env built from make kwargs shares (mixed into a frozen dataclass env
+    with fields `id` and `overrides`, before `Environment`).
+
+    The class says `params_cls` (its params dataclass, whose defaults are gymnasium's) and
+    `kwarg_rules` (the kwargs it takes, each with its rule); `overrides` is normalised on
+    construction by `checked_overrides`, and `default_params` applies it.
+    """
+
+    params_cls: ClassVar[type]
+    kwarg_rules: ClassVar[Mapping[str, str]]
+
+    def __post_init__(self):
+        checked = checked_overrides(self.id, self.overrides, self.params_cls(), self.kwarg_rules)
+        object.__setattr__(self, "overrides", checked)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs):
+        return cls(overrides=tuple(kwargs.items()))
+
+    @property
+    def default_params(self):
+        return self.params_cls(**dict(self.overrides))

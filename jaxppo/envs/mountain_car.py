@@ -35,7 +35,7 @@ step after a reset too), within float32 rounding of gymnasium's.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -122,26 +122,13 @@ def at_left_wall(position: jax.Array, velocity: jax.Array, min_position: jax.Arr
 
 
 @dataclasses.dataclass(frozen=True)
-class _MountainCarBase(Environment[MountainCarState, Any]):
+class _MountainCarBase(kwargs.FromKwargs, Environment[MountainCarState, Any]):
     """What both cars share: parameters, the reset, the observation space, `observe`."""
 
     id: str = ""
     overrides: tuple[tuple[str, Any], ...] = ()
     deterministic_step = True  # class attribute, not a field: the dynamics draw nothing
-    params_cls: ClassVar[type]
-
-    def __post_init__(self):
-        defaults = self.params_cls()
-        checked = kwargs.checked_overrides(self.id, self.overrides, defaults, _RULES)
-        object.__setattr__(self, "overrides", checked)
-
-    @classmethod
-    def from_kwargs(cls, **kwargs):
-        return cls(overrides=tuple(kwargs.items()))
-
-    @property
-    def default_params(self):
-        return self.params_cls(**dict(self.overrides))
+    kwarg_rules = _RULES
 
     @property
     def observation_space(self) -> Box:

@@ -16,7 +16,6 @@ The state and the observation never depend on those squares.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -77,17 +76,8 @@ _RULES = {
 }
 
 
-def param_overrides(env_id: str, overrides: Mapping[str, Any] | Any) -> tuple[tuple[str, Any], ...]:
-    """Checked, canonical overrides of `PendulumParams`: sorted `(name, value)` pairs.
-
-    Raises:
-      ValueError: for an unknown name (the message lists the known ones) or a bad value.
-    """
-    return kwargs.checked_overrides(env_id, overrides, _DEFAULTS, _RULES)
-
-
 @dataclasses.dataclass(frozen=True)
-class Pendulum(Environment[PendulumState, PendulumParams]):
+class Pendulum(kwargs.FromKwargs, Environment[PendulumState, PendulumParams]):
     """Gymnasium's Pendulum-v1 with its 200-step time limit built in as `truncated`.
 
     `overrides` holds the constructor's parameters (gymnasium's make kwargs, e.g. `g=9.81`) as
@@ -97,18 +87,9 @@ class Pendulum(Environment[PendulumState, PendulumParams]):
 
     id: str = "Pendulum-v1"
     overrides: tuple[tuple[str, Any], ...] = ()
+    params_cls = PendulumParams
+    kwarg_rules = _RULES
     deterministic_step = True  # class attribute, not a field: the dynamics draw nothing
-
-    def __post_init__(self):
-        object.__setattr__(self, "overrides", param_overrides(self.id, self.overrides))
-
-    @classmethod
-    def from_kwargs(cls, **kwargs) -> Pendulum:
-        return cls(overrides=tuple(kwargs.items()))
-
-    @property
-    def default_params(self) -> PendulumParams:
-        return PendulumParams(**dict(self.overrides))
 
     @property
     def observation_space(self) -> Box:

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from jaxppo import envs
 from jaxppo.bench import env_only, report, scale, suite, training
 from jaxppo.config import PRESETS
 from jaxppo.system import peers
@@ -49,7 +50,7 @@ def test_missing_peer_venv_is_reported_not_raised(tmp_path):
 
 
 def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
-    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048, 4096)
+    tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048, 4096, 2048)
     monkeypatch.setitem(suite.PLANS, "quick", tiny)
     # The rows' own commands are tested where they live (tests/runs); here, the tables.
     monkeypatch.setattr(
@@ -81,12 +82,28 @@ def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
                     "steady_sps": 300.0,
                 },
                 {"system": "rejax", "layout": "x", "error": "no venv"},
+                {
+                    "system": "Stable-Baselines3 PPO (1 thread)",
+                    "env": "CartPole-v1",
+                    "layout": "8 env x 32",
+                    "steps": 2048,
+                    "process_s": 9.0,
+                    "compile_s": 1.0,
+                    "train_s": 6.0,
+                    "steady_sps": 340.0,
+                    "eval_mean": 500.0,
+                    "eval_s": 2.0,
+                },
+                {"system": "sbx", "env": "CartPole-v1", "layout": "y", "error": "no venv"},
             ]
         )
     )
     text = suite.run("quick", tmp_path / "out", peers_json=peers_json, progress=False)
     assert "| jaxppo | 1 env x 2048 |" in text and "article PyTorch" in text
     assert "Peers not run: rejax" in text
+    assert "## CartPole-v1: jaxppo and its peers" in text and "Peers not run: sbx" in text
+    for env_id in envs.registered_ids():
+        assert f"## Env only: {env_id}" in text
     if not any(
         r["gymnax_sps"]
         for r in json.loads((tmp_path / "out" / "bench_quick.json").read_text())["env_only"]
@@ -99,12 +116,27 @@ def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
         "scaling_seeds_quick.png",
         "scaling_envs_quick.png",
         "env_only_quick.png",
+        "env_only_CartPole-v1_quick.png",
+        "cartpole_quick.png",
     ):
         assert (tmp_path / "out" / name).is_file(), name
     saved = json.loads((tmp_path / "out" / "bench_quick.json").read_text())
     assert saved["machine"]["cores"] and saved["machine"]["jax"]
     speedups = [r["jaxppo_speedup"] for r in saved["training"]]
     assert all(np.isfinite(s) for s in speedups)
+    ours, sb3 = saved["cartpole"]
+    assert ours["system"] == "jaxppo" and sb3["system"].startswith("Stable-Baselines3")
+    batch = PRESETS["cartpole"].config.batch_size
+    assert ours["steps"] == min(2048, PRESETS["cartpole"].config.total_steps) // batch * batch
+    assert ours["process_s"] > 0 and ours["steady_sps"] > 0
+    assert ours["eval_episodes"] == 100 and ours["eval_backend"] == "gymnasium"
+    assert 1 <= ours["eval_mean"] <= 500 and ours["machine"]["jax"]
+    assert ours["process_vs_jaxppo"] == pytest.approx(1.0) and ours["sps_vs_jaxppo"] == 1.0
+    assert sb3["train_process_s"] == 7.0  # its in-process evaluation left out
+    assert sb3["process_vs_jaxppo"] == pytest.approx(7.0 / ours["train_process_s"])
+    assert [r["system"] for r in saved["cartpole_peer_errors"]] == ["sbx"]
+    assert {r["env"] for r in saved["env_only"]} == set(envs.registered_ids())
+    assert all(r["jaxppo_sps"] > 0 and r["gymnasium_sps"] > 0 for r in saved["env_only"])
 
 
 def test_table_formats_numbers():
