@@ -305,12 +305,14 @@ def evaluation_parity(
     ref = evaluate_gymnasium(*policy, env_id, num_injected, seed, env_kwargs, **starts).returns
     max_diff = float(np.max(np.abs(ours - ref)))
     tol = 1e-9 if _x64() else 1e-3
+    agree = int(np.sum(np.abs(ours - ref) <= tol))
+    needed = 1.0 if _x64() else twin.float32_same_returns
     own_ours = evaluate_jax(*policy, env, num_episodes, seed + 1, env_params=params).returns
     own_ref = evaluate_gymnasium(*policy, env_id, num_episodes, seed + 1, env_kwargs).returns
     ks = stats.ks_2samp(own_ours, own_ref)
     means = welch(own_ours, own_ref, 0.99)
     diff = float(own_ours.mean() - own_ref.mean())
-    passed_a = max_diff <= tol
+    passed_a = agree >= needed * num_injected
     passed_b = ks.pvalue > 0.01 and means.low <= 0.0 <= means.high
     return Section(
         f"Evaluation parity ({'x64' if _x64() else 'float32'})",
@@ -321,6 +323,7 @@ def evaluation_parity(
             "injected starts": num_injected,
             "max |return difference|": max_diff,
             "bound": tol,
+            "episodes within the bound": f"{agree} of {num_injected} (needed: {needed:.0%})",
             "episodes per env (own resets)": num_episodes,
             "jaxppo mean": float(own_ours.mean()),
             "gymnasium mean": float(own_ref.mean()),
@@ -330,8 +333,9 @@ def evaluation_parity(
             "KS statistic": float(ks.statistic),
             "KS p": float(ks.pvalue),
         },
-        "(a) same starts: |Δreturn| ≤ bound; (b) own resets: KS p > 0.01 and the Welch 99% CI "
-        "of the difference of means contains 0",
+        "(a) same starts: |Δreturn| ≤ bound (in float32, for the twin's share of episodes: a "
+        "chaotic env's float32 trajectory may part from float64's); (b) own resets: KS p > "
+        "0.01 and the Welch 99% CI of the difference of means contains 0",
         {"jaxppo": own_ours, "gymnasium": own_ref},
     )
 

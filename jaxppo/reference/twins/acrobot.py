@@ -85,6 +85,12 @@ class AcrobotTwin(Twin):
     )
     # The float32 knife edges' half-width: 2.5× the largest float32 angle error of a step
     # (4.1e-5 over 100,000 random cases), and the height's, which moves at most 3× as fast.
+    # Open-loop float32 episodes part from float64's (the double pendulum is chaotic): 49 of
+    # `jaxppo check`'s 50 ended on gymnasium's step, 94 of 100 closed-loop pumping episodes.
+    float32_same_ends = 0.9
+    # The same in closed loop: 93 of 100 evaluation episodes of a trained policy from the same
+    # injected starts scored alike in float32 (x64: all, bit for bit).
+    float32_same_returns = 0.85
     float32_angle_band = 1e-4
     float32_height_band = 3e-4
     exactness = ""

@@ -68,6 +68,9 @@ class Twin:
     # In float32, the share of open-loop episodes that must end on gymnasium's step with its
     # flags (a chaotic system's float32 trajectory may part from float64's; x64 needs all).
     float32_same_ends: float = 1.0
+    # In float32, the share of evaluation episodes from the same injected start whose returns
+    # must agree within 1e-3 (a discrete action flips where a chaotic trajectory parts).
+    float32_same_returns: float = 1.0
 
     # --- the border --------------------------------------------------------------------------
 

@@ -246,9 +246,9 @@ class MountainCarContinuousTwin(Twin):
     x64 = Tolerances(state=0.0, obs=0.0, reward=0.0, episode_state=0.0, episode_reward=0.0)
     # One float32 step (cos(3x) in float32): a float32 ulp of the position (1.19e-7
     # measured); the reward half a float32 ulp of 100 + 0.1·a² (3.79e-6 measured); 999 steps
-    # drift to 6.6e-6 (40 episodes).
+    # drift to 6.6e-6 (40 episodes) and 2.5e-5 (`jaxppo check`'s 50).
     float32 = Tolerances(
-        state=1.2e-7, obs=1.2e-7, reward=3.9e-6, episode_state=2e-5, episode_reward=4e-6
+        state=1.2e-7, obs=1.2e-7, reward=3.9e-6, episode_state=1e-4, episode_reward=4e-6
     )
     exactness = ""
 
