@@ -37,3 +37,9 @@ def trained_fast_preset(total_steps: int, seed: int = 0) -> tuple[Config, TrainS
     config = dataclasses.replace(preset.config, total_steps=total_steps)
     state, _ = jax.jit(make_train(config))(jax.random.key(seed), preset.hparams)
     return config, state
+
+
+def batched_reset(env, params, n: int, seed: int = 0):
+    """`n` jitted, vmapped resets of `env`: `(obs [n, ...], state with leaves [n])`."""
+    keys = jax.random.split(jax.random.key(seed), n)
+    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)

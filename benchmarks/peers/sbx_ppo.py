@@ -13,6 +13,7 @@ clip (so `vf_coef` scales the critic's loss alone), flax's default init except a
 0.01 output layer only when `ortho_init` (off by default), and bootstrapping from the final
 observation at time limits (SB3's rollout loop). The gradient step is jitted; rollouts,
 the buffer and minibatching stay SB3's Python/NumPy code. One torch thread (the buffer).
+The run itself is `sb3_family.run`, shared with `sb3_ppo.py`.
 `--eval`: 100 deterministic gymnasium episodes (reset seeds 0..99).
 
     python sbx_ppo.py --num-envs 1 --num-steps 2048 --total-steps 1048576 [--eval]
@@ -21,119 +22,41 @@ the buffer and minibatching stay SB3's Python/NumPy code. One torch thread (the 
 
 from __future__ import annotations
 
-import argparse
-import json
-import time
-
-ENVS = ("Pendulum-v1", "CartPole-v1")
-# (num_envs, num_steps) when the flags do not say.
-LAYOUTS = {"Pendulum-v1": (1, 2048), "CartPole-v1": (8, 32)}
-
-
-def linear(initial: float):
-    """rl-zoo's `lin_<initial>`: `initial` times SB3's progress remaining (1 -> 0)."""
-    return lambda progress_remaining: progress_remaining * initial
+import sb3_family  # beside this script (its folder is on sys.path when it runs)
 
 
 def hyperparams(env_id: str) -> dict:
-    """SBX `PPO` keyword arguments (besides env, n_steps, seed) for `env_id`."""
-    if env_id == "CartPole-v1":  # rl-zoo hyperparams/ppo.yml, tuned
-        return {
-            "batch_size": 256,
-            "n_epochs": 20,
-            "learning_rate": linear(1e-3),
-            "gamma": 0.98,
-            "gae_lambda": 0.8,
-            "clip_range": linear(0.2),
-            "ent_coef": 0.0,
-        }
-    import flax.linen as nn
+    """`PPO` keyword arguments (besides env, n_steps, seed) for `env_id`."""
+    tanh = None
+    if env_id == "Pendulum-v1":
+        import flax.linen as nn
 
-    return {  # the article's
-        "batch_size": 64,
-        "n_epochs": 10,
-        "learning_rate": 3e-4,
-        "gamma": 0.99,
-        "gae_lambda": 0.95,
-        "clip_range": 0.2,
-        "ent_coef": 0.01,
-        "vf_coef": 0.5,
-        "max_grad_norm": 0.5,
-        "policy_kwargs": {"net_arch": [64, 64], "activation_fn": nn.tanh},
-    }
+        tanh = nn.tanh
+    return sb3_family.hyperparams(env_id, tanh)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", choices=ENVS, default="Pendulum-v1")
-    parser.add_argument("--num-envs", type=int, default=None, help="default: the env's layout")
-    parser.add_argument("--num-steps", type=int, default=None, help="default: the env's layout")
-    parser.add_argument("--total-steps", type=int, default=1_048_576)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval", action="store_true")
-    return parser
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    args = build_parser().parse_args(argv)
-    num_envs, num_steps = LAYOUTS[args.env]
-    args.num_envs = num_envs if args.num_envs is None else args.num_envs
-    args.num_steps = num_steps if args.num_steps is None else args.num_steps
-    return args
+def parse_args(argv=None):
+    return sb3_family.parse_args(__doc__.splitlines()[0], argv)
 
 
 def main(argv=None):
     args = parse_args(argv)
-    import gymnasium as gym
-    import numpy as np
     import torch
     from sbx import PPO
-    from stable_baselines3.common.env_util import make_vec_env
 
     torch.set_num_threads(1)
 
-    start = time.perf_counter()
-    env = make_vec_env(args.env, n_envs=args.num_envs, seed=args.seed)
-    model = PPO(
-        "MlpPolicy",
-        env,
-        n_steps=args.num_steps,
-        **hyperparams(args.env),
-        seed=args.seed,
-        verbose=0,
-    )
-    setup_s = time.perf_counter() - start
-    # As in sb3_ppo.py, train_s is the whole learn() call: here it includes the first
-    # traces and compiles of the jitted policy and update (SBX compiles lazily, inside learn).
-    model.learn(total_timesteps=args.total_steps)
-    train_s = time.perf_counter() - start - setup_s
-    steps = model.num_timesteps
-    out = {
-        "system": "SBX PPO",
-        "layout": f"{args.num_envs} env x {args.num_steps}",
-        "steps": steps,
-        "compile_s": setup_s,
-        "train_s": train_s,
-        "steady_sps": steps / train_s,
-    }
-    if args.env != "Pendulum-v1":
-        out["env"] = args.env
-    if args.eval:
-        eval_start = time.perf_counter()
-        eval_env = gym.make(args.env)
-        totals = []
-        for i in range(100):
-            obs, _ = eval_env.reset(seed=i)
-            total, done = 0.0, False
-            while not done:
-                action, _ = model.predict(obs, deterministic=True)
-                obs, r, term, trunc, _ = eval_env.step(action)
-                total += float(r)
-                done = term or trunc
-            totals.append(total)
-        out["eval_mean"], out["eval_std"] = float(np.mean(totals)), float(np.std(totals))
-        out["eval_s"] = time.perf_counter() - eval_start
-    print(json.dumps(out))
+    def make_model(env, n_steps):
+        return PPO(
+            "MlpPolicy",
+            env,
+            n_steps=n_steps,
+            **hyperparams(args.env),
+            seed=args.seed,
+            verbose=0,
+        )
+
+    sb3_family.run(args, "SBX PPO", make_model)
 
 
 if __name__ == "__main__":

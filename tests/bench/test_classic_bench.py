@@ -2,6 +2,7 @@
 command lines (parsed only: the peers' venvs are not this one, and no peer runs here)."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import jax
@@ -17,7 +18,10 @@ PEERS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "peers"
 
 
 def _script(name: str):
-    """A peer script as a module (its heavy imports are inside `main`)."""
+    """A peer script as a module (its heavy imports are inside `main`); its folder goes on
+    `sys.path` as when it runs, for the module the SB3-family scripts share."""
+    if str(PEERS_DIR) not in sys.path:
+        sys.path.insert(0, str(PEERS_DIR))
     spec = importlib.util.spec_from_file_location(f"peer_{name}", PEERS_DIR / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -25,6 +25,7 @@ from jaxppo.envs.acrobot import Acrobot, AcrobotParams, AcrobotState
 from jaxppo.envs.spaces import float_dtype
 from jaxppo.reference.twins.acrobot import AcrobotTwin
 from jaxppo.reference.twins.base import Cases, concat_cases
+from tests.helpers import batched_reset
 
 TWIN = AcrobotTwin()
 FIELDS = TWIN.fields
@@ -36,11 +37,6 @@ ANGLES = (0, 1)  # indices of θ1, θ2 in a state row: compared modulo 2π in fl
 @pytest.fixture(scope="module")
 def env():
     return Acrobot()
-
-
-def _batched_reset(env, params, n, seed=0):
-    keys = jax.random.split(jax.random.key(seed), n)
-    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
 
 
 # --- the side-by-side helpers -----------------------------------------------------------------
@@ -214,7 +210,7 @@ def test_bad_max_episode_steps_is_refused(value):
 
 
 def test_reset_bounds_and_dtypes(env):
-    obs, state = _batched_reset(env, env.default_params, 10_000)
+    obs, state = batched_reset(env, env.default_params, 10_000)
     assert obs.shape == (10_000, 6) and obs.dtype == jnp.float32
     values = np.stack([np.asarray(getattr(state, f)) for f in FIELDS])
     assert all(getattr(state, f).dtype == float_dtype() for f in FIELDS)
@@ -227,7 +223,7 @@ def test_reset_bounds_and_dtypes(env):
 
 
 def test_reset_is_gymnasiums_distribution_ks(env):
-    _, state = _batched_reset(env, env.default_params, 20_000, seed=1)
+    _, state = batched_reset(env, env.default_params, 20_000, seed=1)
     dist = TWIN.reset_distribution(env.default_params)
     for f in FIELDS:
         result = stats.kstest(np.asarray(getattr(state, f), np.float64), dist[f].cdf)
@@ -262,7 +258,7 @@ def test_reset_observation_is_gymnasiums_to_a_float32_ulp(env):
 
 def test_reset_custom_bounds_and_keys(env):
     params = AcrobotParams(reset_low=0.2, reset_high=0.3)
-    _, state = _batched_reset(env, params, 4_000)
+    _, state = batched_reset(env, params, 4_000)
     for f in FIELDS:
         v = np.asarray(getattr(state, f))
         assert v.min() >= np.float32(0.2) and v.max() <= np.float32(0.3) and v.max() > 0.299

@@ -23,6 +23,7 @@ from jaxppo.envs.cartpole import CartPole, CartPoleParams, CartPoleState
 from jaxppo.envs.spaces import float_dtype
 from jaxppo.reference.twins.base import Cases, concat_cases
 from jaxppo.reference.twins.cartpole import CartPoleTwin
+from tests.helpers import batched_reset
 
 TWIN = CartPoleTwin()
 FIELDS = TWIN.fields
@@ -33,11 +34,6 @@ X64 = bool(jax.config.jax_enable_x64)
 @pytest.fixture(scope="module")
 def env():
     return CartPole()
-
-
-def _batched_reset(env, params, n, seed=0):
-    keys = jax.random.split(jax.random.key(seed), n)
-    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
 
 
 # --- the side-by-side helpers -----------------------------------------------------------------
@@ -334,7 +330,7 @@ def test_max_episode_steps_is_applied():
 
 
 def test_reset_bounds_and_dtypes(env):
-    obs, state = _batched_reset(env, env.default_params, 10_000)
+    obs, state = batched_reset(env, env.default_params, 10_000)
     assert obs.shape == (10_000, 4) and obs.dtype == jnp.float32
     for f in FIELDS:
         v = np.asarray(getattr(state, f))
@@ -349,7 +345,7 @@ def test_reset_bounds_and_dtypes(env):
 
 
 def test_reset_distribution_ks(env):
-    _, state = _batched_reset(env, env.default_params, 20_000, seed=1)
+    _, state = batched_reset(env, env.default_params, 20_000, seed=1)
     dist = TWIN.reset_distribution(env.default_params)
     for f in FIELDS:
         v = np.asarray(getattr(state, f))
@@ -363,14 +359,14 @@ def test_reset_distribution_ks(env):
 def test_reset_matches_gymnasiums_samples(env):
     ref = gymnasium.make("CartPole-v1")
     theirs = np.stack([ref.reset(seed=s)[0] for s in range(3_000)])
-    obs, _ = _batched_reset(env, env.default_params, 3_000, seed=2)
+    obs, _ = batched_reset(env, env.default_params, 3_000, seed=2)
     for i, f in enumerate(FIELDS):
         assert stats.ks_2samp(np.asarray(obs[:, i]), theirs[:, i]).pvalue > 1e-3, f
 
 
 def test_reset_custom_bounds(env):
     params = CartPoleParams(reset_low=-0.2, reset_high=0.1)
-    _, state = _batched_reset(env, params, 5_000)
+    _, state = batched_reset(env, params, 5_000)
     x = np.asarray(state.theta_dot)
     assert x.min() >= -0.2 and x.max() < 0.1 and x.min() < -0.19 and x.max() > 0.09
 

@@ -36,6 +36,7 @@ from jaxppo.reference.twins.mountain_car import (
     MountainCarContinuousTwin,
     MountainCarTwin,
 )
+from tests.helpers import batched_reset
 
 X64 = bool(jax.config.jax_enable_x64)
 NUM_RANDOM = 10_000
@@ -46,11 +47,6 @@ TWINS = {DISCRETE: MountainCarTwin(), CONTINUOUS: MountainCarContinuousTwin()}
 # (env id, gymnasium's state dtype): the continuous car from a reset's and from a step's state.
 STATE_KINDS = [(DISCRETE, np.float64), (CONTINUOUS, np.float64), (CONTINUOUS, np.float32)]
 KIND_IDS = ["discrete", "continuous-float64-state", "continuous-float32-state"]
-
-
-def _batched_reset(env, params, n, seed=0):
-    keys = jax.random.split(jax.random.key(seed), n)
-    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
 
 
 # --- the side-by-side helpers -----------------------------------------------------------------
@@ -385,7 +381,7 @@ def test_goal_velocity_reaches_the_dynamics(env_id):
 @pytest.mark.parametrize("env_id", IDS)
 def test_reset_bounds_and_dtypes(env_id):
     env = ENVS[env_id]()
-    obs, state = _batched_reset(env, env.default_params, 10_000)
+    obs, state = batched_reset(env, env.default_params, 10_000)
     assert obs.shape == (10_000, 2) and obs.dtype == jnp.float32
     assert state.position.dtype == state.velocity.dtype == float_dtype()
     assert state.time.dtype == jnp.int32 and np.all(state.time == 0)
@@ -402,7 +398,7 @@ def test_reset_bounds_and_dtypes(env_id):
 @pytest.mark.parametrize("env_id", IDS)
 def test_reset_distribution_ks(env_id):
     env, twin = ENVS[env_id](), TWINS[env_id]
-    _, state = _batched_reset(env, env.default_params, 20_000, seed=1)
+    _, state = batched_reset(env, env.default_params, 20_000, seed=1)
     dist = twin.reset_distribution(env.default_params)
     assert dist["velocity"] == 0.0
     position = np.asarray(state.position, np.float64)
@@ -419,7 +415,7 @@ def test_reset_distribution_ks(env_id):
 def test_reset_custom_bounds_and_keys(env_id):
     env = ENVS[env_id]()
     params = env.default_params.replace(reset_low=-1.0, reset_high=0.2)
-    _, state = _batched_reset(env, params, 5_000)
+    _, state = batched_reset(env, params, 5_000)
     position = np.asarray(state.position)
     assert position.min() >= -1.0 and position.max() < 0.2
     assert position.min() < -0.99 and position.max() > 0.19

@@ -9,16 +9,12 @@ from scipy import stats
 
 from jaxppo import envs
 from jaxppo.envs import Pendulum, PendulumParams, PendulumState
+from tests.helpers import batched_reset
 
 
 @pytest.fixture(scope="module")
 def env():
     return envs.make("Pendulum-v1")
-
-
-def _batched_reset(env, params, n, seed=0):
-    keys = jax.random.split(jax.random.key(seed), n)
-    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
 
 
 def test_make_unknown_id_lists_known_ones():
@@ -54,7 +50,7 @@ def test_spaces_match_gymnasium(env):
 
 
 def test_reset_bounds_and_dtypes(env):
-    obs, state = _batched_reset(env, env.default_params, 10_000)
+    obs, state = batched_reset(env, env.default_params, 10_000)
     assert obs.shape == (10_000, 3) and obs.dtype == jnp.float32
     assert state.theta.dtype == jnp.result_type(float)
     assert np.all(np.abs(state.theta) <= np.pi) and np.all(np.abs(state.theta_dot) <= 1.0)
@@ -63,7 +59,7 @@ def test_reset_bounds_and_dtypes(env):
 
 
 def test_reset_is_uniform_ks(env):
-    _, state = _batched_reset(env, env.default_params, 20_000, seed=1)
+    _, state = batched_reset(env, env.default_params, 20_000, seed=1)
     theta = stats.kstest(np.asarray(state.theta), stats.uniform(-np.pi, 2 * np.pi).cdf)
     theta_dot = stats.kstest(np.asarray(state.theta_dot), stats.uniform(-1, 2).cdf)
     assert theta.pvalue > 1e-3, theta
@@ -83,7 +79,7 @@ def test_reset_keys_differ(env):
 
 def test_reset_custom_bounds(env):
     params = PendulumParams(x_init=0.5, y_init=0.1)
-    _, state = _batched_reset(env, params, 5_000)
+    _, state = batched_reset(env, params, 5_000)
     assert np.all(np.abs(state.theta) <= 0.5) and np.all(np.abs(state.theta_dot) <= 0.1)
     assert np.abs(state.theta).max() > 0.45 and np.abs(state.theta_dot).max() > 0.09
 
