@@ -317,6 +317,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="reuse peer rows saved by benchmarks/run_peers.py",
     )
+    bench.add_argument(
+        "--classic",
+        action="store_true",
+        help="only the classic-control rows: CartPole-v1 against its peers, env-only "
+        "throughput of every native env (classic_<mode>.md)",
+    )
     check = sub.add_parser("check", help="verify parity with gymnasium (report + plots)")
     _add_size_flags(
         check,
@@ -373,7 +379,8 @@ def run_bench(args: argparse.Namespace) -> int:
 
     if args.peers_json is not None and not args.peers_json.is_file():
         raise ConfigError(f"peers JSON {str(args.peers_json)!r} does not exist")
-    print(suite.run(args.mode or "quick", args.out, args.peers_json))
+    run = suite.run_classic if args.classic else suite.run
+    print(run(args.mode or "quick", args.out, args.peers_json))
     return 0
 
 

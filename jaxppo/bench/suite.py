@@ -150,21 +150,7 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     _say("brax task ...", progress)
     results["brax"] = _brax_rows(plan)
 
-    _say("CartPole-v1 ...", progress)
-    cartpole_saved = None
-    if saved_rows is not None:
-        cartpole_saved = [r for r in saved_rows if r.get("env") == "CartPole-v1"]
-    results["cartpole"], results["cartpole_peer_errors"] = _cartpole_rows(
-        plan, cartpole_saved, progress
-    )
-    for row in results["cartpole"]:
-        versions = row.get("versions") or {"jax": info["jax"]}
-        row["stack"] = ", ".join(f"{k} {v}" for k, v in versions.items() if k != "gymnasium")
-
-    _say("env-only ...", progress)
-    results["env_only"] = env_only.env_only_rows(
-        plan.env_num_envs, plan.env_steps, plan.gym_steps, plan.env_ids or env_only.env_ids()
-    )
+    results.update(_classic_rows(plan, saved_rows, info, progress))
 
     sections = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
     for section in (*sections, "cartpole", "env_only"):
@@ -174,6 +160,53 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     (out_dir / f"bench_{mode}.md").write_text(text)
     (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
     _plots(results, out_dir, mode)
+    return text
+
+
+def _classic_rows(plan: Plan, saved_rows: list[dict] | None, info: dict, progress: bool):
+    """The classic-control rows: CartPole-v1 against its peers, and env-only throughput of
+    every native env against gymnax's and gymnasium's."""
+    _say("CartPole-v1 ...", progress)
+    cartpole_saved = None
+    if saved_rows is not None:
+        cartpole_saved = [r for r in saved_rows if r.get("env") == "CartPole-v1"]
+    cartpole, errors = _cartpole_rows(plan, cartpole_saved, progress)
+    for row in cartpole:
+        versions = row.get("versions") or {"jax": info["jax"]}
+        row["stack"] = ", ".join(f"{k} {v}" for k, v in versions.items() if k != "gymnasium")
+    _say("env-only ...", progress)
+    env_rows = env_only.env_only_rows(
+        plan.env_num_envs, plan.env_steps, plan.gym_steps, plan.env_ids or env_only.env_ids()
+    )
+    return {"cartpole": cartpole, "cartpole_peer_errors": errors, "env_only": env_rows}
+
+
+def run_classic(
+    mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool = True
+) -> str:
+    """`jaxppo bench --classic`: the classic-control rows alone (CartPole-v1 against its peers,
+    env-only throughput of every env), written as `classic_<mode>.md`, `.json` and plots."""
+    plan = PLANS[mode]
+    info = machine_info()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    saved_rows = json.loads(peers_json.read_text()) if peers_json is not None else None
+    results: dict = {"mode": mode, "machine": info}
+    results.update(_classic_rows(plan, saved_rows, info, progress))
+    for section in ("cartpole", "env_only"):
+        for row in results[section]:
+            row.setdefault("machine", info)
+    parts = [
+        f"# jaxppo bench --{mode} --classic",
+        "",
+        "Machine: " + describe(info),
+        "",
+        *_cartpole_section(results),
+        *_env_only_section(results["env_only"]),
+    ]
+    text = "\n".join(parts)
+    (out_dir / f"classic_{mode}.md").write_text(text)
+    (out_dir / f"classic_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
+    _classic_plots(results, out_dir, mode, prefix="classic_")
     return text
 
 
@@ -457,6 +490,11 @@ def _plots(results: dict, out_dir: Path, mode: str) -> None:
         "num_envs",
         "steady SPS",
     )
+    _classic_plots(results, out_dir, mode)
+
+
+def _classic_plots(results: dict, out_dir: Path, mode: str, prefix: str = "") -> None:
+    """The env-only plot of every env and the CartPole-v1 bar chart."""
     for env_id in dict.fromkeys(r.get("env", env_only.DEFAULT_ENV) for r in results["env_only"]):
         env_rows = [r for r in results["env_only"] if r.get("env", env_only.DEFAULT_ENV) == env_id]
         xs = [r["num_envs"] for r in env_rows]
@@ -471,7 +509,7 @@ def _plots(results: dict, out_dir: Path, mode: str) -> None:
         name = "" if env_id == env_only.DEFAULT_ENV else f"{env_id}_"
         report.line_chart(
             series,
-            out_dir / f"env_only_{name}{mode}.png",
+            out_dir / f"{prefix}env_only_{name}{mode}.png",
             f"{env_id}, env steps only",
             "num_envs",
             "steps / s",
@@ -484,7 +522,7 @@ def _plots(results: dict, out_dir: Path, mode: str) -> None:
                 for r in cartpole
             ],
             [r["steps"] / r["train_process_s"] for r in cartpole],
-            out_dir / f"cartpole_{mode}.png",
+            out_dir / f"{prefix}cartpole_{mode}.png",
             "CartPole-v1: env steps per second of the whole process",
             "steps / s (process wall, compile included)",
         )

@@ -145,7 +145,7 @@ def learning_parity(
         "per seed; PASS when Welch p > 0.01",
     )
     curves = {"jaxppo (jax env)": jax_curves, "jaxppo (gymnasium env)": gym_curves}
-    if plan.torch_curve:
+    if plan.torch_curve and env_id == parity.DEFAULT_ENV_ID:  # the article trains Pendulum
         torch = _torch_curve(1_048_576)
         if torch is not None:
             curves["article PyTorch trainer (1 seed)"] = [torch]
