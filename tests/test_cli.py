@@ -75,7 +75,7 @@ def test_version(capsys):
         (["train", "--gamma", "1.5"], "gamma"),
         (["train", "--minibatch-size", "100"], "minibatch_size"),
         (["train", "--preset", "nope"], "preset"),
-        (["train", "--env", "CartPole-v1"], "env"),
+        (["train", "--env", "CartPole-v9"], "env"),
         (["train", "--lr", "0"], "lr"),
         (["train", "--config", "/no/such/file.toml"], "does not exist"),
         (["eval", "/no/such/run"], "not a run folder"),
