@@ -5,8 +5,10 @@ Imported as `from tests.helpers import TINY`; derive variants with `dataclasses.
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
+import numpy as np
 
 from jaxppo.config import PRESETS, Config
 from jaxppo.ppo.update import TrainState, make_train
@@ -43,3 +45,32 @@ def batched_reset(env, params, n: int, seed: int = 0):
     """`n` jitted, vmapped resets of `env`: `(obs [n, ...], state with leaves [n])`."""
     keys = jax.random.split(jax.random.key(seed), n)
     return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+
+
+class Steps(NamedTuple):
+    """One step from each of `N` cases, as an env test's side-by-side helper records it: next
+    state `[N, S]` float64, observation `[N, O]` float32, reward, terminated, truncated `[N]`."""
+
+    state: np.ndarray
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+
+# `jaxppo train` flags of a run that compiles and trains in seconds (add --env, --out, ...).
+SMALL_FLAGS = [
+    "--total-steps",
+    "2048",
+    "--num-envs",
+    "4",
+    "--num-steps",
+    "64",
+    "--minibatch-size",
+    "64",
+    "--num-epochs",
+    "1",
+    "--hidden-sizes",
+    "8,8",
+    "--no-progress",
+]

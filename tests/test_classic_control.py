@@ -13,23 +13,17 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
-from jaxppo.config import Config, HyperParams
+from jaxppo.config import HyperParams
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.update import make_components, make_init
 from jaxppo.reference.rollout import GymnasiumRollout
 from jaxppo.runs.evaluate import evaluate_gymnasium
 from jaxppo.runs.policy import load_policy
 from jaxppo.runs.trainer import train
+from tests import helpers
 
 NEW_ENVS = ("CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0")
-TINY = Config(
-    total_steps=2 * 256,
-    num_envs=4,
-    num_steps=64,
-    minibatch_size=64,
-    num_epochs=1,
-    hidden_sizes=(8, 8),
-)
+TINY = dataclasses.replace(helpers.TINY, total_steps=2 * 256, num_steps=64, minibatch_size=64)
 
 
 def _ids():
@@ -95,23 +89,7 @@ def _cli(*args):
     )
 
 
-SMALL_FLAGS = [
-    "--env",
-    "CartPole-v1",
-    "--total-steps",
-    "1024",
-    "--num-envs",
-    "4",
-    "--num-steps",
-    "64",
-    "--minibatch-size",
-    "64",
-    "--num-epochs",
-    "1",
-    "--hidden-sizes",
-    "8,8",
-    "--no-progress",
-]
+SMALL_FLAGS = ["--env", "CartPole-v1", *helpers.SMALL_FLAGS]
 
 
 def test_cartpole_from_the_command_line_seeds_sweep_eval_plot(tmp_path):

@@ -8,22 +8,7 @@ import sys
 import pytest
 
 from jaxppo.cli import build_parser, main
-
-SMALL_FLAGS = [
-    "--total-steps",
-    "2048",
-    "--num-envs",
-    "4",
-    "--num-steps",
-    "64",
-    "--minibatch-size",
-    "64",
-    "--num-epochs",
-    "1",
-    "--hidden-sizes",
-    "8,8",
-    "--no-progress",
-]
+from tests.helpers import SMALL_FLAGS
 
 
 def _run(*args, env=None):

@@ -25,7 +25,7 @@ from jaxppo.envs.acrobot import Acrobot, AcrobotParams, AcrobotState
 from jaxppo.envs.spaces import float_dtype
 from jaxppo.reference.twins.acrobot import AcrobotTwin
 from jaxppo.reference.twins.base import Cases, concat_cases
-from tests.helpers import batched_reset
+from tests.helpers import Steps, batched_reset
 
 TWIN = AcrobotTwin()
 FIELDS = TWIN.fields
@@ -40,17 +40,6 @@ def env():
 
 
 # --- the side-by-side helpers -----------------------------------------------------------------
-
-
-class Steps(NamedTuple):
-    """One step from each case: next state `[N, 4]` float64, obs `[N, 6]` float32, reward,
-    terminated, truncated `[N]`."""
-
-    state: np.ndarray
-    obs: np.ndarray
-    reward: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
 
 
 def _stored(cases: Cases) -> Cases:

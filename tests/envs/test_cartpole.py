@@ -23,7 +23,7 @@ from jaxppo.envs.cartpole import CartPole, CartPoleParams, CartPoleState
 from jaxppo.envs.spaces import float_dtype
 from jaxppo.reference.twins.base import Cases, concat_cases
 from jaxppo.reference.twins.cartpole import CartPoleTwin
-from tests.helpers import batched_reset
+from tests.helpers import Steps, batched_reset
 
 TWIN = CartPoleTwin()
 FIELDS = TWIN.fields
@@ -37,17 +37,6 @@ def env():
 
 
 # --- the side-by-side helpers -----------------------------------------------------------------
-
-
-class Steps(NamedTuple):
-    """One step from each case: next state `[N, 4]` float64, obs `[N, 4]` float32, reward,
-    terminated, truncated `[N]`."""
-
-    state: np.ndarray
-    obs: np.ndarray
-    reward: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
 
 
 def _gym(params: CartPoleParams) -> gymnasium.Env:
