@@ -184,6 +184,13 @@ def merge_shards(folder: RunFolder, spec: RunSpec, start: float):
     for k in range(spec.processes):
         shard = shard_folder(folder, k)
         shard_rows, _ = shard.read_metrics(upto_update=update)
+        # A share of a sweep numbers its combinations from 0: back to the run's numbering.
+        local = {
+            (m.combo, m.seed): g
+            for m, g in zip(spec.shard(k).members, spec.shard_members(k), strict=True)
+        }
+        for row in shard_rows:
+            row["combo"] = local[(row["combo"], row["seed"])].combo
         rows += shard_rows
         summaries.append(shard.read_summary() or {})
     rows.sort(key=lambda r: (r["update"], spec.members.index((r["combo"], r["seed"]))))
@@ -308,13 +315,16 @@ def _gather(folder: RunFolder, spec: RunSpec, result, start: float):
     timings = allgather(np.array([result.compile_s, result.steady_sps, result.total_s]))
     if jax.process_index() != 0:
         return None
-    merged_members = [m for k in range(spec.processes) for m in spec.shard(k).members]
+    merged_members = [m for k in range(spec.processes) for m in spec.shard_members(k)]
     order = np.array([merged_members.index(m) for m in spec.members])
 
     def merge(x: np.ndarray) -> np.ndarray:  # [K, S_k, ...] -> [S, ...] in the spec's order
         return x.reshape(-1, *x.shape[2:])[order]
 
     columns = {n: merge(metrics[:, i]) for i, n in enumerate(names)}
+    if "combo" in columns:  # a share of a sweep numbers its combinations from 0
+        combos = np.array([m.combo for m in spec.members], columns["combo"].dtype)
+        columns["combo"] = np.broadcast_to(combos[:, None], columns["combo"].shape).copy()
     state = jax.tree_util.tree_unflatten(treedef, [merge(x) for x in gathered])
     update = int(np.asarray(state.update_step).reshape(-1)[0])
     rows = _rows_from_columns(columns, spec)
@@ -333,6 +343,7 @@ def _rows_from_columns(columns: dict[str, np.ndarray], spec: RunSpec) -> list[di
                 row[name] = int(value) if name in integer else float(value)
             row["wall_s"] = f"{row['wall_s']:.3f}"
             row["seed"] = spec.members[k].seed  # exact: a float column cannot hold 2^64 - 1
+            row["combo"] = spec.members[k].combo  # the run's numbering, not the share's
             rows.append(row)
     return rows
 
@@ -359,7 +370,7 @@ def load_shards(folder: RunFolder, spec: RunSpec):
             f"the shards of {str(folder.path)!r} stand at different updates ({updates}); "
             f"finish them with jaxppo train --resume {folder.path}"
         )
-    merged_members = [m for k in range(spec.processes) for m in spec.shard(k).members]
+    merged_members = [m for k in range(spec.processes) for m in spec.shard_members(k)]
     order = [merged_members.index(m) for m in spec.members]
     state = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[np.asarray(order)], *parts)
     return state, updates[0]

@@ -179,6 +179,18 @@ class RunSpec:
             f"number of combinations ({len(self.combos)})"
         )
 
+    def shard_members(self, index: int) -> tuple[Member, ...]:
+        """The members of the `index`-th share, numbered as in this (the whole run's) spec.
+
+        A share that holds some of a sweep's combinations numbers them from 0 in its own
+        folder; here they are offset back to the run's combination indices.
+        """
+        share = self.shard(index)
+        offset = 0
+        if share.combos != self.combos:  # a share of the combinations, not of the seeds
+            offset = index * len(share.combos)
+        return tuple(Member(m.combo + offset, m.seed) for m in share.members)
+
 
 # --- fault injection (tests) ---------------------------------------------------------------
 

@@ -104,3 +104,37 @@ def test_plan_validates_every_combination():
     preset = PRESETS["article"]
     with pytest.raises(ConfigError, match="gamma"):
         sweep.plan(preset.config, preset.hparams, {"gamma": [0.9, 1.5]}, {})
+
+
+def test_combinations_split_over_processes_merge_in_the_runs_numbering(tmp_path):
+    # Two combinations x one seed over two processes: each process trains one combination,
+    # numbered 0 in its own shard; the merged run must number them 0 and 1 and keep each
+    # combination's own results (this crashed after training, then broke eval and resume).
+    import subprocess
+    import sys
+
+    out = tmp_path / "split"
+    argv = ["sweep", *TINY, "--lr", "1e-4,3e-4", "--num-seeds", "1", "--processes", "2",
+            "--out", str(out)]  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "jaxppo.cli", *argv], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    folder = out / "runs" / "all"
+    with (folder / "metrics.csv").open() as f:
+        merged = list(csv.DictReader(f))
+    assert sorted({r["combo"] for r in merged}) == ["0", "1"]
+    for combo in (0, 1):
+        with (folder / "shards" / str(combo) / "metrics.csv").open() as f:
+            own = [r["policy_loss"] for r in csv.DictReader(f)]
+        assert [r["policy_loss"] for r in merged if r["combo"] == str(combo)] == own
+    run = load_run(folder)
+    assert [m.combo for m in run.spec.members] == [0, 1]
+    assert run.state.params.shape[0] == 2
+    evaluated = subprocess.run(
+        [sys.executable, "-m", "jaxppo.cli", "eval", str(folder), "--episodes", "2"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert evaluated.returncode == 0, evaluated.stderr
