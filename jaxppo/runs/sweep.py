@@ -90,6 +90,12 @@ def plan(
 
     Every combination is validated here, before anything compiles.
     """
+    for name, values in (*traced.items(), *static.items()):
+        if isinstance(values, Range):
+            continue
+        seen = [v for i, v in enumerate(values) if v in values[:i]]
+        if seen:  # two groups (or combinations) would write one folder, or train twice
+            raise ConfigError(f"{name} lists {_text(seen[0])} twice; give each value once")
     ranges = [name for name, v in traced.items() if isinstance(v, Range)]
     if ranges and random is None:
         raise ConfigError(f"a range ({ranges[0]}=lo:hi) needs --random K; a grid takes a,b,c")
