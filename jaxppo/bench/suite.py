@@ -1,6 +1,6 @@
 """`jaxppo bench`: the whole benchmark, as tables on stdout and files in a results folder.
 
-`--quick` (about two minutes) measures small sizes and skips the peers; `--full` runs the
+`--quick` (about four minutes) measures small sizes and skips the peers; `--full` runs the
 article's workload (1,048,576 steps) for jaxppo and for every peer whose venv exists, and
 CartPole-v1 at the `cartpole` preset's total steps for jaxppo, rejax, SB3 and SBX. Env-only
 rows cover every registered env (gymnasium's classic control), against gymnax and gymnasium.
@@ -153,7 +153,7 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     results.update(_classic_rows(plan, saved_rows, info, progress))
 
     sections = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
-    for section in (*sections, "cartpole", "env_only"):
+    for section in sections:
         for row in results[section]:
             row.setdefault("machine", info)  # every row says where and when it was measured
     text = _render(results)
@@ -178,6 +178,8 @@ def _classic_rows(plan: Plan, saved_rows: list[dict] | None, info: dict, progres
     env_rows = env_only.env_only_rows(
         plan.env_num_envs, plan.env_steps, plan.gym_steps, plan.env_ids or env_only.env_ids()
     )
+    for row in (*cartpole, *env_rows):
+        row.setdefault("machine", info)  # every row says where and when it was measured
     return {"cartpole": cartpole, "cartpole_peer_errors": errors, "env_only": env_rows}
 
 
@@ -192,9 +194,6 @@ def run_classic(
     saved_rows = json.loads(peers_json.read_text()) if peers_json is not None else None
     results: dict = {"mode": mode, "machine": info}
     results.update(_classic_rows(plan, saved_rows, info, progress))
-    for section in ("cartpole", "env_only"):
-        for row in results[section]:
-            row.setdefault("machine", info)
     parts = [
         f"# jaxppo bench --{mode} --classic",
         "",

@@ -28,6 +28,7 @@ from jaxppo.check import article, parity
 from jaxppo.check.parity import Section
 from jaxppo.config import PRESETS, Config, ConfigError, HyperParams, preset_for_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
+from jaxppo.runs.plotting import draw_solved
 from jaxppo.runs.run_folder import RunFolder
 from jaxppo.system.machine import describe, machine_info
 from jaxppo.system.peers import find_peers_dir
@@ -54,12 +55,11 @@ PLANS = {
 
 
 def _x64_sections(
-    run_dir: Path | None, quick: bool, env_kwargs=(), env_id: str = ""
+    run_dir: Path | None, quick: bool, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID
 ) -> list[Section]:
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
     cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
-    if env_id:
-        cmd += ["--env", env_id]
+    cmd += ["--env", env_id]
     if quick:
         cmd.append("--quick")
     if env_kwargs:
@@ -169,8 +169,7 @@ def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = No
         mean, std = ys.mean(axis=0), ys.std(axis=0)
         ax.plot(grid, mean, label=f"{name}, n={len(runs)}")
         ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
-    if solved is not None:
-        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
+    draw_solved(ax, solved)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("mean episode return (training)")
     ax.set_title("Learning parity: mean ± std over seeds")

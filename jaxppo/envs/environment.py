@@ -59,9 +59,8 @@ class Environment(Generic[TState, TParams]):
         """
         if self.reward_threshold is None:
             return None
-        return float(
-            self.reward_threshold
-        ), f"gymnasium's reward threshold ({self.reward_threshold:g})"
+        threshold = float(self.reward_threshold)
+        return threshold, f"gymnasium's reward threshold ({threshold:g})"
 
     def reset(self, key: jax.Array, params: TParams) -> tuple[jax.Array, TState]:
         """Samples a start state. Returns `(obs, state)`."""

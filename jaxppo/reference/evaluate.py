@@ -135,9 +135,9 @@ def evaluate_gymnasium(
                 obs = np.stack([twin.observe(sub) for sub in env.envs])
             total, alive, t = np.zeros(n), np.ones(n, bool), 0
             while alive.any():  # until gymnasium's TimeLimit (or a termination) ends each one
-                action = np.asarray(act(params, stats, jnp.asarray(obs), act_key(keys, t)))
-                if np.issubdtype(action.dtype, np.integer):
-                    action = action.astype(np.int64)  # as gymnasium's Discrete hands it over
+                action = act(params, stats, jnp.asarray(obs), act_key(keys, t))
+                # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
+                action = np.asarray(action, env.single_action_space.dtype)
                 obs, reward, terminated, truncated, _ = env.step(action)
                 total += np.where(alive, reward, 0.0)
                 alive &= ~(terminated | truncated)

@@ -80,8 +80,8 @@ class GymnasiumRollout:
             action, env_action, log_prob, value = (
                 np.asarray(x) for x in self._act(params, stats, obs, noise[t])
             )
-            if np.issubdtype(env_action.dtype, np.integer):
-                env_action = env_action.astype(np.int64)  # as gymnasium's Discrete hands it over
+            # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
+            env_action = env_action.astype(self.env.single_action_space.dtype)
             next_obs, reward, terminated, truncated, info = self.env.step(env_action)
             reward = reward.astype(np.float32)
             final_obs = next_obs.astype(np.float32).copy()

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from jaxppo import envs
-from jaxppo.runs.plotting import pyplot, save_figure, seed_band
+from jaxppo.runs.plotting import draw_solved, pyplot, save_figure, seed_band
 from jaxppo.runs.run_folder import RunFolder, RunFolderError
 
 X_AXES = ("steps", "time")
@@ -174,9 +174,7 @@ def plot_curves(curves: Sequence[Curve], out: str | Path, x_axis: str = "steps")
         ax.plot(c.x[keep], c.mean[keep], lw=1.6, color=color, label=label)
         if len(c.seeds) > 1:
             ax.fill_between(c.x[keep], c.low[keep], c.high[keep], color=color, alpha=0.2, lw=0)
-    solved = _solved_line({c.env for c in curves})
-    if solved is not None:
-        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
+    draw_solved(ax, _solved_line({c.env for c in curves}))
     ax.set_xlabel(X_LABELS[x_axis])
     ax.set_ylabel("episode return")
     ax.grid(alpha=0.3)

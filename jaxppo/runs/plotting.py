@@ -28,6 +28,12 @@ def save_figure(fig, path: str | Path) -> Path:
     return path
 
 
+def draw_solved(ax, solved: tuple[float, str] | None) -> None:
+    """The env's "solved" line (`Environment.solved_return`: `(return, label)`), if it has one."""
+    if solved is not None:
+        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
+
+
 def seed_band(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and a 95% t-band across seeds of `returns [S, U]` (NaNs ignored per update).
 
@@ -83,8 +89,7 @@ def plot_learning_curve(
         ax.plot(steps[keep], mean[keep], lw=1.8, color=color, label=label)
         if rets.shape[0] > 1:
             ax.fill_between(steps[keep], low[keep], high[keep], alpha=0.2, color=color)
-    if solved is not None:
-        ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
+    draw_solved(ax, solved)
     ax.set_xlabel("environment steps (per agent)")
     ax.set_ylabel("episode return (training)")
     ax.set_title(title)
