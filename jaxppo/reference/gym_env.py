@@ -50,6 +50,9 @@ def check_twin(env_id: str) -> twins.Twin:
         raise ConfigError(
             f"gymnasium has no twin of brax's {name}; evaluate on jaxppo's env (--backend jax)"
         )
+    if not envs.is_env_id(env_id):
+        known = ", ".join(envs.registered_ids())
+        raise ConfigError(f"env: unknown env id {env_id!r}; known ids: {known}")
     if not twins.has_twin(env_id):
         raise ConfigError(f"gymnasium has no twin of {env_id}; use jaxppo's env (--backend jax)")
     return twins.get(env_id)
