@@ -361,22 +361,24 @@ def make_run_chunk(
     """Returns `run(state, count) -> (state, metrics [length])`: `count <= length` updates.
 
     One compiled program serves every chunk of a run whatever the number of updates left
-    (`count` is traced): a scan of `length` steps whose step `i` runs the update only while
-    `i < count`, so any number of updates needs neither a divisor search nor a second compile.
-    Metrics rows past `count` are zeros.
+    (`count` is traced): a loop of `count` updates writing row `i` of a `[length]` buffer, so
+    any number of updates needs neither a divisor search nor a second compile. Metrics rows
+    past `count` are zeros. (A scan of `length` steps with a `lax.cond` on `i < count` does
+    the same but cost 15-20% of the steady phase on a CPU, and kept a second core busy.)
     """
     update = make_update(config)
 
-    def skip(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
-        shapes = jax.eval_shape(update, state)[1]
-        return state, jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-
-    def body(state: TrainState, i: jax.Array, count: jax.Array):
-        return jax.lax.cond(i < count, update, skip, state)
-
     def run(state: TrainState, count: jax.Array) -> tuple[TrainState, UpdateMetrics]:
-        step = functools.partial(body, count=count)
-        return jax.lax.scan(step, state, jnp.arange(length))
+        shapes = jax.eval_shape(update, state)[1]
+        rows = jax.tree_util.tree_map(lambda s: jnp.zeros((length, *s.shape), s.dtype), shapes)
+
+        def body(i, carry):
+            state, rows = carry
+            state, metrics = update(state)
+            rows = jax.tree_util.tree_map(lambda r, m: r.at[i].set(m), rows, metrics)
+            return state, rows
+
+        return jax.lax.fori_loop(0, count, body, (state, rows))
 
     return run
 
