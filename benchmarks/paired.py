@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import resource
 import statistics
@@ -33,6 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from jaxppo.system.machine import describe, machine_info  # noqa: E402
+from jaxppo.system.xla_flags import original_environ  # noqa: E402
 
 # Runs the checkout's own package whatever is installed: its folder goes first on sys.path.
 LAUNCH = (
@@ -87,7 +87,8 @@ def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
     argv = list(command)
     if argv and argv[0] in ("train", "sweep") and "--out" not in argv:
         argv += ["--out", str(out_dir)]
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0", **side.env}
+    # The environment as the user gave it (importing jaxppo here added its XLA defaults).
+    env = {**original_environ(), "JAXPPO_COMPILE_CACHE": "0", **side.env}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run(
@@ -155,7 +156,7 @@ def main() -> None:
                     subprocess.run(["git", "-C", str(REPO), *remove], check=False)
     wall = [b.wall_s / a.wall_s for a, b in rows]
     cpu = [b.cpu_s / a.cpu_s for a, b in rows]
-    info = machine_info()
+    info = machine_info() | {"xla_flags": original_environ().get("XLA_FLAGS", "(none)")}
     print(f"median B/A wall {summarise(wall)}; CPU {summarise(cpu)}")
     print(f"machine: {describe(info)}")
     if args.name:
