@@ -366,7 +366,8 @@ def make_run_chunk(
     past `count` are zeros. (A scan of `length` steps with a `lax.cond` on `i < count` does
     the same but cost 15-20% of the steady phase on a CPU, and kept a second core busy.)
     """
-    update = make_update(config)
+    # Jitted so that the shapes below and the loop body share one trace of the update.
+    update = jax.jit(make_update(config))
 
     def run(state: TrainState, count: jax.Array) -> tuple[TrainState, UpdateMetrics]:
         shapes = jax.eval_shape(update, state)[1]

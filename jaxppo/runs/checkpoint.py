@@ -9,6 +9,7 @@ flipped byte a refused checkpoint (kept in place for inspection) instead of a co
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -31,6 +32,7 @@ class CheckpointError(RunFolderError):
     """A missing, corrupt or mismatched checkpoint."""
 
 
+@functools.cache  # every checkpoint records them; importing to ask costs 5 ms a save
 def package_versions() -> dict[str, str]:
     import gymnasium
     import jaxlib

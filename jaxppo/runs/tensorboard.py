@@ -70,7 +70,7 @@ _warned = False
 _file_counter = itertools.count()
 
 
-def _import_tensorboardx():
+def import_tensorboardx():
     """tensorboardX's protobuf classes and CRC, or None (saying so once) if it is missing."""
     global _warned
     try:
@@ -218,7 +218,7 @@ class TensorBoardLog:
         self.members = _agent_keys(members)
         self._writers: dict[AgentKey, _EventFile] = {}
         self._last: dict[AgentKey, tuple[float, float]] = dict.fromkeys(self.members, (0.0, 0.0))
-        parts = _import_tensorboardx()
+        parts = import_tensorboardx()
         self.enabled = parts is not None
         if parts is None:
             return

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import math
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -168,6 +169,20 @@ def compile_jax(spec: RunSpec, length: int) -> Program:
         run_compiled = run.lower(jax.eval_shape(init, keys, hparams), count).compile()
         state = init_compiled.result()(keys, hparams)
     return Program(state, lambda s, n: run_compiled(s, np.int32(n)), lambda: None)
+
+
+def _import_meanwhile() -> threading.Thread:
+    """Imports what the run needs after compiling (pyplot for curve.png, tensorboardX: 1.1 s
+    together) on a thread, while XLA compiles with the GIL released."""
+    from jaxppo.runs import plotting, tensorboard
+
+    def imports():
+        plotting.pyplot()
+        tensorboard.import_tensorboardx()
+
+    thread = threading.Thread(target=imports, name="jaxppo-imports", daemon=True)
+    thread.start()
+    return thread
 
 
 def _compile(spec: RunSpec, length: int) -> Program:
@@ -353,6 +368,7 @@ def train_locked(
     length = chunk_length(num_updates)
     if on_compile is not None:
         on_compile("before")
+    _import_meanwhile()
     program = _compile(spec, length)
     if on_compile is not None:
         on_compile("after")
