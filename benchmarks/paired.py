@@ -7,7 +7,7 @@ variables, running the same `jaxppo` command line with the compile cache off.
 
     python benchmarks/paired.py --a 57e2e8e --b . --pairs 3 -- train --preset article
     python benchmarks/paired.py --b-env XLA_FLAGS=--xla_llvm_disable_expensive_passes=true \
-        --pairs 3 --name xla-flag -- train
+        --pairs 3 -- train
 
 Prints one row per pair (wall and CPU seconds of each side, ratio B/A) and the median ratio
 with its min-max; writes `benchmarks/results/paired_<name>.json` with the machine's record.
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import resource
 import statistics
@@ -32,7 +33,6 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from jaxppo.system.machine import describe, machine_info  # noqa: E402
-from jaxppo.system.xla_flags import original_environ  # noqa: E402
 
 # Runs the checkout's own package whatever is installed: its folder goes first on sys.path.
 LAUNCH = (
@@ -87,8 +87,7 @@ def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
     argv = list(command)
     if argv and argv[0] in ("train", "sweep") and "--out" not in argv:
         argv += ["--out", str(out_dir)]
-    # The environment as the user gave it (importing jaxppo here added its XLA defaults).
-    env = {**original_environ(), "JAXPPO_COMPILE_CACHE": "0", **side.env}
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0", **side.env}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run(
@@ -156,7 +155,7 @@ def main() -> None:
                     subprocess.run(["git", "-C", str(REPO), *remove], check=False)
     wall = [b.wall_s / a.wall_s for a, b in rows]
     cpu = [b.cpu_s / a.cpu_s for a, b in rows]
-    info = machine_info() | {"xla_flags": original_environ().get("XLA_FLAGS", "(none)")}
+    info = machine_info()
     print(f"median B/A wall {summarise(wall)}; CPU {summarise(cpu)}")
     print(f"machine: {describe(info)}")
     if args.name:

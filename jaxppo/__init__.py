@@ -16,9 +16,6 @@ import importlib
 from typing import Any
 
 from jaxppo._version import __version__
-from jaxppo.system import xla_flags as _xla_flags
-
-_xla_flags.apply_defaults()  # before JAX's backend starts (system/xla_flags.py says why)
 
 _EXPORTS = {
     "Config": "jaxppo.config",

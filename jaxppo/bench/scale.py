@@ -47,6 +47,33 @@ def seed_rows(config: Config, hparams: HyperParams, seeds: tuple[int, ...], upda
     return rows
 
 
+def command_seed_rows(steps_per_seed: int, seeds: tuple[int, ...] = (1, 16)) -> list[dict]:
+    """Seeds as a user trains them: whole `jaxppo train --num-seeds N` commands with the
+    default processes and the compile cache off, at S and 2S steps per seed. The steady SPS
+    is their difference, `N * S / (wall(2S) - wall(S))`: start-up, the compile, the wait of
+    the later processes for the first one's compile and the merge cancel out."""
+    rows = []
+    for n in seeds:
+        walls = []
+        for steps in (steps_per_seed, 2 * steps_per_seed):
+            args = ["--preset", "article", "--num-envs", "16", "--num-steps", "128"]
+            args += ["--total-steps", str(steps), "--num-seeds", str(n)]
+            walls.append(training.whole_process(args, cache_dir=None)["process_s"])
+        sps = n * steps_per_seed / (walls[1] - walls[0])
+        rows.append(
+            {
+                "layout": "jaxppo train, whole commands, default processes (S and 2S differenced)",
+                "num_seeds": n,
+                "steady_sps": sps,
+                "per_seed_sps": sps / n,
+                "wall_s": walls,
+            }
+        )
+    for row in rows:
+        row["vs_one_seed_own"] = row["steady_sps"] / rows[0]["steady_sps"]
+    return rows
+
+
 def rejax_seed_rows(updates: int, seeds: tuple[int, ...] = (1, 16)) -> list[dict]:
     """The peer row: rejax's own vmap over seeds (16 envs x 128), one process on one core.
 

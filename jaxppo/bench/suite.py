@@ -36,11 +36,24 @@ class Plan(NamedTuple):
     cartpole_steps: int | None = None
     # env ids of the env-only rows; None: every registered env (`env_only.env_ids()`)
     env_ids: tuple[str, ...] | None = None
+    # seed counts of the whole-command rows (`scale.command_seed_rows`, scale_steps per seed)
+    command_seeds: tuple[int, ...] = (1, 16)
 
 
 PLANS = {
     "quick": Plan(
-        65_536, 4, (1, 4), (1, 16), (1, 16, 256, 4096), 256, 16, False, 32_768, 262_144, 16_384
+        65_536,
+        4,
+        (1, 4),
+        (1, 16),
+        (1, 16, 256, 4096),
+        256,
+        16,
+        False,
+        32_768,
+        262_144,
+        16_384,
+        command_seeds=(),  # the whole-command rows take a minute: --full only
     ),
     "full": Plan(
         1_048_576,
@@ -127,6 +140,7 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     _say("scaling ...", progress)
     seed_config = dataclasses.replace(article.config, num_envs=16, num_steps=128)
     seed_rows = scale.seed_rows(seed_config, article.hparams, plan.seeds, plan.measure_updates)
+    seed_rows += scale.command_seed_rows(plan.scale_steps, plan.command_seeds)
     if plan.run_peers:
         seed_rows += scale.rejax_seed_rows(plan.measure_updates)
     for row in seed_rows:  # every row against jaxppo's one seed on one core
@@ -314,7 +328,10 @@ def _render(results: dict) -> str:
         "",
         "## Seeds (16 envs x 128 each, every process pinned to its own core)",
         "",
-        "Compile s of a process includes its first (warming) run.",
+        "Compile s of a process includes its first (warming) run. The `jaxppo train` rows are "
+        "whole commands (compile cache off) at S and 2S steps per seed: their steady SPS is "
+        "the difference of the two, so start-up, compiles and the merge cancel; 'x its own one "
+        "seed' compares them with the one-seed command measured the same way.",
         "",
         report.table(
             results["seeds"],

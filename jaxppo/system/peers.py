@@ -15,8 +15,6 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import NamedTuple
 
-from jaxppo.system.xla_flags import original_environ
-
 
 class PeerRun(NamedTuple):
     name: str  # venv folder and script stem
@@ -142,7 +140,6 @@ def run_peer(
             capture_output=True,
             text=True,
             timeout=timeout_s,
-            env=original_environ(),  # a peer runs with the user's XLA flags, not jaxppo's
         )
     except subprocess.TimeoutExpired:
         return {**row, "error": f"timed out after {timeout_s:.0f} s"}
