@@ -147,6 +147,12 @@ def check_out(out: str | Path) -> Path:
         )
     if not out.parent.is_dir():
         raise RunFolderError(f"cannot write {str(out)!r}: no folder {str(out.parent)!r}")
+    for path in (out, csv_path(out)):
+        if RunFolder(path.parent).owns(path):
+            raise RunFolderError(
+                f"{str(path)!r} is a file of the run folder {str(path.parent)!r}; "
+                "write the plot under another name"
+            )
     return out
 
 

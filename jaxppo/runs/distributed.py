@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import subprocess
@@ -102,7 +103,25 @@ def train_local_processes(
     steps_per_row = spec.config.batch_size
     total = spec.config.num_updates * steps_per_row * len(spec.members)
     bar = Progress(total, 0, enabled=progress)
-    done_rows = 0
+    tails = [ShardTail(shard_folder(folder, k)) for k in range(spec.processes)]
+    shown = 0  # rows the bar has counted
+
+    def report() -> None:
+        nonlocal shown
+        for tail in tails:
+            tail.poll()
+        rows = sum(t.rows for t in tails)
+        if rows > shown:
+            # Every process's newest chunk: the mean of their mean returns.
+            recent = [t.recent_return for t in tails if math.isfinite(t.recent_return)]
+            sps = rows * steps_per_row / (time.perf_counter() - start)
+            bar.update(
+                (rows - shown) * steps_per_row,
+                sps=sps,
+                episode_return=float(np.mean(recent)) if recent else math.nan,
+            )
+            shown = rows
+
     try:
         first = launch(0)
         for line in first.stdout:  # until process 0 has compiled (or ended)
@@ -114,11 +133,8 @@ def train_local_processes(
             if any(c.poll() not in (None, 0) for c in children):
                 break  # one failed: stop the others rather than merge a partial run
             time.sleep(1.0)
-            rows = sum(_count_rows(shard_folder(folder, k)) for k in range(spec.processes))
-            if rows > done_rows:
-                sps = rows * steps_per_row / (time.perf_counter() - start)
-                bar.update((rows - done_rows) * steps_per_row, sps=sps, episode_return=np.nan)
-                done_rows = rows
+            report()
+        report()  # the rows of the last second
     except KeyboardInterrupt:
         # Ctrl-C reached the whole process group; a SIGTERM reached only this process: pass
         # it on. Each process stops at its next chunk boundary and keeps its last checkpoint.
@@ -165,12 +181,44 @@ def _last_message(log) -> str:
     return lines[-1] if lines else ""
 
 
-def _count_rows(folder: RunFolder) -> int:
-    try:
-        with folder.metrics_path.open("rb") as f:
-            return max(0, f.read().count(b"\n") - 1)
-    except OSError:
-        return 0
+class ShardTail:
+    """Follows a shard's metrics.csv as it grows (for the parent's progress line): how many
+    rows it holds and the mean return of the episodes its newest chunk finished."""
+
+    def __init__(self, folder: RunFolder):
+        self.path = folder.metrics_path
+        self.offset = 0  # bytes of whole lines read so far
+        self.rows = 0
+        self.recent_return = math.nan
+        self._column: int | None = None  # episode_return's index, from the header
+
+    def poll(self) -> None:
+        try:
+            with self.path.open("rb") as f:
+                if os.fstat(f.fileno()).st_size < self.offset:  # rewritten on resume: restart
+                    self.offset, self.rows, self._column = 0, 0, None
+                f.seek(self.offset)
+                data = f.read()
+        except OSError:
+            return
+        whole = data[: data.rfind(b"\n") + 1]  # a line still being written waits
+        if not whole:
+            return
+        self.offset += len(whole)
+        lines = whole.decode(errors="replace").splitlines()
+        if self._column is None:
+            self._column = lines.pop(0).split(",").index("episode_return")
+        returns = []
+        for line in lines:
+            fields = line.split(",")
+            try:
+                returns.append(float(fields[self._column]))
+            except (IndexError, ValueError):
+                continue
+        self.rows += len(lines)
+        finite = [r for r in returns if math.isfinite(r)]
+        if finite:
+            self.recent_return = sum(finite) / len(finite)
 
 
 def merge_shards(folder: RunFolder, spec: RunSpec, start: float):

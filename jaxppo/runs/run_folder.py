@@ -7,7 +7,7 @@ A run folder holds one training run of one or more seeds (trained together, stac
     checkpoint.msgpack  every seed's TrainState at one update, checksummed, written atomically
     summary.json        the machine-readable summary of the last training call
     curve.png           the learning curve (mean over seeds, with a band)
-    .lock               held (flock) by the one process writing the folder
+    .lock               held (flock) while one process writes the folder; removed after
 
 Consistency: a chunk's metrics rows are appended and fsynced *before* the checkpoint that
 covers them is renamed into place, so a kill at any instant leaves the rows of every update
@@ -39,11 +39,22 @@ CHECKPOINT_FILE = "checkpoint.msgpack"
 SUMMARY_FILE = "summary.json"
 CURVE_FILE = "curve.png"
 LOCK_FILE = ".lock"
+LOCK_ATTEMPTS = 5
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE)
 
 FORMAT = 2  # of config.json: 2 added seeds, sweeps and processes (1 held one seed)
 MAX_SEED = 2**64 - 1
 FILE_MODE = 0o644
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether `path` (not followed) still names the file open as `fd`."""
+    try:
+        there = os.stat(path, follow_symlinks=False)
+    except OSError:
+        return False
+    here = os.fstat(fd)
+    return (there.st_dev, there.st_ino) == (here.st_dev, here.st_ino)
 
 
 class RunFolderError(ConfigError):
@@ -288,26 +299,46 @@ class RunFolder:
 
         `flock` is released by the kernel when its process dies, so a killed run never leaves
         a stale lock behind; the holder's pid is written into the lock file for the message.
+        The lock file is never followed through a symlink (a folder received from someone
+        else may plant one to make jaxppo truncate another file) and is removed on release.
         """
         self._make_folder()
         lock_path = self.path / LOCK_FILE
-        try:
-            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, FILE_MODE)
-        except OSError as e:
-            raise _oserror("write to", self.path, e) from None
-        try:
+        flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+        for _ in range(LOCK_ATTEMPTS):
+            try:
+                fd = os.open(lock_path, flags, FILE_MODE)
+            except OSError as e:
+                if e.errno == errno.ELOOP:
+                    raise RunFolderError(
+                        f"{str(lock_path)!r} is a symlink; a run folder's files must be plain "
+                        "files (remove it if you trust the folder)"
+                    ) from None
+                raise _oserror("write to", self.path, e) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
                 raise RunFolderError(
                     f"run folder {str(self.path)!r} is in use by another jaxppo process "
                     f"(pid {holder}); wait for it or use another --out"
                 ) from None
+            if _same_file(fd, lock_path):
+                break
+            # A holder removed the file between our open and our flock: lock the new one.
+            os.close(fd)
+        else:
+            raise RunFolderError(f"could not lock run folder {str(self.path)!r}; try again")
+        try:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
             yield
         finally:
+            # Removed while still held, so a process that opened it meanwhile sees (above)
+            # that its file is no longer the folder's and starts again.
+            with contextlib.suppress(OSError):
+                os.unlink(lock_path)
             os.close(fd)  # releases the lock
 
     def _make_folder(self) -> None:
@@ -323,6 +354,12 @@ class RunFolder:
             raise RunFolderError(
                 f"cannot write to run folder {str(self.path)!r}: permission denied"
             )
+
+    def owns(self, path: Path) -> bool:
+        """Whether `path` is one of this folder's own files (when it holds a run): what no
+        other command may write over."""
+        own = (*RUN_FILES, CURVE_FILE, SUMMARY_FILE, LOCK_FILE)
+        return path.parent == self.path and path.name in own and self.holds_run()
 
     def holds_run(self) -> bool:
         return any((self.path / name).exists() for name in RUN_FILES)

@@ -146,3 +146,19 @@ def test_bad_out_is_refused(runs, tmp_path, capsys):
     assert main(["plot", str(runs[0]), "--out", str(tmp_path / "curves.csv")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and ".png" in err
+
+
+@pytest.mark.parametrize("name", ["metrics.png", "curve.png"])
+def test_plot_never_writes_over_a_run_folders_own_files(runs, capsys, name):
+    """`--out RUN/metrics.png` would put the plot's CSV over the run's metrics.csv."""
+    run = runs[0]
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    assert main(["plot", str(run), "--out", str(run / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "file of the run folder" in err
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+def test_plot_may_write_beside_a_run(runs, capsys):
+    assert main(["plot", str(runs[0]), "--out", str(runs[0] / "returns.png")]) == 0
+    assert (runs[0] / "returns.csv").is_file()

@@ -124,6 +124,50 @@ def test_second_writer_is_refused_naming_the_first(tmp_path, trained):
     assert metric_updates(run) == list(range(1, 3001))
 
 
+# --- files received from someone else -----------------------------------------------------------
+
+
+def _copy_run(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_a_finished_run_leaves_no_lock_behind(trained):
+    assert not (trained / ".lock").exists()
+
+
+@pytest.mark.parametrize("how", ["resume", "fresh"])
+def test_a_planted_lock_symlink_is_refused_and_its_target_untouched(tmp_path, trained, how):
+    """A folder someone sends may hold `.lock -> ~/precious`: jaxppo must not follow it
+    (it used to truncate the target and write its pid there)."""
+    precious = tmp_path / "precious.txt"
+    precious.write_text("keep me\n")
+    run = _copy_run(trained, tmp_path / "received") if how == "resume" else tmp_path / "prepared"
+    run.mkdir(exist_ok=True)
+    (run / ".lock").symlink_to(precious)
+    args = ("train", "--resume", run) if how == "resume" else ("train", *TINY, "--out", run)
+    line = one_line_error(jaxppo(*args))
+    assert "symlink" in line and ".lock" in line
+    assert precious.read_text() == "keep me\n"
+
+
+def test_a_planted_shard_lock_symlink_is_refused(tmp_path):
+    run = tmp_path / "sharded"
+    flags = [*TINY, "--total-steps", "2048", "--num-seeds", "2", "--processes", "2"]
+    proc = jaxppo("train", *flags, "--out", run)
+    assert proc.returncode == 0, proc.stderr
+    assert not list(run.rglob(".lock"))
+    precious = tmp_path / "precious.txt"
+    precious.write_text("keep me\n")
+    (run / "shards" / "1" / ".lock").symlink_to(precious)
+    proc = jaxppo("train", "--resume", run)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert "symlink" in proc.stderr
+    assert precious.read_text() == "keep me\n"
+
+
 # --- kills at chosen instants --------------------------------------------------------------------
 
 

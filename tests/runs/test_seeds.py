@@ -190,3 +190,48 @@ def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
     assert len(rows) == 2 * updates
     assert sorted({int(r["seed"]) for r in rows}) == [0, 1]
     assert [int(r["update"]) for r in rows[::2]] == list(range(1, updates + 1))
+
+
+def test_progress_of_processes_shows_the_running_return(tmp_path):
+    """The parent of a multi-process run follows its shards' rows: its progress line shows
+    their running return, not `nan` (it used to, the whole run)."""
+    flags = [f for f in FLAGS if f != "--no-progress"]
+    proc = _jaxppo("train", *flags, "--num-seeds", "2", "--processes", "2", "--out", tmp_path / "p")
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("train:")]
+    assert lines and "(100%)" in lines[-1], proc.stderr
+    shown = float(lines[-1].rsplit("return ", 1)[1])
+    with (tmp_path / "p" / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert np.isfinite(shown)
+    last = [float(r["episode_return"]) for r in rows if int(r["update"]) == len(rows) // 2]
+    finite = [r for r in last if np.isfinite(r)] or [shown]
+    assert min(finite) - 1e-3 <= shown <= max(finite) + 1e-3
+
+
+def test_shard_tail_follows_a_growing_file(tmp_path):
+    from jaxppo.runs.distributed import ShardTail
+    from jaxppo.runs.run_folder import RunFolder
+
+    folder = RunFolder(tmp_path)
+    tail = ShardTail(folder)
+    tail.poll()  # no file yet
+    assert tail.rows == 0 and np.isnan(tail.recent_return)
+    header = ",".join(RunFolder.metric_columns())
+    column = RunFolder.metric_columns().index("episode_return")
+
+    def row(value):
+        fields = ["0"] * len(RunFolder.metric_columns())
+        fields[column] = value
+        return ",".join(fields)
+
+    folder.metrics_path.write_text(f"{header}\n{row('nan')}\n{row('-5.0')}\n{row('-3')}")
+    tail.poll()  # the last line is still being written: not counted yet
+    assert tail.rows == 2 and tail.recent_return == -5.0
+    with folder.metrics_path.open("a") as f:
+        f.write(f"\n{row('nan')}\n")
+    tail.poll()
+    assert tail.rows == 4 and tail.recent_return == -3.0  # a chunk without episodes keeps it
+    folder.metrics_path.write_text(f"{header}\n{row('-1')}\n")  # rewritten shorter on resume
+    tail.poll()
+    assert tail.rows == 1 and tail.recent_return == -1.0
