@@ -307,9 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--out",
         type=Path,
-        default=Path("benchmarks/results"),
         metavar="DIR",
-        help="where tables, JSON and plots go (default benchmarks/results)",
+        help="where tables, JSON and plots go (default bench-results/<timestamp>; the "
+        "repository's own figures are written with --out benchmarks/results)",
     )
     bench.add_argument(
         "--peers-json",
@@ -380,7 +380,9 @@ def run_bench(args: argparse.Namespace) -> int:
     if args.peers_json is not None and not args.peers_json.is_file():
         raise ConfigError(f"peers JSON {str(args.peers_json)!r} does not exist")
     run = suite.run_classic if args.classic else suite.run
-    print(run(args.mode or "quick", args.out, args.peers_json))
+    out = args.out if args.out is not None else suite.default_out_dir()
+    print(run(args.mode or "quick", out, args.peers_json))
+    print(f"results in {out}")
     return 0
 
 

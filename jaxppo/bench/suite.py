@@ -9,6 +9,7 @@ rows cover every registered env (gymnasium's classic control), against gymnax an
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import json
 import tempfile
 from pathlib import Path
@@ -69,6 +70,12 @@ PLANS = {
     ),
 }
 LAYOUTS = ((1, 2048), (16, 128))
+
+
+def default_out_dir() -> Path:
+    """`bench-results/<timestamp>`: a user's bench never lands among a clone's committed
+    results (`benchmarks/results`, written with an explicit `--out`)."""
+    return Path("bench-results") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
 
 
 def _say(text: str, progress: bool) -> None:

@@ -1,6 +1,7 @@
 """A smoke test of the benchmark code at tiny sizes (no timing is asserted)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,6 +64,12 @@ def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
     )
     fake = {"wall_s": 2.0, "steps": 4096, "sps": 2048.0, "steady_sps": 4000.0}
     monkeypatch.setattr(suite, "_brax_rows", lambda plan: [])
+    monkeypatch.setattr(
+        scale,
+        "command_seed_rows",
+        lambda steps, seeds: [{"layout": "jaxppo train, whole commands", "num_seeds": 1,
+                               "steady_sps": 900.0, "per_seed_sps": 900.0}],
+    )  # fmt: skip
     monkeypatch.setattr(scale, "sweep_row", lambda steps: {**fake, "what": "sweep"})
     monkeypatch.setattr(
         scale,
@@ -161,3 +168,34 @@ def test_classic_part_alone_writes_its_own_files(tmp_path, monkeypatch):
     assert not (out / "bench_quick.md").exists()
     saved = json.loads((out / "classic_quick.json").read_text())
     assert saved["cartpole"][0]["system"] == "jaxppo" and saved["machine"]["cores"]
+
+
+def test_bench_writes_outside_the_committed_results_by_default(monkeypatch, tmp_path, capsys):
+    from jaxppo.bench import suite
+    from jaxppo.cli import main
+
+    seen = []
+    monkeypatch.setattr(suite, "run", lambda mode, out, peers: seen.append(out) or "table")
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--quick"]) == 0
+    assert seen[0].parts[0] == "bench-results" and len(seen[0].parts) == 2
+    assert f"results in {seen[0]}" in capsys.readouterr().out
+    assert main(["bench", "--quick", "--out", "mine"]) == 0
+    assert seen[1] == Path("mine")
+
+
+def test_command_seed_rows_difference_two_run_lengths(monkeypatch):
+    """Steady SPS of whole commands: N * S / (wall(2S) - wall(S)), fixed costs cancelling."""
+    calls = []
+
+    def whole_process(args, cache_dir):
+        steps = int(args[args.index("--total-steps") + 1])
+        seeds = int(args[args.index("--num-seeds") + 1])
+        calls.append((steps, seeds, cache_dir))
+        return {"process_s": 5.0 + seeds * steps / 1000.0}  # 5 s fixed, 1000 SPS per seed
+
+    monkeypatch.setattr(training, "whole_process", whole_process)
+    rows = scale.command_seed_rows(2048, seeds=(1, 4))
+    assert calls == [(2048, 1, None), (4096, 1, None), (2048, 4, None), (4096, 4, None)]
+    assert [r["steady_sps"] for r in rows] == pytest.approx([1000.0, 1000.0])
+    assert rows[1]["vs_one_seed_own"] == pytest.approx(1.0)
