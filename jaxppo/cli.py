@@ -124,7 +124,8 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
         type=int,
         metavar="K",
         help="processes sharing the agents, one pinned per core (default: as many as the "
-        "cores allow while splitting the agents evenly; 1: this process only)",
+        "cores allow while splitting the agents evenly, and one per million env steps of "
+        "work; 1: this process only)",
     )
     group.add_argument(
         "--coordinator",

@@ -53,13 +53,37 @@ def available_cores() -> list[int]:
     return sorted(os.sched_getaffinity(0))
 
 
+# A second process costs its own start-up and its wait for the first one's compile (about 4 s
+# on a 2-core machine), so it pays only for work that takes one core twice that: each process
+# gets at least this many env steps (all its agents together). Measured: 2 seeds x 41k steps
+# took 11.3 s over two processes and 4.2 s in one.
+MIN_STEPS_PER_PROCESS = 1_000_000
+
+
 def default_processes(spec: RunSpec) -> int:
-    """As many processes as cores, at most one per agent, splitting the agents evenly."""
-    most = min(len(available_cores()), len(spec.members))
+    """As many processes as cores, at most one per agent and one per `MIN_STEPS_PER_PROCESS`
+    steps of work, splitting the agents evenly."""
+    work = spec.config.num_updates * spec.config.batch_size * len(spec.members)
+    most = min(len(available_cores()), len(spec.members), max(1, work // MIN_STEPS_PER_PROCESS))
     for k in range(most, 0, -1):
         if spec.num_seeds % k == 0 or len(spec.combos) % k == 0:
             return k
     return 1
+
+
+def describe_processes(spec: RunSpec, processes: int) -> str:
+    """The one line a run prints about the processes it chose itself."""
+    agents = len(spec.members)
+    work = spec.config.num_updates * spec.config.batch_size * agents
+    if processes > 1:
+        return f"{processes} processes, one per core, share the {agents} agents"
+    cores = len(available_cores())
+    if agents > 1 and cores > 1:
+        return (
+            f"1 process: {work:,} env steps is too little work to repay a second process's "
+            f"start-up (each needs {MIN_STEPS_PER_PROCESS:,}; --processes {cores} to force it)"
+        )
+    return ""
 
 
 def shard_folder(folder: RunFolder, index: int) -> RunFolder:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -312,9 +313,11 @@ def train(
         hparams = hparams if hparams is not None else HyperParams()
         spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
         if processes is None:
-            from jaxppo.runs.distributed import default_processes
+            from jaxppo.runs.distributed import default_processes, describe_processes
 
             processes = default_processes(spec)
+            if progress and describe_processes(spec, processes):
+                print(f"jaxppo: {describe_processes(spec, processes)}", file=sys.stderr)
         spec = dataclasses.replace(spec, processes=processes).validate()
     check_trainable(spec, resume)
     with folder.lock():

@@ -235,3 +235,26 @@ def test_shard_tail_follows_a_growing_file(tmp_path):
     folder.metrics_path.write_text(f"{header}\n{row('-1')}\n")  # rewritten shorter on resume
     tail.poll()
     assert tail.rows == 1 and tail.recent_return == -1.0
+
+
+def test_default_processes_follow_the_work(monkeypatch):
+    """A second process only where the work repays its start-up (1M steps per process)."""
+    from jaxppo.config import PRESETS
+    from jaxppo.runs import distributed
+    from jaxppo.runs.run_folder import RunSpec
+
+    monkeypatch.setattr(distributed, "available_cores", lambda: [0, 1])
+    fast = PRESETS["fast"]
+
+    def spec(num_seeds, total_steps):
+        config = dataclasses.replace(fast.config, total_steps=total_steps)
+        return RunSpec(config, fast.hparams, 0, num_seeds).validate()
+
+    small, big = spec(2, 40_960), spec(16, 500_000)
+    assert distributed.default_processes(small) == 1
+    assert "too little work" in distributed.describe_processes(small, 1)
+    assert distributed.default_processes(big) == 2
+    assert "2 processes" in distributed.describe_processes(big, 2)
+    assert distributed.default_processes(spec(1, 10_000_000)) == 1  # one agent: one process
+    assert distributed.describe_processes(spec(1, 10_000_000), 1) == ""
+    assert distributed.default_processes(spec(3, 2_000_000)) == 1  # 3 seeds do not split in 2
