@@ -145,18 +145,6 @@ def make_init(config: Config) -> Callable[[jax.Array, HyperParams], TrainState]:
     return init
 
 
-def checkpoint_template(config: Config, hparams: HyperParams) -> TrainState:
-    """A state with the structure a checkpoint of `config` holds (to restore into).
-
-    With the gymnasium backend the environments live in gymnasium, so `env.env_state` is
-    empty and only the current observations and episode returns are kept.
-    """
-    state = jax.jit(make_init(config))(jax.random.key(0), hparams)
-    if config.env_backend != "jax":
-        state = state.replace(env=state.env._replace(env_state=()))
-    return state
-
-
 def _bootstrap_values(parts: Components, params, stats, traj: Transition, last_value):
     """`next_value_t`: V(s_{t+1}) inside episodes, V(final obs) where a time limit cut in."""
     next_value = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)

@@ -93,9 +93,7 @@ def shard_folder(folder: RunFolder, index: int) -> RunFolder:
 # --- the parent of local processes --------------------------------------------------------------
 
 
-def train_local_processes(
-    folder: RunFolder, spec: RunSpec, start: float, resume: bool, progress: bool
-):
+def train_local_processes(folder: RunFolder, spec: RunSpec, start: float, progress: bool):
     """Trains `spec` in `spec.processes` pinned processes on this machine (the caller holds
     the run folder's lock), merges their shares and returns the merged `TrainResult`.
 
@@ -300,7 +298,7 @@ def _write_merged(folder, spec, state, rows, columns, timings, update, start):
 # --- one process's share ------------------------------------------------------------------------
 
 
-def train_share(folder: RunFolder, spec: RunSpec, index: int, on_compile=None):
+def train_share(folder: RunFolder, spec: RunSpec, index: int, on_compiled=None):
     """Trains share `index` of `spec` into `shards/<index>` (resuming what it holds)."""
     from jaxppo.runs.trainer import train_locked
 
@@ -313,7 +311,7 @@ def train_share(folder: RunFolder, spec: RunSpec, index: int, on_compile=None):
         if not resume:
             shard.create(share)
         return train_locked(
-            shard, share, time.perf_counter(), resume, False, on_compile=on_compile, shard=True
+            shard, share, time.perf_counter(), resume, False, on_compiled=on_compiled, shard=True
         )
 
 
@@ -325,11 +323,11 @@ def run_local_share(folder: RunFolder, index: int, core: int) -> None:
 
     compile_cache.enable()
 
-    def announce(moment: str) -> None:
-        if moment == "after" and index == 0:
+    def announce() -> None:
+        if index == 0:
             print(COMPILED, flush=True)
 
-    train_share(folder, folder.read_spec(), index, on_compile=announce)
+    train_share(folder, folder.read_spec(), index, on_compiled=announce)
 
 
 @contextlib.contextmanager

@@ -326,7 +326,7 @@ def train(
         if spec.processes > 1:
             from jaxppo.runs.distributed import train_local_processes
 
-            return train_local_processes(folder, spec, start, resume, progress)
+            return train_local_processes(folder, spec, start, progress)
         return train_locked(folder, spec, start, resume, progress, stop_after)
 
 
@@ -356,25 +356,23 @@ def train_locked(
     resume: bool,
     progress: bool,
     stop_after: int | None = None,
-    on_compile: Callable[[str], None] | None = None,
+    on_compiled: Callable[[], None] | None = None,
     shard: bool = False,
 ) -> TrainResult:
     """Trains `spec` in this process into `folder`, whose lock the caller holds.
 
-    `on_compile("before")` and `on_compile("after")` bracket the compilation (the
-    multi-process driver uses them to let one process compile for all); `shard` says the
-    folder is one share of a multi-process run (its TensorBoard series name their agents).
+    `on_compiled()` is called once the program is compiled (the multi-process driver uses it
+    to let one process compile for all); `shard` says the folder is one share of a
+    multi-process run (its TensorBoard series name their agents).
     """
     config, members = spec.config, spec.members
     flat_config = spec.to_json()
     num_updates = config.num_updates
     length = chunk_length(num_updates)
-    if on_compile is not None:
-        on_compile("before")
     _import_meanwhile()
     program = _compile(spec, length)
-    if on_compile is not None:
-        on_compile("after")
+    if on_compiled is not None:
+        on_compiled()
     state = program.state
     if resume and folder.checkpoint_path.exists():
         state, _ = checkpoint.load(folder.checkpoint_path, state, flat_config)
