@@ -8,6 +8,9 @@ variables, running the same `jaxppo` command line with the compile cache off.
     python benchmarks/paired.py --a 57e2e8e --b . --pairs 3 -- train --preset article
     python benchmarks/paired.py --b-env XLA_FLAGS=--xla_llvm_disable_expensive_passes=true \
         --pairs 3 -- train
+    python benchmarks/paired.py --pairs 3 --a-cmd "benchmarks/peers/.venvs/rejax/bin/python \
+        benchmarks/peers/rejax_ppo.py --total-steps 1048576" -- train --preset article \
+        --total-steps 1048576
 
 Prints one row per pair (wall and CPU seconds of each side, ratio B/A) and the median ratio
 with its min-max; writes `benchmarks/results/paired_<name>.json` with the machine's record.
@@ -21,6 +24,7 @@ import json
 import os
 import re
 import resource
+import shlex
 import statistics
 import subprocess
 import sys
@@ -47,9 +51,10 @@ FINAL_RETURN = re.compile(r"final return (-?[\d.]+|nan)")
 
 @dataclass
 class Side:
-    label: str  # what the table calls it: the ref, plus its env vars
+    label: str  # what the table calls it: the ref (or command), plus its env vars
     checkout: Path
     env: dict[str, str]
+    command: list[str] | None = None  # another program instead of jaxppo (a peer)
 
 
 @dataclass
@@ -87,13 +92,16 @@ def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
     argv = list(command)
     if argv and argv[0] in ("train", "sweep") and "--out" not in argv:
         argv += ["--out", str(out_dir)]
+    argv = [sys.executable, "-c", launch, str(side.checkout), *argv]
+    if side.command is not None:
+        argv = side.command
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0", **side.env}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run(
-        [sys.executable, "-c", launch, str(side.checkout), *argv],
+        argv,
         env=env,
-        cwd=out_dir.parent,
+        cwd=REPO if side.command is not None else out_dir.parent,
         capture_output=True,
         text=True,
     )
@@ -114,6 +122,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--a", default=".", help="the baseline: a git ref, or . (working tree)")
     parser.add_argument("--b", default=".", help="the candidate: a git ref, or .")
+    parser.add_argument(
+        "--a-cmd",
+        help="run this command line as A instead of jaxppo (a peer, e.g. "
+        "'benchmarks/peers/.venvs/rejax/bin/python benchmarks/peers/rejax_ppo.py ...')",
+    )
     parser.add_argument("--a-env", action="append", default=[], metavar="NAME=VALUE")
     parser.add_argument("--b-env", action="append", default=[], metavar="NAME=VALUE")
     parser.add_argument("--pairs", type=int, default=3)
@@ -131,6 +144,9 @@ def main() -> None:
             env = parse_env(env)
             label = " ".join([ref, *(f"{k}={v}" for k, v in env.items())])
             sides.append(Side(label, checkout(ref, workdir), env))
+        if args.a_cmd:
+            sides[0].command = shlex.split(args.a_cmd)
+            sides[0].label = args.a_cmd
         try:
             rows = []
             print(f"A: {sides[0].label}\nB: {sides[1].label}\ncommand: jaxppo {' '.join(command)}")
@@ -162,7 +178,7 @@ def main() -> None:
         out = REPO / "benchmarks" / "results" / f"paired_{args.name}.json"
         record = {
             "command": ["jaxppo", *command],
-            "a": asdict(sides[0]) | {"checkout": args.a},
+            "a": asdict(sides[0]) | {"checkout": args.a if not args.a_cmd else None},
             "b": asdict(sides[1]) | {"checkout": args.b},
             "pairs": [{"a": asdict(a), "b": asdict(b)} for a, b in rows],
             "median_wall_ratio": statistics.median(wall),
