@@ -302,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
     _add_size_flags(
         bench,
-        quick="small sizes, no peers, about four minutes (default)",
+        quick="small sizes, no peers, four to six minutes (default)",
         full="the article's 1M-step workload, with every installed peer",
     )
     bench.add_argument(
