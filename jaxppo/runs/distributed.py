@@ -60,11 +60,17 @@ def available_cores() -> list[int]:
 MIN_STEPS_PER_PROCESS = 1_000_000
 
 
+def _work(spec: RunSpec) -> int:
+    """Env steps the run takes, all its agents together."""
+    return spec.config.num_updates * spec.config.batch_size * len(spec.members)
+
+
 def default_processes(spec: RunSpec) -> int:
     """As many processes as cores, at most one per agent and one per `MIN_STEPS_PER_PROCESS`
     steps of work, splitting the agents evenly."""
-    work = spec.config.num_updates * spec.config.batch_size * len(spec.members)
-    most = min(len(available_cores()), len(spec.members), max(1, work // MIN_STEPS_PER_PROCESS))
+    most = min(
+        len(available_cores()), len(spec.members), max(1, _work(spec) // MIN_STEPS_PER_PROCESS)
+    )
     for k in range(most, 0, -1):
         if spec.num_seeds % k == 0 or len(spec.combos) % k == 0:
             return k
@@ -74,13 +80,12 @@ def default_processes(spec: RunSpec) -> int:
 def describe_processes(spec: RunSpec, processes: int) -> str:
     """The one line a run prints about the processes it chose itself."""
     agents = len(spec.members)
-    work = spec.config.num_updates * spec.config.batch_size * agents
     if processes > 1:
         return f"{processes} processes, one per core, share the {agents} agents"
     cores = len(available_cores())
     if agents > 1 and cores > 1:
         return (
-            f"1 process: {work:,} env steps is too little work to repay a second process's "
+            f"1 process: {_work(spec):,} env steps is too little work to repay a second process's "
             f"start-up (each needs {MIN_STEPS_PER_PROCESS:,}; --processes {cores} to force it)"
         )
     return ""

@@ -172,7 +172,7 @@ def compile_jax(spec: RunSpec, length: int) -> Program:
     return Program(state, lambda s, n: run_compiled(s, np.int32(n)), lambda: None)
 
 
-def _import_meanwhile() -> threading.Thread:
+def _import_meanwhile() -> None:
     """Imports what the run needs after compiling (pyplot for curve.png, tensorboardX: 1.1 s
     together) on a thread, while XLA compiles with the GIL released."""
     from jaxppo.runs import plotting, tensorboard
@@ -181,9 +181,7 @@ def _import_meanwhile() -> threading.Thread:
         plotting.pyplot()
         tensorboard.import_tensorboardx()
 
-    thread = threading.Thread(target=imports, name="jaxppo-imports", daemon=True)
-    thread.start()
-    return thread
+    threading.Thread(target=imports, name="jaxppo-imports", daemon=True).start()
 
 
 def _compile(spec: RunSpec, length: int) -> Program:
@@ -316,8 +314,9 @@ def train(
             from jaxppo.runs.distributed import default_processes, describe_processes
 
             processes = default_processes(spec)
-            if progress and describe_processes(spec, processes):
-                print(f"jaxppo: {describe_processes(spec, processes)}", file=sys.stderr)
+            choice = describe_processes(spec, processes)
+            if progress and choice:
+                print(f"jaxppo: {choice}", file=sys.stderr)
         spec = dataclasses.replace(spec, processes=processes).validate()
     check_trainable(spec, resume)
     with folder.lock():
