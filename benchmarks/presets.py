@@ -1,10 +1,11 @@
-"""Each preset's promise, end to end: `jaxppo train --preset P --seed S`, then gymnasium.
+"""Each preset's promise, end to end: `jaxppo train --preset P --seed S`, then evaluation.
 
 For each preset and seed it times the whole `jaxppo train` process (imports and compile
 included) with a cold compilation cache (then once more warm for the first seed), and
-evaluates the run's deterministic policy on `gymnasium.make(env)` over 100 episodes with
-`jaxppo eval --backend gymnasium`. A preset passes when every seed's mean return reaches the
-env's solved line (gymnasium's `reward_threshold`; jaxppo's own -200 for Pendulum-v1).
+evaluates the run's deterministic policy over 100 episodes with `jaxppo eval`: on
+`gymnasium.make(env)` (`--backend gymnasium`) for an env with a gymnasium twin, on jaxppo's
+env (`--backend jax`) for brax's. A preset passes when every seed's mean return reaches the
+env's solved line (gymnasium's `reward_threshold`; jaxppo's own for Pendulum-v1 and brax).
 
     python benchmarks/presets.py --preset cartpole --preset acrobot [--seeds 5] [--name NAME]
 
@@ -24,7 +25,7 @@ import time
 from pathlib import Path
 
 from jaxppo import envs
-from jaxppo.config import get_preset
+from jaxppo.presets import get_preset
 from jaxppo.system.machine import describe, machine_info
 
 RESULTS = Path(__file__).parent / "results"
@@ -36,13 +37,19 @@ def timed(cmd: list[str], env: dict) -> tuple[float, str]:
     return time.perf_counter() - start, proc.stdout
 
 
+def eval_backend(env_id: str) -> str:
+    """Where a preset's policy is scored: gymnasium, unless the env has no twin there."""
+    return "jax" if envs.is_brax_id(env_id) else "gymnasium"
+
+
 def run_seed(preset: str, seed: int, run_dir: Path, cache: Path, episodes: int) -> dict:
     """One whole `jaxppo train` process and its gymnasium evaluation, as a result row."""
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(cache)}
     train = ["jaxppo", "train", "--preset", preset, "--seed", str(seed), "--out", str(run_dir)]
     wall, out = timed([*train, "--no-progress"], env)
     summary = out.strip().splitlines()[-1]
-    evaluate = ["jaxppo", "eval", str(run_dir), "--backend", "gymnasium", "--json"]
+    backend = eval_backend(get_preset(preset).config.env)
+    evaluate = ["jaxppo", "eval", str(run_dir), "--backend", backend, "--json"]
     _, ev = timed([*evaluate, "--episodes", str(episodes)], env)
     result = json.loads(ev)
     return {
@@ -76,6 +83,7 @@ def measure(preset: str, seeds: int, episodes: int, work: Path) -> dict:
     return {
         "preset": preset,
         "env": config.env,
+        "eval_backend": eval_backend(config.env),
         "total_steps": config.total_steps,
         "solved": line[0] if line else None,
         "solved_label": line[1] if line else None,
@@ -92,8 +100,8 @@ def preset_table(result: dict) -> list[str]:
         f"## `jaxppo train --preset {result['preset']}` ({result['env']}, "
         f"{result['total_steps']:,} steps)",
         "",
-        "| seed | compile cache | process wall s | compile s | steady SPS | gymnasium mean "
-        "return | std |",
+        f"| seed | compile cache | process wall s | compile s | steady SPS | "
+        f"{result.get('eval_backend', 'gymnasium')} mean return | std |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in result["rows"]:
@@ -116,8 +124,9 @@ def header(episodes: int) -> list[str]:
     return [
         "Machine: " + describe(machine_info()),
         "",
-        f"Deterministic policy, `jaxppo eval RUN --backend gymnasium --episodes {episodes}` "
-        "(gymnasium.make(env), reset seeds 0..N-1). Each process starts with an empty "
+        f"Deterministic policy, `jaxppo eval RUN --backend B --episodes {episodes}` (B: "
+        "gymnasium, on gymnasium.make(env) with reset seeds 0..N-1; jax, on jaxppo's env, "
+        "for brax's, which gymnasium has no twin of). Each process starts with an empty "
         "compilation cache (cold); the warm row reuses seed 0's.",
         "",
     ]
@@ -158,7 +167,7 @@ def plot(results: list[dict], path: Path) -> None:
         ax.set_xlabel("seed")
         ax.set_xticks(seeds)
     axes_list = list(getattr(axes, "flat", [axes]))
-    axes_list[0].set_ylabel("gymnasium mean return (100 episodes)")
+    axes_list[0].set_ylabel("deterministic mean return (100 episodes)")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

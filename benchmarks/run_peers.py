@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from jaxppo.config import PRESETS
+from jaxppo.presets import PRESETS
 from jaxppo.system.machine import machine_info
 from jaxppo.system.peers import (
     cartpole_peer_runs,

@@ -20,20 +20,20 @@ from jaxppo._version import __version__
 _EXPORTS = {
     "Config": "jaxppo.config",
     "HyperParams": "jaxppo.config",
-    "PRESETS": "jaxppo.config",
-    "ConfigError": "jaxppo.config",
+    "PRESETS": "jaxppo.presets",
+    "ConfigError": "jaxppo.errors",
     "stack_hparams": "jaxppo.config",
     "make_train": "jaxppo.ppo.update",
     "make_update": "jaxppo.ppo.update",
     "make_init": "jaxppo.ppo.update",
     "TrainState": "jaxppo.ppo.update",
     "UpdateMetrics": "jaxppo.ppo.update",
-    "train": "jaxppo.runs.trainer",
-    "TrainResult": "jaxppo.runs.trainer",
-    "TrainingDiverged": "jaxppo.runs.trainer",
-    "load_policy": "jaxppo.runs.policy",
-    "Policy": "jaxppo.runs.policy",
-    "CheckpointError": "jaxppo.runs.checkpoint",
+    "train": "jaxppo.training.trainer",
+    "TrainResult": "jaxppo.training.trainer",
+    "TrainingDiverged": "jaxppo.errors",
+    "load_policy": "jaxppo.analysis.policy",
+    "Policy": "jaxppo.analysis.policy",
+    "CheckpointError": "jaxppo.errors",
 }
 _SUBMODULES = {"envs"}
 

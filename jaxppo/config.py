@@ -1,4 +1,4 @@
-"""What a training run is: a static `Config`, traced `HyperParams`, and the presets.
+"""What a training run is: a static `Config` and traced `HyperParams` (presets: `presets.py`).
 
 `Config` holds everything that shapes the compiled program (sizes, loop counts, switches); it is
 frozen and hashable, so one value means one compile. `HyperParams` holds the floats a sweep may
@@ -14,7 +14,6 @@ import dataclasses
 import math
 import tomllib
 import typing
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -25,14 +24,12 @@ from flax import struct
 
 from jaxppo import envs
 from jaxppo.envs import registered_ids
+from jaxppo.envs.kwargs import normalize_env_kwargs
+from jaxppo.errors import ConfigError
 
 INT32_MAX = 2**31 - 1
 SEED_LAYOUTS = ("map", "vmap")
 ACTIVATIONS = ("tanh", "relu", "gelu", "elu", "silu")
-
-
-class ConfigError(ValueError):
-    """An invalid configuration value; the message names the field and what is allowed."""
 
 
 def _field(default: Any, help: str, **kwargs) -> Any:
@@ -40,60 +37,6 @@ def _field(default: Any, help: str, **kwargs) -> Any:
 
 
 EnvKwargs = tuple[tuple[str, Any], ...]
-
-
-def _parse_value(text: str) -> Any:
-    """A command-line value as int, float or bool where it reads as one, else the string."""
-    text = text.strip()
-    for parse in (int, float):
-        try:
-            return parse(text)
-        except ValueError:
-            pass
-    lowered = text.lower()
-    if lowered in ("true", "false"):
-        return lowered == "true"
-    return text
-
-
-def parse_env_kwargs(text: str) -> EnvKwargs:
-    """`"g=9.81,max_torque=1.5"` -> `(("g", 9.81), ("max_torque", 1.5))`, sorted by name.
-
-    Values become int, float or bool where they read as one. Raises `ConfigError` (naming
-    `env_kwargs`) for a pair that is not NAME=VALUE.
-    """
-    pairs = []
-    for part in text.split(","):
-        if not part.strip():
-            continue
-        name, sep, value = part.partition("=")
-        name = name.strip()
-        if not sep or not name.isidentifier() or not value.strip():
-            raise ConfigError(
-                f"env_kwargs must be NAME=VALUE pairs separated by commas (e.g. "
-                f"g=9.81,max_torque=1.5); got {part.strip()!r}"
-            )
-        pairs.append((name, _parse_value(value)))
-    return tuple(sorted(pairs, key=lambda kv: kv[0]))
-
-
-def _normalize_env_kwargs(value: Any) -> Any:
-    """A mapping, NAME=VALUE text or iterable of pairs as sorted `(name, value)` pairs.
-
-    Anything else is returned unchanged for `Config.validate` to reject.
-    """
-    if isinstance(value, str):
-        return parse_env_kwargs(value)
-    if isinstance(value, Mapping):
-        items = list(value.items())
-    elif isinstance(value, list | tuple) and all(
-        isinstance(kv, list | tuple) and len(kv) == 2 and isinstance(kv[0], str) for kv in value
-    ):
-        items = [tuple(kv) for kv in value]
-    else:
-        return tuple(value) if isinstance(value, list) else value
-    items = [(k, tuple(v) if isinstance(v, list) else v) for k, v in items]  # keep it hashable
-    return tuple(sorted(items, key=lambda kv: str(kv[0])))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,7 +86,7 @@ class Config:
 
     def __post_init__(self):
         # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs.
-        object.__setattr__(self, "env_kwargs", _normalize_env_kwargs(self.env_kwargs))
+        object.__setattr__(self, "env_kwargs", normalize_env_kwargs(self.env_kwargs))
 
     @property
     def batch_size(self) -> int:
@@ -281,168 +224,6 @@ class HyperParams:
 def stack_hparams(settings: list[HyperParams]) -> HyperParams:
     """Stacks settings into one `HyperParams` with `[K]` leaves, for `vmap(..., in_axes=0)`."""
     return jax.tree_util.tree_map(lambda *xs: jnp.asarray(xs, jnp.float32), *settings)
-
-
-@dataclasses.dataclass(frozen=True)
-class Preset:
-    """A named pair of static config and hyperparameters."""
-
-    config: Config
-    hparams: HyperParams
-    summary: str
-
-
-# The recipe of the brax presets (see them below).
-_BRAX_CONFIG = Config(
-    env="brax:inverted_pendulum",
-    total_steps=2_000_000,
-    num_envs=64,
-    num_steps=64,
-    minibatch_size=512,
-    num_epochs=4,
-    shared_backbone=False,
-    anneal_lr=True,
-    normalize_obs=True,
-)
-_BRAX_HPARAMS = HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.0, reward_scale=0.1)
-
-PRESETS: dict[str, Preset] = {
-    "article": Preset(
-        Config(),
-        HyperParams(),
-        "the article's workload: 1 env x 2048 steps, 64-sample minibatches, 10 epochs, 1M steps",
-    ),
-    "fast": Preset(
-        # Tuned on a 2-core CPU: 64 x 64 keeps every update one large batch; 4 epochs of
-        # 512-sample minibatches halve the gradient FLOPs of the article's 10 x 64; a smaller
-        # discount, scaled rewards and normalised observations make the critic easy to fit.
-        Config(
-            total_steps=500_000,
-            num_envs=64,
-            num_steps=64,
-            minibatch_size=512,
-            num_epochs=4,
-            anneal_lr=True,
-            normalize_obs=True,
-        ),
-        HyperParams(lr=2e-3, gamma=0.95, ent_coef=0.0, reward_scale=0.1),
-        "solve Pendulum-v1 in the least wall time on a CPU",
-    ),
-    # brax's envs need the brax extra (pip install -e '.[brax]'). Tuned on a 2-core CPU from
-    # the fast preset: separate actor and critic (the shared torso left one seed in three
-    # drifting into the rail's end at ~550 steps), 2M steps, GAE lambda 0.9; every seed of
-    # 0-2 then keeps the pole up (deterministic return >= 986 of 1000).
-    "brax-inverted-pendulum": Preset(
-        _BRAX_CONFIG,
-        _BRAX_HPARAMS,
-        "balance brax's inverted_pendulum for its 1000 steps (a mean return >= 950)",
-    ),
-    # The same recipe: ~9,340 of brax's inverted_double_pendulum's ~9,360 after 0.35M steps
-    # (brax's published PPO: about 9,300 after 20M); 1M steps is a margin.
-    "brax-inverted-double-pendulum": Preset(
-        dataclasses.replace(
-            _BRAX_CONFIG, env="brax:inverted_double_pendulum", total_steps=1_000_000
-        ),
-        _BRAX_HPARAMS,
-        "balance brax's inverted_double_pendulum (about 9,340 of 9,360) in about a minute",
-    ),
-    # gymnasium's classic control (the presets' 5-seed results: benchmarks/results/
-    # classic_control.md, written by benchmarks/classic_control.py).
-    # rl-zoo's tuned PPO for CartPole-v1 (8 envs x 32 steps, one 256-sample minibatch, 20
-    # epochs, lr 1e-3 annealed, gamma 0.98, lambda 0.8, no entropy bonus, 100k steps), less its
-    # annealed clip range (jaxppo's clip is constant): every seed of 0-4 balances all 500 steps.
-    "cartpole": Preset(
-        Config(
-            env="CartPole-v1",
-            total_steps=100_000,
-            num_envs=8,
-            num_steps=32,
-            minibatch_size=256,
-            num_epochs=20,
-            anneal_lr=True,
-        ),
-        HyperParams(lr=1e-3, gamma=0.98, gae_lambda=0.8, ent_coef=0.0),
-        "balance CartPole-v1 for its 500 steps (gymnasium's threshold 475) in seconds",
-    ),
-    # The fast preset's batch shape (16 x 128, 512-sample minibatches, 4 epochs), lr 2.5e-3
-    # annealed, rewards scaled by 0.1, raw observations (the two recipes tried with normalised
-    # ones stayed at -500). Every seed of 0-4 swings up in about 80 steps (threshold -100).
-    "acrobot": Preset(
-        Config(
-            env="Acrobot-v1",
-            total_steps=300_000,
-            num_envs=16,
-            num_steps=128,
-            minibatch_size=512,
-            num_epochs=4,
-            anneal_lr=True,
-        ),
-        HyperParams(lr=2.5e-3, reward_scale=0.1),
-        "swing Acrobot-v1's tip above the bar in about 80 steps (gymnasium's threshold -100)",
-    ),
-    # MountainCar-v0 is the known hard case of PPO's dithering exploration: uniformly random
-    # actions reach the flag in 0 of 20,000 episodes of 200 steps (1 in 4,000 of 1,000
-    # steps), so the learner never sees a reward other than -1. rl-zoo's PPO recipe (16 x 16,
-    # normalised observations, lambda 0.98, no entropy bonus, 1M steps) is kept as the
-    # preset; it reaches -200 on every seed (benchmarks/results/classic_control.md).
-    "mountain-car": Preset(
-        Config(
-            env="MountainCar-v0",
-            total_steps=1_000_000,
-            num_envs=16,
-            num_steps=16,
-            minibatch_size=64,
-            num_epochs=4,
-            normalize_obs=True,
-        ),
-        HyperParams(gae_lambda=0.98, ent_coef=0.0),
-        "rl-zoo's PPO recipe for MountainCar-v0; PPO's exploration does not reach the flag",
-    ),
-    # What did it: normalised observations. Gaussian noise of std 1 reaches the flag in about
-    # 1.5% of random episodes; with raw observations (velocity ~0.07, position ~1) the policy
-    # learns to stop pushing (return 0) before it credits those, with normalised ones every
-    # seed of 0-4 learns to swing (about 93). The entropy bonus is a margin (without it two
-    # seeds tried still solved).
-    "mountain-car-continuous": Preset(
-        Config(
-            env="MountainCarContinuous-v0",
-            total_steps=1_000_000,
-            num_envs=32,
-            num_steps=256,
-            minibatch_size=1024,
-            num_epochs=4,
-            normalize_obs=True,
-        ),
-        HyperParams(lr=1e-3),
-        "drive MountainCarContinuous-v0 up the hill (gymnasium's threshold 90)",
-    ),
-}
-DEFAULT_PRESET = "fast"
-# The preset that trains each native env (what `jaxppo check --env ID` trains and compares).
-ENV_PRESETS = {
-    "Pendulum-v1": "fast",
-    "CartPole-v1": "cartpole",
-    "Acrobot-v1": "acrobot",
-    "MountainCar-v0": "mountain-car",
-    "MountainCarContinuous-v0": "mountain-car-continuous",
-}
-
-
-def preset_for_env(env_id: str) -> str:
-    """The name of the preset that trains `env_id` (ConfigError for an env without one)."""
-    try:
-        return ENV_PRESETS[env_id]
-    except KeyError:
-        raise ConfigError(
-            f"env: no preset trains {env_id}; envs with one: {', '.join(ENV_PRESETS)}"
-        ) from None
-
-
-def get_preset(name: str) -> Preset:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ConfigError(f"preset must be one of {', '.join(PRESETS)}; got {name!r}") from None
 
 
 CONFIG_FIELDS = {f.name: f for f in dataclasses.fields(Config)}

@@ -10,8 +10,9 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from jaxppo.config import PRESETS, Config
+from jaxppo.config import Config
 from jaxppo.ppo.update import TrainState, make_train
+from jaxppo.presets import PRESETS
 
 # 4 envs x 32 steps = 128-sample updates in 4 minibatches, 2 epochs, 3 updates.
 TINY = Config(

@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
+from jaxppo.analysis.evaluate import evaluate_gymnasium
+from jaxppo.analysis.policy import load_policy
 from jaxppo.config import HyperParams
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.update import make_components, make_init
 from jaxppo.reference.rollout import GymnasiumRollout
-from jaxppo.runs.evaluate import evaluate_gymnasium
-from jaxppo.runs.policy import load_policy
-from jaxppo.runs.trainer import train
+from jaxppo.training.trainer import train
 from tests import helpers
 
 NEW_ENVS = ("CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0")

@@ -91,7 +91,7 @@ def test_flags_override_file_override_preset(tmp_path, monkeypatch):
         captured.update(config=config, hparams=hparams, seed=seed, num_seeds=num_seeds)
         raise SystemExit(0)
 
-    monkeypatch.setattr("jaxppo.runs.trainer.train", fake_train)
+    monkeypatch.setattr("jaxppo.training.trainer.train", fake_train)
     path = tmp_path / "c.toml"
     path.write_text("num_envs = 8\nlr = 0.005\nhidden_sizes = [32, 32]\n")
     with pytest.raises(SystemExit):
@@ -179,7 +179,7 @@ def test_env_kwargs_flag_overrides_the_file_table(tmp_path, monkeypatch):
         captured.update(config=config)
         raise SystemExit(0)
 
-    monkeypatch.setattr("jaxppo.runs.trainer.train", fake_train)
+    monkeypatch.setattr("jaxppo.training.trainer.train", fake_train)
     path = tmp_path / "c.toml"
     path.write_text("num_envs = 8\n\n[env_kwargs]\ng = 9.81\nmax_episode_steps = 300\n")
     with pytest.raises(SystemExit):
@@ -233,7 +233,7 @@ def test_config_json_records_env_kwargs_and_eval_uses_them(tmp_path, capsys):
         "g": 9.81,
         "max_torque": 1.5,
     }
-    from jaxppo.runs.policy import load_policy
+    from jaxppo.analysis.policy import load_policy
 
     policy = load_policy(out)
     assert policy.config.env_kwargs == (("g", 9.81), ("max_torque", 1.5))

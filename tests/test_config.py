@@ -5,18 +5,11 @@ import json
 
 import pytest
 
-from jaxppo.config import (
-    PRESETS,
-    Config,
-    ConfigError,
-    HyperParams,
-    apply_overrides,
-    from_dict,
-    load_toml,
-    parse_env_kwargs,
-    to_dict,
-)
+from jaxppo.config import Config, HyperParams, apply_overrides, from_dict, load_toml, to_dict
+from jaxppo.envs.kwargs import parse_env_kwargs
+from jaxppo.errors import ConfigError
 from jaxppo.ppo.update import make_components
+from jaxppo.presets import PRESETS
 
 
 def test_default_is_no_kwargs():
@@ -110,7 +103,7 @@ def test_from_dict_rejects_unknown_names():
 
 
 def test_gymnasium_backend_refuses_what_gymnasium_cannot_express(tmp_path):
-    from jaxppo.runs.trainer import train
+    from jaxppo.training.trainer import train
 
     Config(env_backend="gymnasium", env_kwargs={"g": 9.81, "max_episode_steps": 50}).validate()
     config = Config(env_backend="gymnasium", env_kwargs={"max_torque": 1.5}).validate()
@@ -126,3 +119,39 @@ def test_make_components_builds_the_env_with_the_kwargs():
     assert parts.env_params.g == 9.81 and parts.env_params.max_torque == 1.5
     assert parts.env.action_space.high.tolist() == [1.5]
     assert make_components(Config()).env_params.g == 10.0
+
+
+def test_a_config_file_may_name_its_preset(tmp_path):
+    from jaxppo.presets import PRESETS, resolve
+
+    path = tmp_path / "run.toml"
+    path.write_text('preset = "cartpole"\nnum_envs = 4\nlr = 1e-3\n')
+    config, hparams = resolve(None, path, {})
+    assert config.env == "CartPole-v1" and config.num_envs == 4  # the file over its preset
+    assert hparams.lr == pytest.approx(1e-3)
+    assert config.num_steps == PRESETS["cartpole"].config.num_steps
+    # Flags over the file, and --preset over the file's preset.
+    config, _ = resolve("acrobot", path, {"num_envs": 8})
+    assert config.env == "Acrobot-v1" and config.num_envs == 8
+    path.write_text("preset = 3\n")
+    with pytest.raises(ConfigError, match="preset must be a name"):
+        resolve(None, path, {})
+    path.write_text('preset = "nope"\n')
+    with pytest.raises(ConfigError, match="preset must be one of"):
+        resolve(None, path, {})
+
+
+def test_the_readme_config_file_example_resolves(tmp_path):
+    from pathlib import Path
+
+    from jaxppo.presets import resolve
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    example = readme.split("```toml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "run.toml"
+    path.write_text(example)
+    config, hparams = resolve(None, path, {})
+    config.validate()
+    hparams.validate()
+    assert config.env == "CartPole-v1" and config.num_envs == 16
+    assert dict(config.env_kwargs) == {"max_episode_steps": 300}

@@ -1,7 +1,8 @@
-"""The package's layers: every module imports only its own layer and those below it.
+"""The package's layers: every module imports only its own layer and those below it, and no
+two modules import each other, directly or through others.
 
-Lazy imports inside functions count too: a function-level import of a higher layer is the
-same dependency, only hidden.
+Lazy imports inside functions count too: a function-level import of a higher layer (or one
+that closes a cycle) is the same dependency, only hidden.
 """
 
 import ast
@@ -13,22 +14,26 @@ ROOT = Path(jaxppo.__file__).parent
 # Bottom to top; one rank per layer (modules of the same rank may import each other).
 RANKS = {
     "_version": 0,
+    "errors": 0,
     "system": 0,
     "envs": 1,
     "config": 2,
+    "presets": 2,
     "ppo": 3,
     "reference": 4,
-    "runs": 5,
-    "check": 6,
-    "bench": 6,
-    "cli": 7,
-    "__main__": 8,
-    "__init__": 8,
+    "store": 5,
+    "analysis": 6,
+    "training": 7,
+    "check": 8,
+    "bench": 8,
+    "cli": 9,
+    "__main__": 10,
+    "__init__": 10,
 }
 
 
 def _layer(module: str) -> str:
-    """`jaxppo.runs.trainer` -> `runs`; `jaxppo` itself -> `__init__`."""
+    """`jaxppo.training.trainer` -> `runs`; `jaxppo` itself -> `__init__`."""
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "__init__"
 
@@ -62,3 +67,86 @@ def test_no_import_runs_upward():
 def test_every_package_has_a_layer():
     layers = {p.relative_to(ROOT).with_suffix("").parts[0] for p in ROOT.rglob("*.py")}
     assert layers <= set(RANKS), sorted(layers - set(RANKS))
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(("jaxppo", *parts))
+
+
+def _targets(path: Path, modules: set[str]) -> set[str]:
+    """The package's modules that `path` imports (`from a import b`: module `a.b` if there
+    is one, else `a`)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names = [f"{node.module}.{a.name}" for a in node.names]
+            names = [n if n in modules else node.module for n in names]
+        else:
+            continue
+        found |= {n for n in names if n in modules}
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    paths = sorted(ROOT.rglob("*.py"))
+    modules = {_module_name(p) for p in paths}
+    return {_module_name(p): _targets(p, modules) - {_module_name(p)} for p in paths}
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle as a path `[a, b, ..., a]`, or None (depth-first, three colours)."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (cycle := visit(nxt)):
+                return cycle
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def test_no_import_cycles():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "an import cycle: " + " -> ".join(cycle)
+
+
+def test_the_cycle_finder_finds_one():
+    # The test above must be able to fail: a three-module cycle and a clean graph.
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_no_test_hooks_in_the_package():
+    # Kill points for crash tests live in tests/kill_at.py; a variable left set in a shell
+    # must never change what a user's run does.
+    hooks = [
+        str(p.relative_to(ROOT)) for p in ROOT.rglob("*.py") if "FAULT_INJECT" in p.read_text()
+    ]
+    assert not hooks, hooks
+
+
+def test_public_names_are_not_shadowed_by_subpackages():
+    # Importing a sub-package binds its name on `jaxppo`: none may share a public name
+    # (a package `jaxppo/train/` once turned `jaxppo.train(...)` into a module).
+    import importlib
+
+    for path in sorted(ROOT.rglob("*.py")):
+        if path.stem != "__main__":  # running it is the command itself
+            importlib.import_module(_module_name(path))
+    shadowed = [n for n in jaxppo._EXPORTS if isinstance(getattr(jaxppo, n), type(jaxppo))]
+    assert not shadowed, shadowed

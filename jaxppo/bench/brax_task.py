@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 from jaxppo import envs
-from jaxppo.config import get_preset, parse_env_kwargs
+from jaxppo.envs.kwargs import parse_env_kwargs
+from jaxppo.presets import get_preset
 
 PRESET = "brax-inverted-pendulum"  # its recipe also holds inverted_double_pendulum
 COLUMNS = (

@@ -18,10 +18,11 @@ import time
 
 from jaxppo.bench import training
 from jaxppo.config import Config, HyperParams
+from jaxppo.system.machine import available_cores
 
 
 def _cores() -> int:
-    return len(os.sched_getaffinity(0))
+    return len(available_cores())
 
 
 def seed_rows(config: Config, hparams: HyperParams, seeds: tuple[int, ...], updates: int):
@@ -206,11 +207,12 @@ def _row(what: str, wall: float, summary: dict) -> dict:
 def tensorboard_cost(chunks: int = 25, updates_per_chunk: int = 40, agents: int = 1) -> dict:
     """What writing TensorBoard costs a run: `chunks` writes of `updates_per_chunk` rows per
     agent (the driver writes once per chunk, from host copies), into a temporary folder."""
-    from jaxppo.config import PRESETS, to_dict
-    from jaxppo.runs.run_folder import RunFolder
-    from jaxppo.runs.tensorboard import TensorBoardLog
+    from jaxppo.config import to_dict
+    from jaxppo.presets import PRESETS
+    from jaxppo.store import metrics
+    from jaxppo.store.tensorboard import TensorBoardLog
 
-    names = RunFolder.metric_columns()
+    names = metrics.COLUMNS
     members = [(0, seed) for seed in range(agents)]
     preset = PRESETS["fast"]
     with tempfile.TemporaryDirectory() as out:

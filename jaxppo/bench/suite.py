@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from jaxppo.bench import env_only, report, scale, training
-from jaxppo.config import PRESETS
+from jaxppo.presets import PRESETS
 from jaxppo.system import peers
 from jaxppo.system.machine import describe, machine_info
 

@@ -18,14 +18,15 @@ import numpy as np
 
 from jaxppo.config import Config, HyperParams
 from jaxppo.ppo.update import make_init
+from jaxppo.system.machine import available_cores
 
 
 def _program(config: Config, hparams: HyperParams, num_seeds: int, updates: int, first_seed=0):
     """The driver's own compiled program for `num_seeds` stacked seeds and `updates` updates
     (its `seed_layout` decides map or vmap): `(initial state, run(state) -> state, compile s)`."""
+    from jaxppo.ppo.stacking import over_seeds
     from jaxppo.ppo.update import make_run_chunk
-    from jaxppo.runs.run_folder import RunSpec
-    from jaxppo.runs.trainer import member_inputs, over_seeds
+    from jaxppo.store.spec import RunSpec, member_inputs
 
     config = dataclasses.replace(config, total_steps=updates * config.batch_size)
     keys, stacked = member_inputs(RunSpec(config, hparams, first_seed, num_seeds))
@@ -74,7 +75,7 @@ def measure_processes(
     """
     from jaxppo.config import to_dict
 
-    processes = processes or len(os.sched_getaffinity(0)) or 1
+    processes = processes or len(available_cores())
     if num_seeds % processes:
         raise ValueError(f"{num_seeds} seeds do not split over {processes} processes")
     spec = {
@@ -133,7 +134,7 @@ def _next_row(results, children, deadline: float) -> dict:
 
 def _child(spec: dict, core: int, barrier, results) -> None:
     """One of `measure_processes`' processes: pin, compile, meet the others, run, report."""
-    allowed = sorted(os.sched_getaffinity(0))
+    allowed = available_cores()
     os.sched_setaffinity(0, {allowed[core % len(allowed)]})  # before JAX starts its threads
     try:
         row = _child_measure(spec, core, barrier)
@@ -169,7 +170,7 @@ def whole_process(args: list[str], cache_dir: str | None, run_dir: Path | None =
     `cache_dir` None turns the compile cache off (`JAXPPO_COMPILE_CACHE=0`). The run folder
     is a temporary one, deleted after, unless `run_dir` names where to keep it (for `eval`).
     """
-    from jaxppo.runs.run_folder import RunFolder
+    from jaxppo.store.run_folder import RunFolder
 
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": cache_dir or "0"}
     with tempfile.TemporaryDirectory() as out:

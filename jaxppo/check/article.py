@@ -167,10 +167,10 @@ def _jaxppo_job(plan: ArticlePlan, bootstrap: bool, run_dir: Path, cpus: set[int
 def train_and_evaluate(plan: ArticlePlan, bootstrap_truncation: bool, run_dir: Path) -> dict:
     """jaxppo's side, in this process: the `article` preset, `plan.seeds` seeds as one stack,
     each seed's final policy evaluated on gymnasium. A run already in `run_dir` is replaced."""
-    from jaxppo.config import PRESETS
-    from jaxppo.runs.evaluate import evaluate_run
-    from jaxppo.runs.policy import load_run
-    from jaxppo.runs.trainer import train
+    from jaxppo.analysis.evaluate import evaluate_run
+    from jaxppo.analysis.policy import load_run
+    from jaxppo.presets import PRESETS
+    from jaxppo.training.trainer import train
 
     preset = PRESETS["article"]
     config = dataclasses.replace(
@@ -234,7 +234,7 @@ def sections(
 
     `peers_dir` defaults to `jaxppo.system.peers.find_peers_dir()`; `cores` to the cores this
     process may run on. jaxppo's runs go to `out/runs/article/`."""
-    from jaxppo.runs.distributed import available_cores
+    from jaxppo.system.machine import available_cores
 
     start = time.perf_counter()
     peers_dir = peers_dir if peers_dir is not None else peers.find_peers_dir()

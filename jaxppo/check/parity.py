@@ -24,11 +24,11 @@ import numpy as np
 from scipy import stats
 
 from jaxppo import envs
+from jaxppo.analysis.evaluate import evaluate_jax
 from jaxppo.ppo.acting import ActFn
 from jaxppo.reference import bridge, gym_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.reference.twins import concat_cases
-from jaxppo.runs.evaluate import evaluate_jax
 
 DEFAULT_ENV_ID = "Pendulum-v1"
 
@@ -342,7 +342,7 @@ def evaluation_parity(
 
 def policy_functions(run_dir: str) -> PolicyUnderTest:
     """A run's deterministic policy, as the evaluators take it."""
-    from jaxppo.runs.policy import load_policy
+    from jaxppo.analysis.policy import load_policy
 
     policy = load_policy(run_dir)
     return PolicyUnderTest(policy.act_fn, policy.params, policy.obs_stats)
@@ -353,7 +353,7 @@ def main(argv: list[str]) -> None:
     `python -m jaxppo.check.parity [RUN_DIR] [--quick] [--env ID] [--env-kwargs g=9.81,...]`."""
     import argparse
 
-    from jaxppo.config import parse_env_kwargs
+    from jaxppo.envs.kwargs import parse_env_kwargs
 
     parser = argparse.ArgumentParser(prog="python -m jaxppo.check.parity")
     parser.add_argument("run_dir", nargs="?")

@@ -24,12 +24,14 @@ from pathlib import Path
 import numpy as np
 
 from jaxppo import envs
+from jaxppo.analysis.plotting import draw_solved
 from jaxppo.check import article, parity
 from jaxppo.check.parity import Section
-from jaxppo.config import PRESETS, Config, ConfigError, HyperParams, preset_for_env
+from jaxppo.config import Config, HyperParams
+from jaxppo.errors import ConfigError
+from jaxppo.presets import PRESETS, preset_for_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
-from jaxppo.runs.plotting import draw_solved
-from jaxppo.runs.run_folder import RunFolder
+from jaxppo.store.run_folder import RunFolder
 from jaxppo.system.machine import describe, machine_info
 from jaxppo.system.peers import find_peers_dir
 
@@ -72,7 +74,7 @@ def _x64_sections(
 
 
 def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
-    from jaxppo.runs.trainer import train
+    from jaxppo.training.trainer import train
 
     curves, finals = [], []
     for seed in range(seeds):
@@ -243,7 +245,7 @@ def run(
     gymnasium cannot express them, or `run_dir` trained another env.
     """
     from jaxppo.reference.gym_env import gymnasium_kwargs
-    from jaxppo.runs.trainer import train
+    from jaxppo.training.trainer import train
 
     plan = PLANS[mode]
     env_kwargs = Config(env_kwargs=env_kwargs).env_kwargs  # sorted (name, value) pairs

@@ -13,6 +13,10 @@ import numbers
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
+from jaxppo.errors import ConfigError
+
+EnvKwargs = tuple[tuple[str, Any], ...]  # sorted (name, value) pairs: hashable
+
 # What a parameter must be (each rule's text is how the error says it).
 POSITIVE_INT = "a positive integer"
 BOOL = "true or false"
@@ -92,3 +96,60 @@ class FromKwargs:
     @property
     def default_params(self):
         return self.params_cls(**dict(self.overrides))
+
+
+# --- env kwargs as a user writes them (a flag's text, a TOML table, a list of pairs) ---------
+
+
+def _parse_value(text: str) -> Any:
+    """A command-line value as int, float or bool where it reads as one, else the string."""
+    text = text.strip()
+    for parse in (int, float):
+        try:
+            return parse(text)
+        except ValueError:
+            pass
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    return text
+
+
+def parse_env_kwargs(text: str) -> EnvKwargs:
+    """`"g=9.81,max_torque=1.5"` -> `(("g", 9.81), ("max_torque", 1.5))`, sorted by name.
+
+    Values become int, float or bool where they read as one. Raises `ConfigError` (naming
+    `env_kwargs`) for a pair that is not NAME=VALUE.
+    """
+    pairs = []
+    for part in text.split(","):
+        if not part.strip():
+            continue
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        if not sep or not name.isidentifier() or not value.strip():
+            raise ConfigError(
+                f"env_kwargs must be NAME=VALUE pairs separated by commas (e.g. "
+                f"g=9.81,max_torque=1.5); got {part.strip()!r}"
+            )
+        pairs.append((name, _parse_value(value)))
+    return tuple(sorted(pairs, key=lambda kv: kv[0]))
+
+
+def normalize_env_kwargs(value: Any) -> Any:
+    """A mapping, NAME=VALUE text or iterable of pairs as sorted `(name, value)` pairs.
+
+    Anything else is returned unchanged for `Config.validate` to reject.
+    """
+    if isinstance(value, str):
+        return parse_env_kwargs(value)
+    if isinstance(value, Mapping):
+        items = list(value.items())
+    elif isinstance(value, list | tuple) and all(
+        isinstance(kv, list | tuple) and len(kv) == 2 and isinstance(kv[0], str) for kv in value
+    ):
+        items = [tuple(kv) for kv in value]
+    else:
+        return tuple(value) if isinstance(value, list) else value
+    items = [(k, tuple(v) if isinstance(v, list) else v) for k, v in items]  # keep it hashable
+    return tuple(sorted(items, key=lambda kv: str(kv[0])))

@@ -18,7 +18,8 @@ import optax
 from flax import struct
 
 from jaxppo import envs
-from jaxppo.config import Config, ConfigError, HyperParams
+from jaxppo.config import Config, HyperParams
+from jaxppo.errors import ConfigError
 from jaxppo.ppo.acting import policy_inputs
 from jaxppo.ppo.distributions import distribution_for
 from jaxppo.ppo.gae import gae
@@ -63,6 +64,21 @@ class UpdateMetrics(NamedTuple):
     explained_variance: jax.Array
     learning_rate: jax.Array  # the rate used by this update's last gradient step
     params_finite: jax.Array  # bool: every parameter is finite after the update
+
+
+# What a run logs per update and agent (metrics.csv, TensorBoard), in column order; env_steps
+# is the step axis and params_finite only a check, so neither is among them.
+LOGGED_METRICS = (
+    "episode_return",
+    "episodes",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_frac",
+    "explained_variance",
+    "learning_rate",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -370,12 +386,3 @@ def make_run_chunk(
         return jax.lax.fori_loop(0, count, body, (state, rows))
 
     return run
-
-
-class Program(NamedTuple):
-    """A run's compiled program, as the host driver uses it (built by `runs.trainer` for the
-    jax backend and by `reference.backend` for gymnasium's)."""
-
-    state: TrainState  # initial state, leaves [S, ...] (a leading seed axis)
-    run: Callable[[TrainState, int], tuple[TrainState, UpdateMetrics]]  # metrics [S, length]
-    close: Callable[[], None]  # releases what the program holds (gymnasium's envs)

@@ -1,6 +1,6 @@
 """Evaluating a policy on gymnasium's own env, and what both evaluators share.
 
-jaxppo has two evaluators, one per side: `jaxppo.runs.evaluate.evaluate_jax` (jaxppo's env)
+jaxppo has two evaluators, one per side: `jaxppo.analysis.evaluate.evaluate_jax` (jaxppo's env)
 and `evaluate_gymnasium` here. Both take the policy as `act(params, stats, obs [N, O], key)
 -> action [N, A]` (`jaxppo.ppo.acting.make_act`), run the episodes in batches of at most
 `batch_size`, accept injected start states, and call the policy with the same key at the same

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from jaxppo import envs
-from jaxppo.config import ConfigError
+from jaxppo.errors import ConfigError
 from jaxppo.reference import twins
 
 TIME_LIMIT = "max_episode_steps"
@@ -43,18 +43,16 @@ def _changed(env_id: str, env_kwargs: EnvKwargs) -> list[tuple[str, Any]]:
     ]
 
 
-def check_twin(env_id: str) -> twins.Twin:
-    """The twin of `env_id`; refuses, in one line, an env gymnasium has no twin of (brax's)."""
-    if envs.is_brax_id(env_id):
-        name = env_id[len(envs.BRAX_PREFIX) :]
-        raise ConfigError(
-            f"gymnasium has no twin of brax's {name}; evaluate on jaxppo's env (--backend jax)"
-        )
+def check_twin(
+    env_id: str, instead: str = "evaluate on jaxppo's env (--backend jax)"
+) -> twins.Twin:
+    """The twin of `env_id`; refuses, in one line, an env gymnasium has no twin of (brax's),
+    saying what to do `instead`."""
     if not envs.is_env_id(env_id):
         known = ", ".join(envs.registered_ids())
         raise ConfigError(f"env: unknown env id {env_id!r}; known ids: {known}")
     if not twins.has_twin(env_id):
-        raise ConfigError(f"gymnasium has no twin of {env_id}; use jaxppo's env (--backend jax)")
+        raise ConfigError(f"gymnasium has no twin of {env_id}; {instead}")
     return twins.get(env_id)
 
 

@@ -23,8 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxppo.config import ConfigError
-from jaxppo.reference.gym_env import gymnasium_kwargs
+from jaxppo.errors import ConfigError
+from jaxppo.reference.gym_env import check_twin, gymnasium_kwargs
 
 RENDER_EXTRA = "pip install -e '.[render]'"
 FFMPEG_PACKAGE = "imageio-ffmpeg"
@@ -49,12 +49,8 @@ class RenderResult(NamedTuple):
 
 
 def check_renderable(env_id: str) -> None:
-    """Refuses env ids gymnasium's renderer cannot draw (brax's), in one line."""
-    if env_id.startswith("brax:"):
-        raise ConfigError(
-            f"cannot render {env_id}: --render draws gymnasium's environments, and brax "
-            "environments have no gymnasium twin"
-        )
+    """Refuses env ids gymnasium's renderer cannot draw (those without a twin), in one line."""
+    check_twin(env_id, instead="--render draws gymnasium's environments only")
 
 
 def check_output(path: str | Path) -> str:
@@ -180,7 +176,7 @@ def render_episode(
     config, policy, path: str | Path, seed: int = 0, size: int | None = None
 ) -> RenderResult:
     """Plays and writes one episode of `policy` (numpy observation -> action, e.g. a
-    deterministic `runs.policy.Policy`) of a run of `config` in gymnasium's renderer, from
+    deterministic `analysis.policy.Policy`) of a run of `config` in gymnasium's renderer, from
     `env.reset(seed=seed)`."""
     path = Path(path)
     check_renderable(config.env)

@@ -1,10 +1,17 @@
-"""What every benchmark row records: versions, XLA flags, CPU model, cores, date."""
+"""The machine: the cores this process may use, and what every benchmark row records about
+it (versions, XLA flags, CPU model, cores, date)."""
 
 from __future__ import annotations
 
 import datetime
 import os
 import platform
+
+
+def available_cores() -> list[int]:
+    """The cores this process may run on (its affinity, which a launcher or `taskset` may
+    have narrowed: what it can use, unlike `os.cpu_count()`, which counts the machine's)."""
+    return sorted(os.sched_getaffinity(0))
 
 
 def cpu_model() -> str:
@@ -28,7 +35,7 @@ def machine_info() -> dict[str, str]:
         "jaxlib": jaxlib.__version__,
         "xla_flags": os.environ.get("XLA_FLAGS", "") or "(none)",
         "cpu": cpu_model(),
-        "cores": str(os.cpu_count()),
+        "cores": str(len(available_cores())),
     }
 
 

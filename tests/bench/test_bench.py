@@ -8,7 +8,7 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.bench import env_only, report, scale, suite, training
-from jaxppo.config import PRESETS
+from jaxppo.presets import PRESETS
 from jaxppo.system import peers
 
 
@@ -53,7 +53,7 @@ def test_missing_peer_venv_is_reported_not_raised(tmp_path):
 def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
     tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048, 4096, 2048)
     monkeypatch.setitem(suite.PLANS, "quick", tiny)
-    # The rows' own commands are tested where they live (tests/runs); here, the tables.
+    # The rows' own commands are tested where they live (tests/training); here, the tables.
     monkeypatch.setattr(
         training,
         "measure_processes",

@@ -11,7 +11,7 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.bench import env_only, suite
-from jaxppo.config import PRESETS
+from jaxppo.presets import PRESETS
 from jaxppo.system import peers
 
 PEERS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "peers"

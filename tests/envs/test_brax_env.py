@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
-from jaxppo.config import Config, ConfigError, HyperParams
+from jaxppo.config import Config, HyperParams
 from jaxppo.envs import brax_env
+from jaxppo.errors import ConfigError
 from jaxppo.reference import gym_env
 
 NEEDS_BRAX = "needs the brax extra: pip install -e '.[brax]'"
@@ -64,8 +65,7 @@ def test_gymnasium_has_no_twin_of_a_brax_env():
     with pytest.raises(ConfigError) as info:
         gym_env.gymnasium_kwargs("brax:inverted_pendulum")
     assert str(info.value) == (
-        "gymnasium has no twin of brax's inverted_pendulum; evaluate on jaxppo's env "
-        "(--backend jax)"
+        "gymnasium has no twin of brax:inverted_pendulum; evaluate on jaxppo's env (--backend jax)"
     )
 
 
@@ -171,9 +171,9 @@ def test_round_trip_through_to_brax_steps_as_brax_does(brax_envs):
 
 
 def test_config_accepts_brax_ids_and_trains_and_evaluates(brax_envs, tmp_path):
-    from jaxppo.runs.evaluate import evaluate_run
-    from jaxppo.runs.policy import load_run
-    from jaxppo.runs.trainer import train
+    from jaxppo.analysis.evaluate import evaluate_run
+    from jaxppo.analysis.policy import load_run
+    from jaxppo.training.trainer import train
 
     config = Config(
         env="brax:fast",
@@ -190,7 +190,7 @@ def test_config_accepts_brax_ids_and_trains_and_evaluates(brax_envs, tmp_path):
     assert result.metrics["episodes"].sum() > 0  # 64-step rollouts end 20-step episodes
     report = evaluate_run(load_run(tmp_path / "run"), episodes=3, seed=0)
     assert report.results[0].returns.shape == (3,) and np.isfinite(report.results[0].mean)
-    with pytest.raises(ConfigError, match="no twin of brax's fast"):
+    with pytest.raises(ConfigError, match="no twin of brax:fast"):
         evaluate_run(load_run(tmp_path / "run"), episodes=3, seed=0, backend="gymnasium")
 
 
@@ -232,10 +232,10 @@ def test_default_backend_is_the_fastest_measured(brax_envs):
 
 @pytest.mark.slow
 def test_short_training_balances_the_pendulum_longer(brax_envs):
-    from jaxppo.config import PRESETS
+    from jaxppo.analysis.evaluate import evaluate_jax
     from jaxppo.ppo.acting import make_act
     from jaxppo.ppo.update import acting_stats, make_components, make_train
-    from jaxppo.runs.evaluate import evaluate_jax
+    from jaxppo.presets import PRESETS
 
     preset = PRESETS["brax-inverted-pendulum"]
     config = dataclasses.replace(preset.config, total_steps=300_000)

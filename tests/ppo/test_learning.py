@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
-from jaxppo.config import PRESETS
+from jaxppo.analysis.evaluate import evaluate_gymnasium, evaluate_jax
 from jaxppo.ppo.acting import make_act
 from jaxppo.ppo.update import acting_stats, make_components
-from jaxppo.runs.evaluate import evaluate_gymnasium, evaluate_jax
+from jaxppo.presets import PRESETS
 from tests.helpers import trained_fast_preset
 
 

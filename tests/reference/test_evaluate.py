@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
+from jaxppo.analysis.evaluate import EvalResult, evaluate_jax
 from jaxppo.ppo.acting import make_act
 from jaxppo.ppo.update import make_components
 from jaxppo.reference.evaluate import batches, evaluate_gymnasium
-from jaxppo.runs.evaluate import EvalResult, evaluate_jax
 from tests.helpers import TINY
 
 ENV = envs.make("Pendulum-v1")

@@ -7,13 +7,15 @@ import pytest
 
 import jaxppo
 from jaxppo import envs
+from jaxppo.analysis.evaluate import evaluate_jax
 from jaxppo.check import parity
-from jaxppo.config import PRESETS, Config, ConfigError
+from jaxppo.config import Config
+from jaxppo.errors import ConfigError
 from jaxppo.ppo.update import make_components
+from jaxppo.presets import PRESETS
 from jaxppo.reference import gym_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.reference.rollout import GymnasiumRollout
-from jaxppo.runs.evaluate import evaluate_jax
 
 
 def test_default_env_needs_no_kwargs():

@@ -15,10 +15,11 @@ import gymnasium  # noqa: E402
 from PIL import Image  # noqa: E402
 
 import jaxppo  # noqa: E402
+from jaxppo.analysis.policy import Policy, load_run  # noqa: E402
 from jaxppo.cli import main  # noqa: E402
-from jaxppo.config import Config, ConfigError, HyperParams  # noqa: E402
+from jaxppo.config import Config, HyperParams  # noqa: E402
+from jaxppo.errors import ConfigError
 from jaxppo.reference import render  # noqa: E402
-from jaxppo.runs.policy import Policy, load_run  # noqa: E402
 
 TINY = Config(
     total_steps=1024, num_envs=4, num_steps=64, minibatch_size=64, num_epochs=1, hidden_sizes=(8,)

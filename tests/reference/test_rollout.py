@@ -6,8 +6,9 @@ import jax
 import numpy as np
 import pytest
 
-from jaxppo.config import ConfigError, HyperParams
+from jaxppo.config import HyperParams
 from jaxppo.envs import angle_normalize
+from jaxppo.errors import ConfigError
 from jaxppo.ppo.rollout import rollout
 from jaxppo.ppo.update import _bootstrap_values, make_components, make_init, make_train
 from jaxppo.reference.rollout import GymnasiumRollout
@@ -80,8 +81,8 @@ def test_shapes_and_dtypes_match_the_jax_backend(collected):
 
 
 def test_gymnasium_backend_trains_through_the_driver(tmp_path):
-    from jaxppo.runs.policy import load_policy
-    from jaxppo.runs.trainer import train
+    from jaxppo.analysis.policy import load_policy
+    from jaxppo.training.trainer import train
 
     config = dataclasses.replace(CONFIG, env_backend="gymnasium")
     result = train(config, HyperParams(), seed=0, out_dir=tmp_path / "g", progress=False)

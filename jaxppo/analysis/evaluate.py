@@ -1,0 +1,218 @@
+"""Evaluating a policy on jaxppo's env (`evaluate_jax`) or on gymnasium's own env.
+
+`evaluate_gymnasium` and `EvalResult` live in `jaxppo.reference.evaluate` (the gymnasium side)
+and are re-exported here; both evaluators take the same policy, batches, keys and injected
+starts, so their returns can be compared episode by episode.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxppo import envs
+from jaxppo.analysis.stats import iqm_interval
+from jaxppo.envs.spaces import float_dtype
+from jaxppo.reference.evaluate import (
+    EVAL_BATCH,
+    BatchKeys,
+    EvalResult,
+    act_key,
+    batch_keys,
+    batches,
+    check_starts,
+    evaluate_gymnasium,
+    take,
+)
+
+__all__ = ["EVAL_BATCH", "EvalResult", "evaluate_gymnasium", "evaluate_jax"]
+
+
+def _start(env, env_params, keys: BatchKeys, n: int, starts):
+    """`(obs [n, O], state)` of a batch: `reset`, or the injected start states if given."""
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(keys.reset, n), env_params)
+    if starts is not None:
+        state = starts
+        obs = jax.vmap(env.observe, in_axes=(0, None))(state, env_params)
+    return obs, state
+
+
+def _step(env, env_params, keys: BatchKeys, state, action, t):
+    n = action.shape[0]
+    env_keys = jax.random.split(jax.random.fold_in(keys.env, t), n)
+    return jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, state, action, env_params)
+
+
+def _fused_batch(act, env, horizon, params, stats, env_params, keys, n, starts):
+    """One batch's returns `[n]`: the policy and the env fused into one scan of `horizon`."""
+    obs, state = _start(env, env_params, keys, n, starts)
+
+    def body(carry, t):
+        obs, state, total, alive = carry
+        action = act(params, stats, obs, act_key(keys, t))
+        obs, state, reward, terminated, truncated, _ = _step(
+            env, env_params, keys, state, action, t
+        )
+        total = total + jnp.where(alive, reward, 0.0)
+        alive = alive & ~(terminated | truncated)
+        return (obs, state, total, alive), None
+
+    init = (obs, state, jnp.zeros((n,), float_dtype()), jnp.ones((n,), bool))
+    (_, _, total, _), _ = jax.lax.scan(body, init, jnp.arange(horizon))
+    return total
+
+
+def evaluate_jax(
+    act: Callable,
+    params,
+    stats,
+    env: envs.Environment,
+    episodes: int,
+    seed: int,
+    *,
+    env_params=None,
+    start_states: Any = None,
+    host_loop: bool = False,
+    batch_size: int = EVAL_BATCH,
+) -> EvalResult:
+    """Runs `episodes` whole episodes in jaxppo's env, `batch_size` at a time (vmapped).
+
+    Each episode runs until it terminates or reaches `env_params.max_episode_steps` (the
+    env's own limit); the return counts the rewards up to that step.
+
+    Args:
+      act: `act(params, stats, obs [N, O], key) -> env action [N, ...]`, jittable
+        (`jaxppo.ppo.acting.make_act`).
+      env_params: the env's parameters (default `env.default_params`).
+      start_states: the env's state pytree, leaves `[episodes]` (e.g. `env.state_from`), to
+        start the episodes from instead of resets.
+      host_loop: call the compiled policy once per step from Python, as `evaluate_gymnasium`
+        does, so that identical observations get bit-identical actions (XLA may round a
+        policy fused into the env's scan differently); else one compiled scan per batch.
+      batch_size: episodes simulated at once (bounds the memory of long evaluations).
+    """
+    env_params = env.default_params if env_params is None else env_params
+    horizon = int(env_params.max_episode_steps)
+    starts = check_starts(episodes, start_states)
+    fused = jax.jit(functools.partial(_fused_batch, act, env, horizon), static_argnames="n")
+    act_c = jax.jit(act)
+    start_c = jax.jit(functools.partial(_start, env), static_argnames="n")
+    step_c = jax.jit(functools.partial(_step, env))
+    returns = []
+    for start, n in batches(episodes, batch_size):
+        keys = batch_keys(seed, start)
+        rows = None if starts is None else take(starts, start, n)
+        if not host_loop:
+            total = fused(params, stats, env_params, keys, n=n, starts=rows)
+            returns.append(np.asarray(total, np.float64))
+            continue
+        obs, state = start_c(env_params, keys, n=n, starts=rows)
+        total, alive = np.zeros(n), np.ones(n, bool)
+        for t in range(horizon):
+            action = act_c(params, stats, obs, act_key(keys, t))
+            obs, state, reward, terminated, truncated, _ = step_c(
+                env_params, keys, state, action, t
+            )
+            total += np.where(alive, np.asarray(reward, np.float64), 0.0)
+            alive &= ~np.asarray(terminated | truncated)
+            if not alive.any():
+                break
+        returns.append(total)
+    return EvalResult(np.concatenate(returns), "jax")
+
+
+class SeedReport(NamedTuple):
+    """Evaluation of every trained seed of a run, and the spread across seeds."""
+
+    env_id: str
+    backend: str
+    stochastic: bool
+    seeds: tuple[int, ...]
+    results: tuple[EvalResult, ...]  # one per seed
+
+    @property
+    def seed_means(self) -> np.ndarray:
+        return np.asarray([r.mean for r in self.results])
+
+    def across_seeds(self) -> dict | None:
+        """Interquartile mean of the per-seed means and its bootstrap 95% interval (rliable's
+        recommendation for few seeds); None for a single seed."""
+        means = self.seed_means
+        if means.size < 2:
+            return None
+        iqm, low, high = iqm_interval(means)
+        return {"iqm": iqm, "ci95": [low, high], "seeds": int(means.size)}
+
+    def to_json(self) -> dict:
+        if len(self.results) == 1:
+            return {**self.results[0].to_json(), "seed": self.seeds[0]}
+        return {
+            "env": self.env_id,
+            "backend": self.backend,
+            "stochastic": self.stochastic,
+            "per_seed": [
+                {"seed": s, **r.to_json()} for s, r in zip(self.seeds, self.results, strict=True)
+            ],
+            "across_seeds": self.across_seeds(),
+        }
+
+    def describe(self) -> str:
+        mode = "stochastic" if self.stochastic else "deterministic"
+        head = f"{self.env_id} on {self.backend}, {mode}"
+        if len(self.results) == 1:
+            r = self.results[0]
+            return f"{head}: mean return {r.mean:.1f} ± {r.std:.1f} over {r.returns.size} episodes"
+        lines = [f"{head}, {self.results[0].returns.size} episodes per seed:"]
+        lines += [
+            f"  seed {s}: mean return {r.mean:.1f} ± {r.std:.1f}"
+            for s, r in zip(self.seeds, self.results, strict=True)
+        ]
+        spread = self.across_seeds()
+        lines.append(
+            f"  across {spread['seeds']} seeds: IQM {spread['iqm']:.1f}, bootstrap 95% CI "
+            f"[{spread['ci95'][0]:.1f}, {spread['ci95'][1]:.1f}]"
+        )
+        return "\n".join(lines)
+
+
+def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic: bool = False):
+    """Evaluates every trained seed of a loaded run (`analysis.policy.LoadedRun`).
+
+    Each seed's policy runs the same `episodes` episodes (resets seeded by `seed`), on
+    jaxppo's env or gymnasium's. Returns a `SeedReport`.
+    """
+    from jaxppo.analysis.policy import Policy
+    from jaxppo.ppo.update import make_components
+
+    config = run.config
+    if backend != "jax":
+        from jaxppo.reference.gym_env import check_twin
+
+        check_twin(config.env)  # before any policy compiles
+    env = make_components(config).env
+    results = []
+    for member in run.spec.members:
+        state = run.seed_state(member.seed, member.combo)
+        policy = Policy(config, state, stochastic=stochastic, seed=seed)
+        if backend == "jax":
+            result = evaluate_jax(
+                policy.act_fn, policy.params, policy.obs_stats, env, episodes, seed
+            )
+        else:
+            result = evaluate_gymnasium(
+                policy.act_fn,
+                policy.params,
+                policy.obs_stats,
+                config.env,
+                episodes,
+                seed,
+                config.env_kwargs,
+            )
+        results.append(result)
+    seeds = tuple(m.seed for m in run.spec.members)
+    return SeedReport(config.env, backend, stochastic, seeds, tuple(results))

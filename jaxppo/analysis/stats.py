@@ -1,0 +1,93 @@
+"""Statistics across seeds: the intervals every report of several agents shows.
+
+One place, so that `train`'s summary, `eval`'s spread, a sweep's table and every curve's band
+agree: a Student-t interval of the mean (the summary's one number), the interquartile mean
+with a percentile-bootstrap interval (the robust pair `rliable` recommends for a handful of
+seeds), and a percentile-bootstrap band of the mean per update (curves: unlike a t-band, it
+never leaves the range the seeds span).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+BOOTSTRAP_RESAMPLES = 2000
+BAND_RESAMPLES = 1000
+_BAND_BLOCK = 4_000_000  # elements of one block of resampled values (32 MB)
+
+
+def _finite(values) -> np.ndarray:
+    values = np.asarray(values, float)
+    return values[np.isfinite(values)]
+
+
+def mean_interval(values, confidence: float = 0.95) -> tuple[float, float] | None:
+    """Student-t interval of the mean of `values` (None with fewer than two finite values)."""
+    values = _finite(values)
+    if values.size < 2:
+        return None
+    from scipy import stats
+
+    low, high = stats.t.interval(
+        confidence, values.size - 1, loc=values.mean(), scale=stats.sem(values)
+    )
+    if not np.isfinite(low):  # identical values: a zero-width interval
+        low = high = float(values.mean())
+    return float(low), float(high)
+
+
+def iqm_interval(values, confidence: float = 0.95) -> tuple[float, float, float]:
+    """`(interquartile mean, low, high)`: the IQM and its percentile-bootstrap interval.
+
+    NaN for no finite value; a zero-width interval for one value or identical ones. The
+    bootstrap is seeded, so a report is reproducible.
+    """
+    from scipy import stats
+
+    values = _finite(values)
+    if not values.size:
+        return math.nan, math.nan, math.nan
+    iqm = float(stats.trim_mean(values, 0.25))
+    if values.size < 2 or np.all(values == values[0]):
+        return iqm, iqm, iqm
+    boot = stats.bootstrap(
+        (values,),
+        lambda x, axis: stats.trim_mean(x, 0.25, axis=axis),
+        confidence_level=confidence,
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        method="percentile",
+        random_state=np.random.default_rng(0),
+    )
+    return iqm, float(boot.confidence_interval.low), float(boot.confidence_interval.high)
+
+
+def mean_band(values, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column of `values [S, U]` (seeds x updates): the mean over the finite values and a
+    seeded percentile-bootstrap interval of it, `(mean, low, high)` each `[U]`.
+
+    A bootstrap mean is a mean of the column's own values, so the band stays within their
+    range (a t-band of 2 seeds reaches far past both). Fewer than two finite values: the
+    band is the mean itself (NaN for none).
+    """
+    values = np.atleast_2d(np.asarray(values, float))
+    seeds, updates = values.shape
+    count = np.isfinite(values).sum(axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no episode ended
+        mean = np.nanmean(values, axis=0)
+        if seeds < 2:
+            return mean, mean.copy(), mean.copy()
+        picks = np.random.default_rng(0).integers(0, seeds, size=(BAND_RESAMPLES, seeds))
+        tail = (1 - confidence) / 2
+        low, high = np.empty(updates), np.empty(updates)
+        block = max(1, _BAND_BLOCK // (BAND_RESAMPLES * seeds))
+        for start in range(0, updates, block):
+            cols = slice(start, start + block)
+            boot = np.nanmean(values[:, cols][picks], axis=1)  # [B, block]
+            low[cols], high[cols] = np.nanquantile(boot, [tail, 1 - tail], axis=0)
+    thin = count < 2
+    low[thin], high[thin] = mean[thin], mean[thin]
+    return mean, low, high

@@ -1,0 +1,50 @@
+"""The `jaxppo` command line: train, sweep, eval, plot, bench, check.
+
+Errors a user can make (bad flags, bad values, missing or corrupt files) end the process with
+exit status 2 and one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+from jaxppo.cli import commands
+from jaxppo.cli.parser import build_parser
+from jaxppo.errors import report_errors
+
+__all__ = ["build_parser", "main"]
+
+
+def _install_sigterm() -> None:
+    """SIGTERM (a cluster's or a user's `kill`) takes the Ctrl-C path: the run stops at the
+    next chunk boundary's check, keeps its checkpoint and says how to resume."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs one command; every expected failure is one line on stderr, never a traceback.
+
+    Exit status: 0 success, 1 a failed run (diverged, a failed check, an OS error such as a
+    full disk), 2 bad input (flags, values, files), 130 interrupted.
+    """
+    _install_sigterm()
+    return report_errors(lambda: _dispatch(argv))
+
+
+def _dispatch(argv: list[str] | None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    return {
+        "train": commands.run_train,
+        "sweep": commands.run_sweep,
+        "eval": commands.run_eval,
+        "bench": commands.run_bench,
+        "check": commands.run_check,
+        "plot": commands.run_plot,
+    }[args.command](args)

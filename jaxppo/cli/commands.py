@@ -1,0 +1,260 @@
+"""What each `jaxppo` command does with its parsed flags: `run_<command>(args) -> status`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from jaxppo.cli.parser import flag_type
+from jaxppo.config import (
+    CONFIG_FIELDS,
+    HPARAM_FIELDS,
+)
+from jaxppo.errors import ConfigError, UsageError
+from jaxppo.presets import resolve
+
+
+def _cluster(args: argparse.Namespace):
+    """The `jax.distributed` job the flags describe (None when training locally)."""
+    from jaxppo.training.hosts import Cluster
+
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if args.distributed:
+        if any(v is not None for v in given):
+            raise UsageError(
+                "jaxppo train: error: --distributed reads the job from the environment; "
+                "drop --coordinator, --num-processes and --process-id"
+            )
+        return Cluster(None, None, None)
+    if all(v is None for v in given):
+        return None
+    if any(v is None for v in given):
+        raise UsageError(
+            "jaxppo train: error: --coordinator, --num-processes and --process-id go together"
+        )
+    if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+        raise ConfigError(
+            f"process-id must be in [0, num-processes - 1] and num-processes >= 1; got "
+            f"{args.process_id} of {args.num_processes}"
+        )
+    return Cluster(args.coordinator, args.num_processes, args.process_id)
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from jaxppo.check import suite as check
+    from jaxppo.system import compile_cache
+
+    compile_cache.enable()
+    if args.run is not None:
+        from jaxppo.analysis.policy import load_run
+
+        load_run(args.run)  # a missing or corrupt run is a one-line error, before any work
+    passed, summary = check.run(
+        args.mode or "full", args.out, args.run, args.env_kwargs, env_id=args.env
+    )
+    print(summary)
+    return 0 if passed else 1
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from jaxppo.bench import suite
+
+    if args.peers_json is not None and not args.peers_json.is_file():
+        raise ConfigError(f"peers JSON {str(args.peers_json)!r} does not exist")
+    run = suite.run_classic if args.classic else suite.run
+    out = args.out if args.out is not None else suite.default_out_dir()
+    print(run(args.mode or "quick", out, args.peers_json))
+    print(f"results in {out}")
+    return 0
+
+
+def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        name: getattr(args, name)
+        for name in (*CONFIG_FIELDS, *HPARAM_FIELDS)
+        if getattr(args, name) is not None
+    }
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from jaxppo.store.spec import check_seed
+    from jaxppo.system import compile_cache
+    from jaxppo.training.trainer import train
+
+    overrides = _train_overrides(args)
+    if args.resume is not None:
+        given = [
+            flag
+            for flag, value in (
+                ("--preset", args.preset),
+                ("--config", args.config),
+                ("--seed", args.seed),
+                ("--num-seeds", args.num_seeds),
+                ("--processes", args.processes),
+                ("--out", args.out),
+                *((f"--{name.replace('_', '-')}", v) for name, v in overrides.items()),
+            )
+            if value is not None
+        ]
+        if given:
+            raise UsageError(
+                "jaxppo train: error: --resume takes everything from the run folder; "
+                f"drop {', '.join(given)}"
+            )
+        compile_cache.enable()
+        result = train(None, out_dir=args.resume, resume=True, progress=not args.no_progress)
+    else:
+        config, hparams = resolve(args.preset, args.config, overrides)
+        config.validate()
+        hparams.validate()
+        seed = check_seed(args.seed if args.seed is not None else 0)
+        num_seeds = args.num_seeds if args.num_seeds is not None else 1
+        compile_cache.enable()
+        cluster = _cluster(args)
+        if cluster is not None:
+            return _train_distributed(args, config, hparams, seed, num_seeds, cluster)
+        result = train(
+            config,
+            hparams,
+            seed=seed,
+            num_seeds=num_seeds,
+            processes=args.processes,
+            out_dir=args.out,
+            progress=not args.no_progress,
+        )
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print(result.summary())
+    return 0
+
+
+def _train_distributed(args, config, hparams, seed, num_seeds, cluster) -> int:
+    """One process of a `jax.distributed` job (`train.hosts`); process 0 prints the summary."""
+    from jaxppo.store.run_folder import RunFolder
+    from jaxppo.store.spec import RunSpec
+    from jaxppo.training.hosts import train_on_hosts
+
+    if args.out is None:
+        raise UsageError("jaxppo train: error: a distributed run needs --out (the same everywhere)")
+    spec = RunSpec(config, hparams, seed, num_seeds).validate()  # bad input fails before joining
+    result = train_on_hosts(RunFolder(args.out), spec, cluster)
+    if result is not None:
+        print(json.dumps(result.to_json()) if args.json else result.summary())
+    return 0
+
+
+MAX_EVAL_EPISODES = 10_000_000
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    from jaxppo.analysis.compare import compare
+
+    figure, data = compare(args.run_dirs, args.out, args.x)
+    print(f"wrote {figure} and {data}")
+    return 0
+
+
+def run_render(args: argparse.Namespace) -> int:
+    from jaxppo.analysis.policy import Policy, load_run
+    from jaxppo.reference import render
+    from jaxppo.store.spec import check_seed
+
+    if args.stochastic:
+        raise UsageError(
+            "jaxppo eval: error: --render shows the deterministic policy; drop --stochastic"
+        )
+    check_seed(args.seed)
+    render.check_output(args.render)  # refusals before the run is read
+    render.check_size(args.render_size)
+    render.check_dependencies()
+    run = load_run(args.run_dir)
+    render.check_renderable(run.config.env)
+    policy = Policy(run.config, run.seed_state(args.render_seed))
+    result = render.render_episode(run.config, policy, args.render, args.seed, args.render_size)
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print(
+            f"wrote {result.path}: {result.frames} frames at {result.fps:g} fps; "
+            f"episode return {result.episode_return:.1f}"
+        )
+    return 0
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from jaxppo.analysis.evaluate import evaluate_run
+    from jaxppo.analysis.policy import load_run
+    from jaxppo.store.spec import check_seed
+    from jaxppo.system import compile_cache
+
+    if args.render is not None:
+        return run_render(args)
+    for flag, value in (("--render-seed", args.render_seed), ("--render-size", args.render_size)):
+        if value is not None:
+            raise UsageError(f"jaxppo eval: error: {flag} goes with --render")
+    if not 1 <= args.episodes <= MAX_EVAL_EPISODES:
+        raise ConfigError(
+            f"episodes must be an integer in [1, {MAX_EVAL_EPISODES:,}], got {args.episodes}"
+        )
+    check_seed(args.seed)
+    run = load_run(args.run_dir)
+    if args.backend == "gymnasium" and args.episodes > 100_000:
+        raise ConfigError(
+            "episodes must be at most 100,000 with --backend gymnasium (its Python loop runs "
+            f"about 10k steps/s); got {args.episodes}"
+        )
+    compile_cache.enable()
+    report = evaluate_run(
+        run, args.episodes, args.seed, backend=args.backend, stochastic=args.stochastic
+    )
+    print(json.dumps(report.to_json()) if args.json else report.describe())
+    return 0
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from jaxppo.store.spec import check_seed
+    from jaxppo.system import compile_cache
+    from jaxppo.training import sweep
+
+    fixed = {k: getattr(args, k) for k in ("env", "env_kwargs") if getattr(args, k) is not None}
+    config, hparams = resolve(args.preset, args.config, fixed)
+    traced, static = {}, {}
+    for name in HPARAM_FIELDS:
+        text = getattr(args, name, None)
+        if text is not None:
+            traced[name] = sweep.parse_hparam_values(name, text)
+    for name, field in CONFIG_FIELDS.items():
+        text = getattr(args, name, None)
+        if text is None:
+            continue
+        parse, _ = flag_type(field)
+        parts = text.split("/") if name == "hidden_sizes" else text.split(",")
+        try:
+            static[name] = [parse(part) for part in parts]
+        except argparse.ArgumentTypeError as e:
+            raise ConfigError(f"--{name.replace('_', '-')}: {e}") from None
+        except ValueError:
+            raise ConfigError(
+                f"--{name.replace('_', '-')} takes comma-separated values, got {text!r}"
+            ) from None
+    if not traced and not any(len(values) > 1 for values in static.values()):
+        raise UsageError(
+            "jaxppo sweep: error: name at least one field to sweep, e.g. --lr 1e-4,3e-4"
+        )
+    check_seed(args.seed)
+    groups = sweep.plan(config, hparams, traced, static, args.random, args.seed)
+    out = args.out if args.out is not None else sweep.default_sweep_dir()
+    compile_cache.enable()
+    rows = sweep.run(
+        groups, hparams, out, args.seed, args.num_seeds, args.processes, not args.no_progress
+    )
+    best = rows[0]
+    values = ", ".join(f"{k}={v:g}" for k, v in best.combo.items())
+    print(
+        f"swept {len(rows)} combinations x {args.num_seeds} seeds; best: {best.group} {values} "
+        f"(final return IQM {best.iqm:.1f}, 95% CI [{best.low:.1f}, {best.high:.1f}]); "
+        f"table: {out / 'sweep.md'}; best config: {out / 'best.toml'}"
+    )
+    return 0

@@ -1,0 +1,318 @@
+"""The `jaxppo` command's flags: one per config and hyperparameter field (their help and
+defaults come from the declarations in `config.py`), plus each command's own."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import typing
+from pathlib import Path
+from typing import Any
+
+from jaxppo._version import __version__
+from jaxppo.config import (
+    CONFIG_FIELDS,
+    HPARAM_FIELDS,
+    Config,
+    HyperParams,
+)
+from jaxppo.envs.kwargs import parse_env_kwargs
+from jaxppo.errors import ConfigError, UsageError
+from jaxppo.presets import DEFAULT_PRESET, PRESETS
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one readable line instead of usage + message
+        raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
+def _parse_bool(text: str) -> bool:
+    lowered = text.strip().lower()
+    if lowered in ("1", "true", "yes", "on"):
+        return True
+    if lowered in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def _parse_sizes(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(part) for part in text.split(","))  # "64,,64" is a typo, not 64,64
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
+
+
+def _parse_env_kwargs(text: str) -> tuple:
+    try:
+        return parse_env_kwargs(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+@functools.cache
+def _field_types() -> dict[str, Any]:
+    """Each field's type, resolved (config.py's annotations are strings)."""
+    return {**typing.get_type_hints(Config), **typing.get_type_hints(HyperParams)}
+
+
+def flag_type(field: dataclasses.Field):
+    kind = _field_types()[field.name]
+    if field.metadata.get("kind") == "pairs":
+        return _parse_env_kwargs, "NAME=VALUE,..."
+    if kind is bool:
+        return _parse_bool, "BOOL"
+    if kind is int:
+        return int, "N"
+    if kind is float:
+        return float, "X"
+    if kind == tuple[int, ...]:
+        return _parse_sizes, "N,N"
+    return str, "NAME"
+
+
+def _add_field_flags(parser: argparse.ArgumentParser) -> None:
+    groups = (
+        ("static config (recompiles)", CONFIG_FIELDS),
+        ("hyperparameters (traced)", HPARAM_FIELDS),
+    )
+    for title, fields in groups:
+        group = parser.add_argument_group(title)
+        for name, field in fields.items():
+            parse, metavar = flag_type(field)
+            help_text = field.metadata["help"]
+            if field.metadata.get("choices"):
+                help_text += f" ({'|'.join(field.metadata['choices'])})"
+            group.add_argument(
+                "--" + name.replace("_", "-"),
+                dest=name,
+                type=parse,
+                metavar=metavar,
+                default=None,
+                help=help_text,
+            )
+
+
+def _add_size_flags(parser: argparse.ArgumentParser, quick: str, full: str) -> None:
+    """`--quick` / `--full`, exclusive, stored as `args.mode` (None when neither is given)."""
+    size = parser.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_const", const="quick", dest="mode", help=quick)
+    size.add_argument("--full", action="store_const", const="full", dest="mode", help=full)
+
+
+def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("processes and hosts")
+    group.add_argument(
+        "--processes",
+        type=int,
+        metavar="K",
+        help="processes sharing the agents, one pinned per core (default: as many as the "
+        "cores allow while splitting the agents evenly, and one per million env steps of "
+        "work; 1: this process only)",
+    )
+    group.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="join a jax.distributed job (with --num-processes and --process-id) whose "
+        "process 0 listens there; each process trains its share, process 0 writes the run",
+    )
+    group.add_argument("--num-processes", type=int, metavar="P", help="processes in the job")
+    group.add_argument("--process-id", type=int, metavar="I", help="this process, 0..P-1")
+    group.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join a jax.distributed job described by the environment (SLURM and friends)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="jaxppo", description="PPO for continuous control in pure JAX, fast on a CPU."
+    )
+    parser.add_argument("--version", action="version", version=f"jaxppo {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    train = sub.add_parser("train", help="train an agent (Pendulum-v1, default preset)")
+    train.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help=f"starting point: {' | '.join(f'{k}: {v.summary}' for k, v in PRESETS.items())} "
+        f"(default {DEFAULT_PRESET})",
+    )
+    train.add_argument("--config", type=Path, metavar="FILE.toml", help="TOML file of field values")
+    train.add_argument(
+        "--seed", type=int, default=None, help="first seed, in [0, 2^64) (default 0)"
+    )
+    train.add_argument(
+        "--num-seeds",
+        type=int,
+        default=None,
+        metavar="N",
+        help="train seeds SEED..SEED+N-1 together in one compile (default 1)",
+    )
+    train.add_argument(
+        "--json", action="store_true", help="print the summary as JSON (also in summary.json)"
+    )
+    _add_scale_flags(train)
+    train.add_argument(
+        "--out", type=Path, metavar="DIR", help="run folder (default runs/<timestamp>)"
+    )
+    train.add_argument(
+        "--resume", type=Path, metavar="RUN_DIR", help="continue a run from its checkpoint"
+    )
+    train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    _add_field_flags(train)
+
+    sweep = sub.add_parser(
+        "sweep",
+        help="train a grid (or random search) of hyperparameters x seeds, ranked",
+        description="Traced hyperparameters take a,b,c (a grid) or lo:hi (with --random K; "
+        "log-uniform when 0 < lo and hi/lo >= 10, else uniform); all their combinations x "
+        "seeds share one compile. Static fields take a,b (hidden sizes: 64,64/128,128): one "
+        "compile per static combination, run one after another.",
+    )
+    sweep.add_argument("--preset", default=None, metavar="NAME", help="starting point")
+    sweep.add_argument("--config", type=Path, metavar="FILE.toml", help="TOML file of values")
+    sweep.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    sweep.add_argument("--num-seeds", type=int, default=4, metavar="N", help="seeds (default 4)")
+    sweep.add_argument("--random", type=int, metavar="K", help="sample K combinations")
+    sweep.add_argument("--out", type=Path, metavar="DIR", help="default sweeps/<timestamp>")
+    sweep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sweep.add_argument("--processes", type=int, metavar="K", help="as for train")
+    sweep.add_argument(
+        "--env", metavar="ID", help="the env every combination trains (default: the preset's)"
+    )
+    sweep.add_argument(
+        "--env-kwargs",
+        type=_parse_env_kwargs,
+        metavar="NAME=VALUE,...",
+        help="the env's parameters, for every combination",
+    )
+    for title, fields in (
+        ("hyperparameters (traced)", HPARAM_FIELDS),
+        ("static config", CONFIG_FIELDS),
+    ):
+        group = sweep.add_argument_group(title)
+        for name, field in fields.items():
+            if name in ("env", "env_backend", "env_kwargs"):
+                continue
+            group.add_argument(
+                "--" + name.replace("_", "-"),
+                dest=name,
+                metavar="VALUES",
+                help=field.metadata["help"],
+            )
+
+    ev = sub.add_parser("eval", help="evaluate a trained run's policy")
+    ev.add_argument(
+        "run_dir", type=Path, metavar="RUN_DIR", help="a folder written by jaxppo train"
+    )
+    ev.add_argument("--episodes", type=int, default=100, help="episodes to run (default 100)")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the episodes' resets (default 0)")
+    ev.add_argument(
+        "--backend",
+        choices=("jax", "gymnasium"),
+        default="jax",
+        help="jaxppo's env or gymnasium.make (default jax)",
+    )
+    ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
+    ev.add_argument("--json", action="store_true", help="print the result as JSON")
+    render = ev.add_argument_group("one rendered episode (instead of the evaluation)")
+    render.add_argument(
+        "--render",
+        type=Path,
+        metavar="FILE.gif|FILE.mp4",
+        help="write one deterministic episode, drawn by gymnasium, starting from --seed",
+    )
+    render.add_argument(
+        "--render-seed",
+        type=int,
+        default=None,
+        metavar="K",
+        help="which trained seed of a multi-seed run to show (default: the first)",
+    )
+    render.add_argument(
+        "--render-size",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="frame width in pixels (default: as gymnasium renders, 500 for Pendulum)",
+    )
+    plot = sub.add_parser("plot", help="compare runs' learning curves in one figure")
+    plot.add_argument(
+        "run_dirs", type=Path, nargs="+", metavar="RUN_DIR", help="folders written by jaxppo train"
+    )
+    plot.add_argument(
+        "--x",
+        choices=("steps", "time"),
+        default="steps",
+        help="against environment steps per seed, or wall time (default steps)",
+    )
+    plot.add_argument(
+        "--out",
+        type=Path,
+        default=Path("curves.png"),
+        metavar="FILE.png",
+        help="the figure (default curves.png); its data goes next to it as .csv",
+    )
+    bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
+    _add_size_flags(
+        bench,
+        quick="small sizes, no peers, four to six minutes (default)",
+        full="the article's 1M-step workload, with every installed peer",
+    )
+    bench.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="where tables, JSON and plots go (default bench-results/<timestamp>; the "
+        "repository's own figures are written with --out benchmarks/results)",
+    )
+    bench.add_argument(
+        "--peers-json",
+        type=Path,
+        metavar="FILE",
+        help="reuse peer rows saved by benchmarks/run_peers.py",
+    )
+    bench.add_argument(
+        "--classic",
+        action="store_true",
+        help="only the classic-control rows: CartPole-v1 against its peers, env-only "
+        "throughput of every native env (classic_<mode>.md)",
+    )
+    check = sub.add_parser("check", help="verify parity with gymnasium (report + plots)")
+    _add_size_flags(
+        check,
+        quick="small learning budget, about three minutes",
+        full="the full check (default), with the article reference (needs the torch peer venv)",
+    )
+    check.add_argument(
+        "--run",
+        type=Path,
+        metavar="RUN_DIR",
+        help="the policy to check (default: train the env's preset first)",
+    )
+    check.add_argument(
+        "--env",
+        default="Pendulum-v1",
+        metavar="ID",
+        help="the env to check against its gymnasium twin (default Pendulum-v1)",
+    )
+    check.add_argument(
+        "--out",
+        type=Path,
+        default=Path("check"),
+        metavar="DIR",
+        help="where report.md and the plots go (default check/)",
+    )
+    check.add_argument(
+        "--env-kwargs",
+        type=_parse_env_kwargs,
+        default=(),
+        metavar="NAME=VALUE,...",
+        help="check this system: " + CONFIG_FIELDS["env_kwargs"].metadata["help"],
+    )
+    return parser

@@ -1,0 +1,104 @@
+"""Will it fit? Memory estimates made before anything is compiled or allocated.
+
+An estimate counts the buffers a run cannot do without (parameters and optimizer state, the
+rollout, the epochs' gathered minibatches, activations) with float32 sizes and a safety
+factor for XLA's temporaries; it is meant to refuse the absurd (a billion-wide layer, ten
+million environments) in one line, not to tune a run that nearly fits.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import numpy as np
+
+from jaxppo import envs
+from jaxppo.config import Config
+from jaxppo.errors import ConfigError
+from jaxppo.ppo.distributions import ActionDistribution, distribution_for
+
+FLOAT = 4  # bytes
+SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the state
+USABLE = 0.8  # of the memory available, leave this share for everything else
+GIB = 2**30
+
+
+def available_memory() -> int:
+    """Bytes of memory available now (MemAvailable; the physical size where unknown)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def num_params(
+    obs_dim: int, dist: ActionDistribution, hidden: tuple[int, ...], shared: bool
+) -> int:
+    """Parameters of the actor-critic (see `ppo.networks`) whose head parameterises `dist`."""
+    torso, width = 0, obs_dim
+    for h in hidden:
+        torso += width * h + h
+        width = h
+    policy = width * dist.head_size + dist.head_size + dist.log_std_size
+    return torso * (1 if shared else 2) + policy + width + 1  # + the value head
+
+
+def _env_sizes(config: Config) -> tuple[int, ActionDistribution]:
+    env = envs.make(config.env, **dict(config.env_kwargs))
+    return int(np.prod(env.observation_space.shape)), distribution_for(env.action_space)
+
+
+class Estimate(NamedTuple):
+    """Bytes per part, for one seed (`total` includes the safety factor and all seeds)."""
+
+    params: int
+    rollout: int
+    minibatches: int
+    activations: int
+    total: int
+
+    def describe(self) -> str:
+        parts = (
+            ("parameters and optimizer", self.params),
+            ("rollout", self.rollout),
+            ("minibatches", self.minibatches),
+            ("activations", self.activations),
+        )
+        biggest = max(parts, key=lambda p: p[1])
+        return f"{self.total / GIB:.1f} GiB (mostly {biggest[0]}: {biggest[1] / GIB:.1f} GiB)"
+
+
+def estimate_training(config: Config, num_seeds: int = 1) -> Estimate:
+    """The memory a run of `config` with `num_seeds` stacked seeds needs, in bytes (the
+    network's head and the rollout's actions and noise sized from the env's distribution)."""
+    obs_dim, dist = _env_sizes(config)
+    hidden = tuple(config.hidden_sizes)
+    p = num_params(obs_dim, dist, hidden, config.shared_backbone)
+    params = 8 * p * FLOAT  # params, Adam's two moments, grads, updates, host copy, ...
+    action = int(np.prod(dist.action_shape, dtype=int))
+    noise = int(np.prod(dist.noise_shape(()), dtype=int))
+    per_sample = 2 * obs_dim + action + noise + 10  # obs, final obs, action, noise, scalars
+    rollout = config.batch_size * per_sample * FLOAT
+    minibatches = config.num_epochs * config.batch_size * (obs_dim + action + 4) * FLOAT
+    torsos = 1 if config.shared_backbone else 2
+    widest = max(config.minibatch_size, config.num_envs, config.batch_size)  # whole-batch loss
+    activations = 3 * widest * sum(hidden) * torsos * FLOAT
+    total = int(SAFETY * num_seeds * (params + rollout + minibatches + activations))
+    return Estimate(params, rollout, minibatches, activations, total)
+
+
+def check_training_fits(config: Config, num_seeds: int = 1) -> Estimate:
+    """Raises `ConfigError` in one line when the run would not fit in memory."""
+    estimate = estimate_training(config, num_seeds)
+    limit = int(USABLE * available_memory())
+    if estimate.total > limit:
+        raise ConfigError(
+            f"this run needs about {estimate.describe()} but {limit / GIB:.1f} GiB of memory "
+            "is usable here; lower num_envs, num_steps, num_epochs, hidden_sizes or the seeds"
+        )
+    return estimate

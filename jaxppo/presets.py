@@ -1,0 +1,189 @@
+"""Named starting points: a `Preset` is a config and hyperparameters that reach a stated
+result, and `resolve` layers a run's settings (flags over a config file over a preset).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from jaxppo.config import Config, HyperParams, apply_overrides, load_toml
+from jaxppo.errors import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """A named pair of static config and hyperparameters."""
+
+    config: Config
+    hparams: HyperParams
+    summary: str
+
+
+# The recipe of the brax presets (see them below).
+_BRAX_CONFIG = Config(
+    env="brax:inverted_pendulum",
+    total_steps=2_000_000,
+    num_envs=64,
+    num_steps=64,
+    minibatch_size=512,
+    num_epochs=4,
+    shared_backbone=False,
+    anneal_lr=True,
+    normalize_obs=True,
+)
+_BRAX_HPARAMS = HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.0, reward_scale=0.1)
+
+PRESETS: dict[str, Preset] = {
+    "article": Preset(
+        Config(),
+        HyperParams(),
+        "the article's workload: 1 env x 2048 steps, 64-sample minibatches, 10 epochs, 1M steps",
+    ),
+    "fast": Preset(
+        # Tuned on a 2-core CPU: 64 x 64 keeps every update one large batch; 4 epochs of
+        # 512-sample minibatches halve the gradient FLOPs of the article's 10 x 64; a smaller
+        # discount, scaled rewards and normalised observations make the critic easy to fit.
+        Config(
+            total_steps=500_000,
+            num_envs=64,
+            num_steps=64,
+            minibatch_size=512,
+            num_epochs=4,
+            anneal_lr=True,
+            normalize_obs=True,
+        ),
+        HyperParams(lr=2e-3, gamma=0.95, ent_coef=0.0, reward_scale=0.1),
+        "solve Pendulum-v1 in the least wall time on a CPU",
+    ),
+    # brax's envs need the brax extra (pip install -e '.[brax]'). Tuned on a 2-core CPU from
+    # the fast preset: separate actor and critic (the shared torso left one seed in three
+    # drifting into the rail's end at ~550 steps), 2M steps, GAE lambda 0.9; every seed of
+    # 0-2 then keeps the pole up (deterministic return >= 986 of 1000).
+    "brax-inverted-pendulum": Preset(
+        _BRAX_CONFIG,
+        _BRAX_HPARAMS,
+        "balance brax's inverted_pendulum for its 1000 steps (a mean return >= 950)",
+    ),
+    # The same recipe: ~9,340 of brax's inverted_double_pendulum's ~9,360 after 0.35M steps
+    # (brax's published PPO: about 9,300 after 20M); 1M steps is a margin.
+    "brax-inverted-double-pendulum": Preset(
+        dataclasses.replace(
+            _BRAX_CONFIG, env="brax:inverted_double_pendulum", total_steps=1_000_000
+        ),
+        _BRAX_HPARAMS,
+        "balance brax's inverted_double_pendulum (about 9,340 of 9,360) in about a minute",
+    ),
+    # gymnasium's classic control (the presets' 5-seed results: benchmarks/results/
+    # classic_control.md, written by benchmarks/classic_control.py).
+    # rl-zoo's tuned PPO for CartPole-v1 (8 envs x 32 steps, one 256-sample minibatch, 20
+    # epochs, lr 1e-3 annealed, gamma 0.98, lambda 0.8, no entropy bonus, 100k steps), less its
+    # annealed clip range (jaxppo's clip is constant): every seed of 0-4 balances all 500 steps.
+    "cartpole": Preset(
+        Config(
+            env="CartPole-v1",
+            total_steps=100_000,
+            num_envs=8,
+            num_steps=32,
+            minibatch_size=256,
+            num_epochs=20,
+            anneal_lr=True,
+        ),
+        HyperParams(lr=1e-3, gamma=0.98, gae_lambda=0.8, ent_coef=0.0),
+        "balance CartPole-v1 for its 500 steps (gymnasium's threshold 475) in seconds",
+    ),
+    # The fast preset's batch shape (16 x 128, 512-sample minibatches, 4 epochs), lr 2.5e-3
+    # annealed, rewards scaled by 0.1, raw observations (the two recipes tried with normalised
+    # ones stayed at -500). Every seed of 0-4 swings up in about 80 steps (threshold -100).
+    "acrobot": Preset(
+        Config(
+            env="Acrobot-v1",
+            total_steps=300_000,
+            num_envs=16,
+            num_steps=128,
+            minibatch_size=512,
+            num_epochs=4,
+            anneal_lr=True,
+        ),
+        HyperParams(lr=2.5e-3, reward_scale=0.1),
+        "swing Acrobot-v1's tip above the bar in about 80 steps (gymnasium's threshold -100)",
+    ),
+    # MountainCar-v0 is the known hard case of PPO's dithering exploration: uniformly random
+    # actions reach the flag in 0 of 20,000 episodes of 200 steps (1 in 4,000 of 1,000
+    # steps), so the learner never sees a reward other than -1. rl-zoo's PPO recipe (16 x 16,
+    # normalised observations, lambda 0.98, no entropy bonus, 1M steps) is kept as the
+    # preset; it reaches -200 on every seed (benchmarks/results/classic_control.md).
+    "mountain-car": Preset(
+        Config(
+            env="MountainCar-v0",
+            total_steps=1_000_000,
+            num_envs=16,
+            num_steps=16,
+            minibatch_size=64,
+            num_epochs=4,
+            normalize_obs=True,
+        ),
+        HyperParams(gae_lambda=0.98, ent_coef=0.0),
+        "rl-zoo's PPO recipe for MountainCar-v0; PPO's exploration does not reach the flag",
+    ),
+    # What did it: normalised observations. Gaussian noise of std 1 reaches the flag in about
+    # 1.5% of random episodes; with raw observations (velocity ~0.07, position ~1) the policy
+    # learns to stop pushing (return 0) before it credits those, with normalised ones every
+    # seed of 0-4 learns to swing (about 93). The entropy bonus is a margin (without it two
+    # seeds tried still solved).
+    "mountain-car-continuous": Preset(
+        Config(
+            env="MountainCarContinuous-v0",
+            total_steps=1_000_000,
+            num_envs=32,
+            num_steps=256,
+            minibatch_size=1024,
+            num_epochs=4,
+            normalize_obs=True,
+        ),
+        HyperParams(lr=1e-3),
+        "drive MountainCarContinuous-v0 up the hill (gymnasium's threshold 90)",
+    ),
+}
+DEFAULT_PRESET = "fast"
+# The preset that trains each native env (what `jaxppo check --env ID` trains and compares).
+ENV_PRESETS = {
+    "Pendulum-v1": "fast",
+    "CartPole-v1": "cartpole",
+    "Acrobot-v1": "acrobot",
+    "MountainCar-v0": "mountain-car",
+    "MountainCarContinuous-v0": "mountain-car-continuous",
+}
+
+
+def preset_for_env(env_id: str) -> str:
+    """The name of the preset that trains `env_id` (ConfigError for an env without one)."""
+    try:
+        return ENV_PRESETS[env_id]
+    except KeyError:
+        raise ConfigError(
+            f"env: no preset trains {env_id}; envs with one: {', '.join(ENV_PRESETS)}"
+        ) from None
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ConfigError(f"preset must be one of {', '.join(PRESETS)}; got {name!r}") from None
+
+
+def resolve(
+    preset: str | None, config_file: str | Path | None, overrides: dict[str, Any]
+) -> tuple[Config, HyperParams]:
+    """A run's config and hyperparameters: the preset, then the config file's fields, then
+    `overrides` (the flags). The file may name its own preset (`preset = "cartpole"`), which
+    a `preset` given here (the `--preset` flag) overrides."""
+    fields = load_toml(config_file) if config_file is not None else {}
+    named = fields.pop("preset", None)
+    if named is not None and not isinstance(named, str):
+        raise ConfigError(f"config file {str(config_file)!r}: preset must be a name, got {named!r}")
+    start = get_preset(preset or named or DEFAULT_PRESET)
+    config, hparams = apply_overrides(start.config, start.hparams, fields)
+    return apply_overrides(config, hparams, overrides)

@@ -1,0 +1,193 @@
+"""Checkpoints: every seed's `TrainState` plus config and versions, checksummed, atomic.
+
+File layout: an 8-byte magic, the SHA-256 of the body, then the body: one msgpack map (flax
+serialization) holding `{"format", "versions", "config", "update", "state"}`, where `state`
+has a leading seed axis `[S, ...]`. It is written through `run_folder.write_atomic`, so a
+reader sees the previous checkpoint or the new one, never half of one; the checksum makes a
+flipped byte a refused checkpoint (kept in place for inspection) instead of a corrupt policy.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import flax
+import jax
+import numpy as np
+from flax import serialization
+
+from jaxppo._version import __version__
+from jaxppo.errors import CheckpointError
+from jaxppo.ppo.stacking import over_seeds
+from jaxppo.ppo.update import TrainState, make_init
+from jaxppo.store.run_folder import write_atomic
+from jaxppo.store.spec import RunSpec, member_inputs
+
+FORMAT = 2  # 2: checksummed, seed axis; 1 (unchecksummed, one seed) is no longer read
+MAGIC = b"JXPPOCK2"
+_DIGEST = 32
+
+
+@functools.cache  # every checkpoint records them; importing to ask costs 5 ms a save
+def package_versions() -> dict[str, str]:
+    import gymnasium
+    import jaxlib
+    import optax
+
+    return {
+        "jaxppo": __version__,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "flax": flax.__version__,
+        "optax": optax.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def _is_key(x: Any) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def to_host(state: Any) -> Any:
+    """Typed PRNG keys become their raw uint32 data; everything is pulled to numpy."""
+    state = jax.tree_util.tree_map(
+        lambda x: jax.random.key_data(x) if _is_key(x) else x, state, is_leaf=_is_key
+    )
+    return jax.device_get(state)
+
+
+def _host_spec(x: Any) -> jax.ShapeDtypeStruct:
+    """Shape and dtype a leaf has on the host (a typed key's raw uint32 data)."""
+    if _is_key(x):
+        return jax.eval_shape(jax.random.key_data, x)
+    return jax.ShapeDtypeStruct(np.shape(x), np.dtype(x.dtype))
+
+
+def _same_kind(a: np.dtype, b: np.dtype) -> bool:
+    return a == b or (a.kind == b.kind == "f")
+
+
+def encode(state: Any, config: dict, update: int) -> bytes:
+    body = serialization.msgpack_serialize(
+        {
+            "format": FORMAT,
+            "versions": package_versions(),
+            "config": json.dumps(config, sort_keys=True),
+            "update": int(update),
+            "state": serialization.to_state_dict(to_host(state)),
+        }
+    )
+    return MAGIC + hashlib.sha256(body).digest() + body
+
+
+def save(path: str | Path, state: Any, config: dict, update: int) -> Path:
+    """Writes `state` (a stacked TrainState, on device or host) atomically to `path`."""
+    path = Path(path)
+    data = encode(state, config, update)
+    try:
+        write_atomic(path, data)
+    except OSError as e:
+        raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {e.strerror or e}") from None
+    return path
+
+
+def _decode(path: Path) -> dict:
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise CheckpointError(f"cannot read checkpoint {str(path)!r} ({e})") from None
+    if not data.startswith(MAGIC):
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is not a jaxppo format-{FORMAT} checkpoint "
+            "(wrong header; kept as it is)"
+        )
+    digest, body = data[len(MAGIC) : len(MAGIC) + _DIGEST], data[len(MAGIC) + _DIGEST :]
+    if hashlib.sha256(body).digest() != digest:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is corrupt (checksum mismatch); kept for inspection"
+        )
+    try:
+        payload = serialization.msgpack_restore(body)
+        payload["config"] = json.loads(payload["config"])
+        for name in ("format", "update", "state"):
+            payload[name]  # noqa: B018 -- presence check
+    except Exception as e:  # msgpack raises several unrelated types on garbage input
+        raise CheckpointError(f"checkpoint {str(path)!r} is unreadable ({e})") from None
+    return payload
+
+
+def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any, dict]:
+    """Restores the checkpoint at `path` into the structure of `target`.
+
+    Args:
+      path: the checkpoint file.
+      target: the expected (stacked) state: arrays or `jax.ShapeDtypeStruct`s, e.g. from
+        `jax.eval_shape` of the vmapped init.
+      config: if given, the checkpoint's config must equal it.
+
+    Returns:
+      `(state, payload)`; `payload` has the saved `config` (dict), `update` and `versions`.
+
+    Raises:
+      CheckpointError: missing, corrupt (checksum), other format, config or structure.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {str(path)!r}")
+    payload = _decode(path)
+    if payload["format"] != FORMAT:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} has format {payload['format']}; expected {FORMAT}"
+        )
+    saved = payload["config"]
+    if config is not None and saved != config:
+        diff = sorted(k for k in set(config) | set(saved) if config.get(k) != saved.get(k))
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} was written for another config "
+            f"(fields differ: {', '.join(diff)})"
+        )
+    expected = jax.tree_util.tree_map(_host_spec, target, is_leaf=_is_key)
+    try:
+        restored = serialization.from_state_dict(expected, payload["state"])
+        pairs = list(
+            zip(
+                jax.tree_util.tree_leaves(restored),
+                jax.tree_util.tree_leaves(expected),
+                strict=True,
+            )
+        )
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} does not match the expected state ({e})"
+        ) from None
+    if not all(
+        isinstance(r, np.ndarray | np.generic)
+        and r.shape == s.shape
+        and _same_kind(np.dtype(r.dtype), np.dtype(s.dtype))
+        for r, s in pairs
+    ):
+        raise CheckpointError(f"checkpoint {str(path)!r} does not match the expected state shapes")
+    # A float32 run read under x64 (or back): same values, the precision JAX runs in.
+    restored = jax.tree_util.tree_map(lambda r, s: np.asarray(r, s.dtype), restored, expected)
+    state = jax.tree_util.tree_map(
+        lambda r, t: jax.random.wrap_key_data(r) if _is_key(t) else r,
+        restored,
+        target,
+        is_leaf=_is_key,
+    )
+    return state, {k: payload.get(k) for k in ("config", "update", "versions")}
+
+
+def state_template(spec: RunSpec) -> TrainState:
+    """Shapes and dtypes of a run's stacked state (what its checkpoint holds); no compute."""
+    config = spec.config
+    keys, hparams = member_inputs(spec)
+    template = jax.eval_shape(over_seeds(config, make_init(config), stacked=2), keys, hparams)
+    if config.env_backend != "jax":  # gymnasium holds the environments' state itself
+        template = template.replace(env=template.env._replace(env_state=()))
+    return template

@@ -1,0 +1,1 @@
+"""How a run is driven: the compiled program, the chunk loop, processes, hosts and sweeps."""

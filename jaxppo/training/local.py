@@ -1,0 +1,188 @@
+"""The host-level training loop of one process: compile once, run chunks of updates,
+record, checkpoint.
+
+Between chunks of updates (one compiled program, input buffers donated) `train_locked`
+updates the progress display, appends every agent's rows to `metrics.csv`, then writes the
+checkpoint (in that order: see `store.run_folder`), and stops on NaN/inf.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from jaxppo.analysis import plotting
+from jaxppo.errors import RunFolderError, TrainingDiverged, TrainingInterrupted
+from jaxppo.ppo.update import UpdateMetrics
+from jaxppo.store import checkpoint, tensorboard
+from jaxppo.store.metrics import chunk_rows, rows_to_columns
+from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.spec import RunSpec
+from jaxppo.store.tensorboard import TensorBoardLog
+from jaxppo.training.program import Program, chunk_length
+from jaxppo.training.progress import Progress
+from jaxppo.training.result import TrainResult, final_returns, write_outputs
+
+
+def compile_program(spec: RunSpec, length: int) -> Program:
+    """The run's program for its backend, chunks of at most `length` updates."""
+    if spec.config.env_backend == "jax":
+        from jaxppo.training.jax_program import compile_jax
+
+        return compile_jax(spec, length)
+    from jaxppo.training.gymnasium_program import compile_gymnasium  # gymnasium only when asked
+
+    return compile_gymnasium(spec, length)
+
+
+def _import_meanwhile() -> None:
+    """Imports what the run needs after compiling (pyplot for curve.png, tensorboardX: 1.1 s
+    together) on a thread, while XLA compiles with the GIL released."""
+
+    def imports():
+        plotting.pyplot()
+        tensorboard.import_tensorboardx()
+
+    threading.Thread(target=imports, name="jaxppo-imports", daemon=True).start()
+
+
+def _first_bad_update(metrics: UpdateMetrics, count: int) -> int | None:
+    """Index (within the chunk) of the first update where any seed's loss or parameters
+    stopped being finite; metrics leaves are `[S, L]`."""
+    losses = np.stack([metrics.policy_loss, metrics.value_loss, metrics.entropy, metrics.approx_kl])
+    bad = ~np.all(np.isfinite(losses), axis=(0, 1)) | ~np.all(metrics.params_finite, axis=0)
+    idx = np.flatnonzero(bad[:count])
+    return int(idx[0]) if idx.size else None
+
+
+def train_locked(
+    folder: RunFolder,
+    spec: RunSpec,
+    start: float,
+    resume: bool,
+    progress: bool,
+    stop_after: int | None = None,
+    on_compiled: Callable[[], None] | None = None,
+    shard: bool = False,
+) -> TrainResult:
+    """Trains `spec` in this process into `folder`, whose lock the caller holds.
+
+    `on_compiled()` is called once the program is compiled (the multi-process driver uses it
+    to let one process compile for all); `shard` says the folder is one share of a
+    multi-process run (its TensorBoard series name their agents).
+    """
+    config, members = spec.config, spec.members
+    flat_config = spec.to_json()
+    num_updates = config.num_updates
+    length = chunk_length(num_updates)
+    _import_meanwhile()
+    program = compile_program(spec, length)
+    if on_compiled is not None:
+        on_compiled()
+    state = program.state
+    if resume and folder.checkpoint_path.exists():
+        state, _ = checkpoint.load(folder.checkpoint_path, state, flat_config)
+    done_updates = int(np.asarray(state.update_step).reshape(-1)[0])
+    # Everything before the first update: tracing and compiling init and the chunk, mostly.
+    compile_s = time.perf_counter() - start
+
+    rows = _covered_rows(folder, done_updates, len(members))
+    wall_offset = float(rows[-1]["wall_s"]) if rows else 0.0
+    # Written between chunks from the host copies of the rows: costs ~2 ms a chunk.
+    tb_log = TensorBoardLog(
+        folder.path, members, flat_config, previous_rows=rows, name_agents=shard
+    )
+
+    batch = config.batch_size * len(members)
+    bar = Progress(num_updates * batch, done_updates * batch, enabled=progress)
+    run_start = time.perf_counter()
+    updates_this_call = 0
+    saved = done_updates  # the update the checkpoint on disk holds
+    recent = math.nan  # mean training return of the last chunk's finished episodes
+    try:
+        while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
+            count = min(length, num_updates - done_updates)
+            last_good = checkpoint.to_host(state)
+            state, metrics = program.run(state, count)
+            metrics = jax.device_get(metrics)
+            bad = _first_bad_update(metrics, count)
+            if bad is not None:
+                checkpoint.save(folder.checkpoint_path, last_good, flat_config, done_updates)
+                raise TrainingDiverged(
+                    f"non-finite loss or parameters at update {done_updates + bad + 1}; "
+                    f"kept the last good checkpoint (update {done_updates}) in {folder.path}"
+                )
+            wall = wall_offset + time.perf_counter() - start
+            new_rows = chunk_rows(metrics, members, done_updates + 1, count, wall)
+            folder.append_metrics(new_rows)  # rows first: the checkpoint never runs ahead
+            tb_log.write(new_rows)
+            done_updates += count
+            updates_this_call += count
+            checkpoint.save(folder.checkpoint_path, state, flat_config, done_updates)
+            saved = done_updates
+            rows.extend(new_rows)
+            recent = _mean_return(metrics, count, recent)
+            sps = updates_this_call * batch / (time.perf_counter() - run_start)
+            bar.update(count * batch, sps=sps, episode_return=recent)
+    except KeyboardInterrupt:
+        raise _interrupted(spec, folder, saved) from None
+    finally:
+        bar.close()
+        program.close()
+        tb_log.close()
+    run_s = time.perf_counter() - run_start
+
+    columns = rows_to_columns(rows, members)
+    result = TrainResult(
+        run_dir=folder.path,
+        members=members,
+        state=state,
+        metrics=columns,
+        total_s=time.perf_counter() - start,
+        compile_s=compile_s,
+        steady_sps=updates_this_call * batch / run_s if updates_this_call else math.nan,
+        final_returns=final_returns(columns["episode_return"]),
+    )
+    write_outputs(folder, spec, result)
+    return result
+
+
+def _covered_rows(folder: RunFolder, done_updates: int, agents: int) -> list[dict]:
+    """metrics.csv's rows up to the checkpoint's update; rows past it (a kill between the two
+    writes) or a torn last line are dropped from the file, atomically."""
+    rows, clean = folder.read_metrics(upto_update=done_updates)
+    if len(rows) != done_updates * agents:
+        raise RunFolderError(
+            f"{str(folder.metrics_path)!r} holds {len(rows)} rows up to update "
+            f"{done_updates}; the checkpoint covers {done_updates * agents}"
+        )
+    if not clean:
+        folder.rewrite_metrics(rows)
+    return rows
+
+
+def _mean_return(metrics: UpdateMetrics, count: int, previous: float) -> float:
+    """The mean return of the episodes the chunk's agents finished (`previous` if none)."""
+    returns = np.asarray(metrics.episode_return[:, :count], float)
+    finite = returns[np.isfinite(returns)]
+    return float(finite.mean()) if finite.size else previous
+
+
+def _interrupted(spec: RunSpec, folder: RunFolder, saved: int) -> TrainingInterrupted:
+    """What an interrupted run says: the update its checkpoint holds and how to go on."""
+    if spec.config.env_backend == "jax":
+        how = f"resume with: jaxppo train --resume {folder.path}"
+    else:
+        how = "gymnasium-backend runs cannot be resumed"
+    if saved:
+        kept = f"the checkpoint of update {saved} is kept in {folder.path}"
+    else:
+        kept = f"no update had finished, so a resume of {folder.path} starts from scratch"
+    return TrainingInterrupted(
+        f"interrupted at update {saved} of {spec.config.num_updates}; {kept} ({how})"
+    )

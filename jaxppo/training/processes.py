@@ -1,0 +1,205 @@
+"""A run's agents over one process per core of this machine.
+
+The agents (combinations x seeds) split into `processes` equal shares (`RunSpec.shard`);
+process `k`, pinned to its own core, trains share `k` into `shards/<k>/` (`share.py`), and
+this parent merges the finished shares into the run folder. Process 0 compiles first and
+the others load its program from the persistent compilation cache, so spreading a run over
+the cores does not multiply its compile time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from jaxppo.errors import RunFolderError, TrainingInterrupted
+from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.shards import SHARDS, ShardTail, load_shards, shard_folder
+from jaxppo.store.spec import RunSpec
+from jaxppo.system.machine import available_cores
+from jaxppo.training.progress import Progress
+from jaxppo.training.result import TrainResult, write_merged
+from jaxppo.training.share import COMPILED
+
+# A second process costs its own start-up and its wait for the first one's compile (about 4 s
+# on a 2-core machine), so it pays only for work that takes one core twice that: each process
+# gets at least this many env steps (all its agents together). Measured: 2 seeds x 41k steps
+# took 11.3 s over two processes and 4.2 s in one.
+MIN_STEPS_PER_PROCESS = 1_000_000
+
+
+def _work(spec: RunSpec) -> int:
+    """Env steps the run takes, all its agents together."""
+    return spec.config.num_updates * spec.config.batch_size * len(spec.members)
+
+
+def default_processes(spec: RunSpec) -> int:
+    """As many processes as cores, at most one per agent and one per `MIN_STEPS_PER_PROCESS`
+    steps of work, splitting the agents evenly."""
+    most = min(
+        len(available_cores()), len(spec.members), max(1, _work(spec) // MIN_STEPS_PER_PROCESS)
+    )
+    for k in range(most, 0, -1):
+        if spec.num_seeds % k == 0 or len(spec.combos) % k == 0:
+            return k
+    return 1
+
+
+def describe_processes(spec: RunSpec, processes: int) -> str:
+    """The one line a run prints about the processes it chose itself."""
+    agents = len(spec.members)
+    if processes > 1:
+        return f"{processes} processes, one per core, share the {agents} agents"
+    cores = len(available_cores())
+    if agents > 1 and cores > 1:
+        return (
+            f"1 process: {_work(spec):,} env steps is too little work to repay a second process's "
+            f"start-up (each needs {MIN_STEPS_PER_PROCESS:,}; --processes {cores} to force it)"
+        )
+    return ""
+
+
+def train_local_processes(
+    folder: RunFolder, spec: RunSpec, start: float, progress: bool
+) -> TrainResult:
+    """Trains `spec` in `spec.processes` pinned processes on this machine (the caller holds
+    the run folder's lock), merges their shares and returns the merged `TrainResult`.
+
+    Process 0 starts first and says when it has compiled; the others start then and load
+    the same program from the persistent compilation cache instead of compiling it again.
+    """
+
+    cores = available_cores()
+    env = dict(os.environ)
+    own_cache = None
+    if env.get("JAXPPO_COMPILE_CACHE", "").lower() in ("0", "off", "false", "no"):
+        # The processes share their one compile through a cache, so give them one.
+        own_cache = tempfile.TemporaryDirectory(prefix="jaxppo-xla-")
+        env["JAXPPO_COMPILE_CACHE"] = own_cache.name
+    children: list[subprocess.Popen] = []
+    logs = []
+
+    def launch(k: int) -> subprocess.Popen:
+        log = tempfile.TemporaryFile(mode="w+")
+        logs.append(log)
+        cmd = [sys.executable, "-m", "jaxppo.training.share", str(folder.path)]
+        cmd += ["--share", str(k), "--core", str(cores[k % len(cores)])]
+        child = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True)
+        children.append(child)
+        return child
+
+    steps_per_row = spec.config.batch_size
+    total = spec.config.num_updates * steps_per_row * len(spec.members)
+    bar = Progress(total, 0, enabled=progress)
+    tails = [ShardTail(shard_folder(folder, k)) for k in range(spec.processes)]
+    shown = 0  # rows the bar has counted
+
+    def report() -> None:
+        nonlocal shown
+        for tail in tails:
+            tail.poll()
+        rows = sum(t.rows for t in tails)
+        if rows > shown:
+            # Every process's newest chunk: the mean of their mean returns.
+            recent = [t.recent_return for t in tails if math.isfinite(t.recent_return)]
+            sps = rows * steps_per_row / (time.perf_counter() - start)
+            bar.update(
+                (rows - shown) * steps_per_row,
+                sps=sps,
+                episode_return=float(np.mean(recent)) if recent else math.nan,
+            )
+            shown = rows
+
+    try:
+        first = launch(0)
+        for line in first.stdout:  # until process 0 has compiled (or ended)
+            if line.strip() == COMPILED:
+                break
+        for k in range(1, spec.processes):
+            launch(k)
+        while any(c.poll() is None for c in children):
+            if any(c.poll() not in (None, 0) for c in children):
+                break  # one failed: stop the others rather than merge a partial run
+            time.sleep(1.0)
+            report()
+        report()  # the rows of the last second
+    except KeyboardInterrupt:
+        # Ctrl-C reached the whole process group; a SIGTERM reached only this process: pass
+        # it on. Each process stops at its next chunk boundary and keeps its last checkpoint.
+        for c in children:
+            if c.poll() is None:
+                c.send_signal(signal.SIGTERM)
+        for c in children:
+            c.wait()
+        raise TrainingInterrupted(_interrupted(folder)) from None
+    finally:
+        bar.close()
+        for c in children:
+            if c.poll() is None and any(other.poll() for other in children):
+                c.terminate()
+        for c in children:
+            c.wait()
+            if c.stdout is not None:
+                c.stdout.close()
+        messages = [_last_message(log) for log in logs]
+        if own_cache is not None:
+            own_cache.cleanup()
+    codes = [c.returncode for c in children]
+    if any(codes) or len(children) < spec.processes:
+        k = next((i for i, code in enumerate(codes) if code), 0)
+        if codes[k] == 130:
+            raise TrainingInterrupted(_interrupted(folder))
+        detail = messages[k].removeprefix("jaxppo: ").removeprefix("error: ") or f"exit {codes[k]}"
+        raise RunFolderError(f"process {k} of {spec.processes} failed: {detail}")
+    return merge_shards(folder, spec, start)
+
+
+def _interrupted(folder: RunFolder) -> str:
+    return (
+        f"interrupted; every share's last checkpoint is kept in {folder.path / SHARDS} "
+        f"(resume with: jaxppo train --resume {folder.path})"
+    )
+
+
+def _last_message(log) -> str:
+    """The last one-line message a process printed (`jaxppo: ...`), for the parent's error."""
+    log.seek(0)
+    lines = [line for line in log.read().splitlines() if line.startswith("jaxppo:")]
+    log.close()
+    return lines[-1] if lines else ""
+
+
+def merge_shards(folder: RunFolder, spec: RunSpec, start: float) -> TrainResult:
+    """Writes the run folder's merged metrics, checkpoint, curve and summary from its
+    finished shards (all on this machine); returns the merged `TrainResult`."""
+    state, update = load_shards(folder, spec)
+    rows = []
+    summaries = []
+    for k in range(spec.processes):
+        shard = shard_folder(folder, k)
+        shard_rows, _ = shard.read_metrics(upto_update=update)
+        # A share of a sweep numbers its combinations from 0: back to the run's numbering.
+        local = {
+            (m.combo, m.seed): g
+            for m, g in zip(spec.shard(k).members, spec.shard_members(k), strict=True)
+        }
+        for row in shard_rows:
+            row["combo"] = local[(row["combo"], row["seed"])].combo
+        rows += shard_rows
+        summaries.append(shard.read_summary() or {})
+    rows.sort(key=lambda r: (r["update"], spec.members.index((r["combo"], r["seed"]))))
+    timings = np.array(
+        [
+            [s.get("compile_s") or 0.0, s.get("steady_sps") or np.nan, s.get("total_s") or 0.0]
+            for s in summaries
+        ],
+        float,
+    )
+    return write_merged(folder, spec, state, rows, timings, start)

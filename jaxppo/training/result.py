@@ -1,0 +1,163 @@
+"""What a training call returns (`TrainResult`) and what it writes when it ends: the
+summary, curve.png, and for a run over processes the merged run folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxppo import envs
+from jaxppo.analysis.plotting import plot_learning_curve
+from jaxppo.analysis.stats import mean_interval
+from jaxppo.ppo.update import TrainState
+from jaxppo.store import checkpoint
+from jaxppo.store.metrics import rows_to_columns
+from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.spec import Member, RunSpec
+
+FINAL_FRACTION = 0.1  # the final return averages the last 10% of a run's updates
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """What `train` returns. Per-seed arrays have a leading seed axis `[S]`."""
+
+    run_dir: Path
+    members: tuple[Member, ...]  # (combination, seed) of each agent, in stack order
+    state: TrainState  # stacked: leaves [S, ...], one per member
+    metrics: dict[str, np.ndarray]  # column -> [S, U], every update of this and earlier calls
+    total_s: float  # wall time of this call, compile included
+    compile_s: float
+    steady_sps: float  # env steps per second of all seeds together, compilation excluded
+    final_returns: np.ndarray  # [S] mean training return over the last 10% of updates
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(m.seed for m in self.members)
+
+    @property
+    def final_return(self) -> float:
+        """Mean over seeds of the final return."""
+        return float(np.mean(self.final_returns)) if self.final_returns.size else math.nan
+
+    @property
+    def final_return_interval(self) -> tuple[float, float] | None:
+        """95% t-interval of the mean final return across seeds (None for one seed)."""
+        return mean_interval(self.final_returns)
+
+    def seed_state(self, index: int) -> TrainState:
+        """The state of the `index`-th seed of the stack."""
+        return jax.tree_util.tree_map(lambda x: x[index], self.state)
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps of one seed so far."""
+        steps = self.metrics["env_steps"]
+        return int(steps[0, -1]) if steps.size else 0
+
+    def summary(self) -> str:
+        n = len(self.members)
+        interval = self.final_return_interval
+        if n == 1:
+            final = f"final return {self.final_return:.1f}"
+        else:
+            spread = f", 95% CI [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else ""
+            final = f"final return {self.final_return:.1f} (mean of {n} agents{spread})"
+        seeds = "" if n == 1 else f" x {n} agents"
+        return (
+            f"trained {self.env_steps:,} steps{seeds} in {self.total_s:.1f} s (compile "
+            f"{self.compile_s:.1f} s, steady {self.steady_sps:,.0f} SPS); {final}; "
+            f"run: {self.run_dir}"
+        )
+
+    def to_json(self) -> dict:
+        """The machine-readable summary (also written to the run folder's summary.json)."""
+        interval = self.final_return_interval
+        return {
+            "run_dir": str(self.run_dir),
+            "members": [list(m) for m in self.members],
+            "seeds": list(self.seeds),
+            "env_steps": self.env_steps,
+            "total_env_steps": self.env_steps * len(self.members),
+            "total_s": self.total_s,
+            "compile_s": self.compile_s,
+            "steady_sps": _finite_or_none(self.steady_sps),
+            "final_return": _finite_or_none(self.final_return),
+            "final_return_ci95": list(interval) if interval else None,
+            "final_returns": [_finite_or_none(float(r)) for r in self.final_returns],
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def final_returns(returns: np.ndarray) -> np.ndarray:
+    """`[S]`: each seed's mean training return over the last 10% of its finite updates."""
+    out = []
+    for row in np.atleast_2d(returns):
+        finite = row[np.isfinite(row)]
+        tail = max(1, int(len(finite) * FINAL_FRACTION))
+        out.append(float(np.mean(finite[-tail:])) if finite.size else math.nan)
+    return np.asarray(out)
+
+
+def write_outputs(folder: RunFolder, spec: RunSpec, result: TrainResult) -> None:
+    """curve.png (a band across seeds per combination) and summary.json of a finished call."""
+    members, columns = result.members, result.metrics
+    curves = {}
+    for c, combo in enumerate(spec.combos):
+        index = [i for i, m in enumerate(members) if m.combo == c]
+        if not index:
+            continue
+        if combo:
+            label = ", ".join(f"{k}={v:g}" for k, v in combo)
+        else:
+            label = "mean episode return" if len(index) == 1 else f"mean of {len(index)} seeds"
+        curves[label] = columns["episode_return"][index]
+    plot_learning_curve(
+        columns["env_steps"][0] if columns["env_steps"].size else [],
+        curves,
+        folder.curve_path,
+        title=f"{spec.config.env} ({_seed_label(spec.seeds)})",
+        solved=envs.make(spec.config.env, **dict(spec.config.env_kwargs)).solved_return,
+    )
+    folder.write_summary(result.to_json())
+
+
+def _seed_label(seeds: tuple[int, ...]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
+
+
+def write_merged(
+    folder: RunFolder,
+    spec: RunSpec,
+    state: TrainState,
+    rows: list[dict],
+    timings: np.ndarray,
+    start: float,
+) -> TrainResult:
+    """Writes a multi-process run's merged metrics, checkpoint, curve and summary from its
+    shares' `state` (stacked in the spec's order) and `rows`; `timings` `[K, 3]` holds each
+    share's compile time, steady SPS and total time."""
+    columns = rows_to_columns(rows, spec.members)
+    update = int(np.asarray(state.update_step).reshape(-1)[0])
+    folder.rewrite_metrics(rows)
+    checkpoint.save(folder.checkpoint_path, state, spec.to_json(), update)
+    merged = TrainResult(
+        run_dir=folder.path,
+        members=spec.members,
+        state=state,
+        metrics=columns,
+        total_s=time.perf_counter() - start,
+        compile_s=float(timings[:, 0].max()),
+        steady_sps=float(np.nansum(timings[:, 1])),  # the shares ran side by side
+        final_returns=final_returns(columns["episode_return"]),
+    )
+    write_outputs(folder, spec, merged)
+    return merged

@@ -1,0 +1,73 @@
+"""One process's share of a run over processes or hosts: trains share `k` of the run into
+`shards/<k>/` with the ordinary single-process driver, resuming what the shard holds.
+
+`python -m jaxppo.training.share RUN --share K --core C` is the process the local launcher
+(`processes.py`) starts; `train_share` also serves each host of a `jax.distributed` job.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from jaxppo.errors import RunFolderError, report_errors
+from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.shards import shard_folder
+from jaxppo.store.spec import RunSpec
+from jaxppo.system import compile_cache
+from jaxppo.training.local import train_locked
+from jaxppo.training.result import TrainResult
+
+COMPILED = "jaxppo-compiled"  # what process 0 prints once its program is compiled (and cached)
+
+
+def train_share(folder: RunFolder, spec: RunSpec, index: int, on_compiled=None) -> TrainResult:
+    """Trains share `index` of `spec` into `shards/<index>` (resuming what it holds)."""
+    share = spec.shard(index)
+    shard = shard_folder(folder, index)
+    with shard.lock():
+        resume = shard.holds_run()
+        if resume and shard.read_spec() != share:
+            raise RunFolderError(f"{str(shard.path)!r} holds another share of another run")
+        if not resume:
+            shard.create(share)
+        return train_locked(
+            shard, share, time.perf_counter(), resume, False, on_compiled=on_compiled, shard=True
+        )
+
+
+def run_local_share(folder: RunFolder, index: int, core: int) -> None:
+    """One process of `train_local_processes`: pinned to `core`, trains its share; process 0
+    prints `COMPILED` once its program is compiled (and cached) for the others."""
+    os.sched_setaffinity(0, {core})
+
+    compile_cache.enable()
+
+    def announce() -> None:
+        if index == 0:
+            print(COMPILED, flush=True)
+
+    train_share(folder, folder.read_spec(), index, on_compiled=announce)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m jaxppo.training.share RUN_DIR --share K --core C`: one process of a local
+    multi-process run (started by `train_local_processes`)."""
+    parser = argparse.ArgumentParser(prog="jaxppo-share")
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--share", type=int, required=True)
+    parser.add_argument("--core", type=int, required=True)
+    args = parser.parse_args(argv)
+
+    def work() -> int:
+        run_local_share(RunFolder(args.run_dir), args.share, args.core)
+        return 0
+
+    return report_errors(work)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

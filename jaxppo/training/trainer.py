@@ -1,0 +1,100 @@
+"""`train(config, hparams, seed, num_seeds=...)`: what a script calls (and what `jaxppo
+train` runs). It validates, locks and creates the run folder, then trains in this process
+(`local`) or over one process per core (`processes`). Its seeds train together as one
+stack; the run folder is locked for the whole call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import sys
+import time
+from pathlib import Path
+
+from jaxppo.config import Config, HyperParams
+from jaxppo.errors import ConfigError
+from jaxppo.ppo.memory import check_training_fits
+from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.spec import Combo, RunSpec
+from jaxppo.training.local import train_locked
+from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
+from jaxppo.training.result import TrainResult
+
+
+def default_run_dir() -> Path:
+    return Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+
+
+def train(
+    config: Config | None,
+    hparams: HyperParams | None = None,
+    seed: int = 0,
+    out_dir: str | Path | None = None,
+    *,
+    num_seeds: int = 1,
+    sweep: tuple[Combo, ...] = (),
+    processes: int | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> TrainResult:
+    """Trains `num_seeds` agents (seeds `seed`, `seed + 1`, ...) of every sweep combination in
+    one compile, writing the run folder `out_dir` (default `runs/<timestamp>/`; see
+    `run_folder`).
+
+    Args:
+      config, hparams: the run; validated before anything compiles (ignored when resuming).
+      seed: the first seed, in [0, 2^64); every seed is its own PRNG stream.
+      out_dir: the run folder; with `resume=True`, an existing run to continue.
+      num_seeds: how many seeds to train as one stack.
+      sweep: hyperparameter overrides, one tuple of `(name, value)` pairs per combination;
+        every combination trains with every seed.
+      processes: how many processes share the agents, one per core (None: as many as the
+        cores allow while dividing the agents evenly; 1: this process only).
+      resume: continue from the folder's checkpoint; the result equals an uninterrupted run.
+      progress: show progress (a bar on a terminal, a line every few seconds otherwise).
+      stop_after: stop after about this many updates in this call (whole chunks); the
+        checkpoint lets a later `resume=True` call finish the run (one process only).
+
+    Raises:
+      ConfigError (and its RunFolderError, CheckpointError): bad input, one line.
+      TrainingDiverged: a loss or parameter became non-finite (last good checkpoint kept).
+      TrainingInterrupted: Ctrl-C or SIGTERM (the last checkpoint is kept).
+    """
+    start = time.perf_counter()
+    folder = RunFolder(out_dir if out_dir is not None else default_run_dir())
+    if resume:
+        spec = folder.read_spec()
+    else:
+        if config is None:
+            raise ConfigError("train needs a config (or resume=True with an existing run)")
+        hparams = hparams if hparams is not None else HyperParams()
+        spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
+        if processes is None:
+            processes = default_processes(spec)
+            choice = describe_processes(spec, processes)
+            if progress and choice:
+                print(f"jaxppo: {choice}", file=sys.stderr)
+        spec = dataclasses.replace(spec, processes=processes).validate()
+    check_trainable(spec, resume)
+    with folder.lock():
+        if not resume:
+            folder.create(spec)
+        if spec.processes > 1:
+            return train_local_processes(folder, spec, start, progress)
+        return train_locked(folder, spec, start, resume, progress, stop_after)
+
+
+def check_trainable(spec: RunSpec, resume: bool) -> None:
+    """What is refused before anything is written or compiled (one line each)."""
+    if resume and spec.config.env_backend != "jax":
+        raise ConfigError(
+            "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
+        )
+    if spec.config.env_backend == "gymnasium":
+        from jaxppo.reference.gym_env import check_twin, gymnasium_kwargs
+
+        check_twin(spec.config.env, instead="train with env_backend='jax'")
+        gymnasium_kwargs(spec.config.env, spec.config.env_kwargs)  # refuses what it cannot say
+    check_training_fits(spec.config, len(spec.members))

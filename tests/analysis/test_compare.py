@@ -1,0 +1,166 @@
+"""`jaxppo plot RUN [RUN ...]`: several runs' returns in one figure, and the CSV behind it.
+
+The run folders are built without training: a spec and synthetic metrics rows.
+"""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from jaxppo.analysis.compare import run_names
+from jaxppo.cli import main
+from jaxppo.presets import PRESETS
+from jaxppo.store import metrics
+from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.spec import RunSpec
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PRESET = PRESETS["fast"]
+
+
+def make_run(path, seed, num_seeds, returns, steps_per_update, walls, sweep=()):
+    """A run folder whose seed k of combination c returns `returns(k, update, c)`."""
+    folder = RunFolder(path)
+    spec = RunSpec(PRESET.config, PRESET.hparams, seed=seed, num_seeds=num_seeds, sweep=sweep)
+    with folder.lock():
+        folder.create(spec)
+        rows = []
+        for u, wall in enumerate(walls, start=1):
+            for combo, member_seed in spec.members:
+                row = dict.fromkeys(metrics.COLUMNS, 0.0)
+                row.update(
+                    combo=combo,
+                    seed=member_seed,
+                    update=u,
+                    env_steps=u * steps_per_update,
+                    wall_s=f"{wall:.3f}",
+                    episode_return=returns(member_seed - seed, u, combo),
+                )
+                rows.append(row)
+        folder.append_metrics(rows)
+    return folder.path
+
+
+@pytest.fixture
+def runs(tmp_path):
+    one = make_run(
+        tmp_path / "a" / "run",
+        seed=0,
+        num_seeds=1,
+        returns=lambda k, u, c: math.nan if u == 1 else -1000.0 + 100 * u,
+        steps_per_update=1000,
+        walls=[4.0, 4.0, 5.0, 5.0, 6.0, 6.0],  # chunks of two updates, compiling in the first
+    )
+    two = make_run(
+        tmp_path / "b" / "run",
+        seed=5,
+        num_seeds=2,
+        returns=lambda k, u, c: -800.0 - 100 * k + 50 * u,
+        steps_per_update=500,
+        walls=[2.0, 4.0, 6.0],
+    )
+    return one, two
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    out = {}
+    for row in rows:
+        out.setdefault(row["run"], []).append(
+            tuple(float(row[name]) for name in ("x", "mean", "low", "high"))
+        )
+    return list(rows[0]) if rows else [], out
+
+
+def test_two_runs_against_steps(runs, tmp_path, capsys):
+    one, two = runs
+    out = tmp_path / "curves.png"
+    assert main(["plot", str(one), str(two), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == PNG_SIGNATURE
+    assert str(out) in capsys.readouterr().out
+    header, curves = read_csv(tmp_path / "curves.csv")
+    assert header == ["run", "x", "mean", "low", "high"]
+    assert set(curves) == {"a/run", "b/run"}  # both folders are named "run"
+    # One seed: the band is the curve; update 1 (no finished episode) is left out.
+    returns = [(2, -800), (3, -700), (4, -600), (5, -500), (6, -400)]
+    assert curves["a/run"] == [(u * 1000, r, r, r) for u, r in returns]
+    # Two seeds, 100 apart: mean in the middle; a bootstrap band of the mean, whose
+    # resamples' means are the two seeds' values and their mean, spans exactly the two
+    # (a t-band would reach 6.4 times as far, past both seeds).
+    means = {u: -850 + 50 * u for u in (1, 2, 3)}
+    expected = [(u * 500, m, m - 50, m + 50) for u, m in means.items()]
+    np.testing.assert_allclose(curves["b/run"], expected, rtol=1e-5)
+
+
+def test_against_wall_time(runs, tmp_path):
+    one, two = runs
+    out = tmp_path / "time.png"
+    assert main(["plot", str(one), str(two), "--x", "time", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == PNG_SIGNATURE
+    _, curves = read_csv(tmp_path / "time.csv")
+    # A chunk's updates sit back from its end at the steady 0.5 s per update; the first
+    # chunk's other 3 s were compiling. Update 1 (no finished episode) is left out.
+    assert [x for x, *_ in curves["a/run"]] == [4.0, 4.5, 5.0, 5.5, 6.0]
+    assert [x for x, *_ in curves["b/run"]] == [2.0, 4.0, 6.0]
+
+
+def test_a_sweep_has_a_curve_per_combination(runs, tmp_path):
+    sweep = make_run(
+        tmp_path / "sweep",
+        seed=0,
+        num_seeds=1,
+        returns=lambda k, u, c: -500.0 + 10 * c + u,
+        steps_per_update=100,
+        walls=[1.0, 2.0],
+        sweep=((("lr", 0.001),), (("lr", 0.003),)),
+    )
+    out = tmp_path / "sweep.png"
+    assert main(["plot", str(sweep), str(runs[0]), "--out", str(out)]) == 0
+    _, curves = read_csv(tmp_path / "sweep.csv")
+    assert set(curves) == {"sweep lr=0.001", "sweep lr=0.003", "run"}
+    assert [mean for _, mean, _, _ in curves["sweep lr=0.003"]] == [-489.0, -488.0]
+
+
+def test_names():
+    assert run_names(["/x/a/run", "/x/b/run", "/x/c"]) == ["a/run", "b/run", "c"]
+    assert run_names(["/x/run", "/x/run"]) == ["run", "run (2)"]
+
+
+@pytest.mark.parametrize("kind", ["empty", "missing", "corrupt"])
+def test_non_run_folders_are_refused(runs, tmp_path, capsys, kind):
+    bad = tmp_path / "bad"
+    if kind == "empty":
+        bad.mkdir()
+    elif kind == "corrupt":
+        bad.mkdir()
+        (bad / "config.json").write_text("{ not json")
+    out = tmp_path / "curves.png"
+    assert main(["plot", str(runs[0]), str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and "bad" in err
+    assert not out.exists() and not out.with_suffix(".csv").exists()
+
+
+def test_bad_out_is_refused(runs, tmp_path, capsys):
+    assert main(["plot", str(runs[0]), "--out", str(tmp_path / "curves.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ".png" in err
+
+
+@pytest.mark.parametrize("name", ["metrics.png", "curve.png"])
+def test_plot_never_writes_over_a_run_folders_own_files(runs, capsys, name):
+    """`--out RUN/metrics.png` would put the plot's CSV over the run's metrics.csv."""
+    run = runs[0]
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    assert main(["plot", str(run), "--out", str(run / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "file of the run folder" in err
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+def test_plot_may_write_beside_a_run(runs, capsys):
+    assert main(["plot", str(runs[0]), "--out", str(runs[0] / "returns.png")]) == 0
+    assert (runs[0] / "returns.csv").is_file()

@@ -1,0 +1,261 @@
+"""Many seeds: one compile, results independent of the layout, processes, hosts, eval spread."""
+
+import csv
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxppo.analysis.policy import load_policy, load_run
+from jaxppo.config import HyperParams
+from jaxppo.training.trainer import train
+from tests.helpers import SMALL
+
+TINY = dataclasses.replace(SMALL, total_steps=8 * 256)  # 8 updates of 256 steps
+FLAGS = [
+    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
+    "--minibatch-size", "64", "--num-epochs", "2", "--hidden-sizes", "16,16", "--no-progress",
+]  # fmt: skip
+
+
+def _rows(run, seed):
+    with (run / "metrics.csv").open() as f:
+        return [
+            {k: v for k, v in r.items() if k != "wall_s"}
+            for r in csv.DictReader(f)
+            if int(r["seed"]) == seed
+        ]
+
+
+@pytest.fixture(scope="module")
+def sixteen(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seeds") / "sixteen"
+    return train(
+        TINY, HyperParams(), seed=0, num_seeds=16, out_dir=out, processes=1, progress=False
+    )
+
+
+def test_seed_alone_equals_seed_among_sixteen(tmp_path, sixteen):
+    # seed_layout="map" runs each seed as the same code whatever its company: bit-identical.
+    alone = train(TINY, HyperParams(), seed=5, out_dir=tmp_path / "alone", progress=False)
+    np.testing.assert_array_equal(alone.state.params[0], sixteen.state.params[5])
+    assert _rows(tmp_path / "alone", 5) == _rows(sixteen.run_dir, 5)
+
+
+def test_vmap_layout_is_close_not_identical(tmp_path):
+    # Batched matmuls and reductions may round differently from unbatched ones: a few ulps.
+    config = dataclasses.replace(TINY, seed_layout="vmap")
+    alone = train(config, HyperParams(), seed=5, out_dir=tmp_path / "a", progress=False)
+    among = train(config, HyperParams(), seed=3, num_seeds=4, out_dir=tmp_path / "b",
+                  processes=1, progress=False)  # fmt: skip
+    np.testing.assert_allclose(alone.state.params[0], among.state.params[2], atol=1e-6)
+
+
+def test_multi_seed_run_folder(sixteen):
+    run = sixteen.run_dir
+    assert sixteen.metrics["episode_return"].shape == (16, TINY.num_updates)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["seeds"] == list(range(16)) and len(summary["final_returns"]) == 16
+    low, high = summary["final_return_ci95"]
+    assert low < summary["final_return"] < high
+    assert "16 agents" in sixteen.summary() and "95% CI" in sixteen.summary()
+    assert (run / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    loaded = load_run(run)
+    assert loaded.state.params.shape[0] == 16
+    obs = np.zeros(3, np.float32)
+    np.testing.assert_array_equal(load_policy(run, seed=7)(obs), load_policy(run, seed=7)(obs))
+    assert not np.array_equal(load_policy(run, seed=7).params, load_policy(run, seed=8).params)
+    with pytest.raises(Exception, match="seed 99 is not among them"):
+        load_policy(run, seed=99)
+
+
+def test_multi_seed_resume_equals_uninterrupted(tmp_path, sixteen):
+    out = tmp_path / "resumed"
+    train(TINY, HyperParams(), seed=0, num_seeds=16, out_dir=out, processes=1,
+          progress=False, stop_after=3)  # fmt: skip
+    resumed = train(None, out_dir=out, resume=True, progress=False)
+    np.testing.assert_array_equal(resumed.state.params, sixteen.state.params)
+
+
+def _jaxppo(*args, cwd=None):
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    return subprocess.run(
+        [sys.executable, "-m", "jaxppo", *map(str, args)],
+        capture_output=True, text=True, timeout=600, env=env, cwd=cwd,
+    )  # fmt: skip
+
+
+def test_seeds_over_two_processes_equal_one_process(tmp_path, sixteen):
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "4", "--processes", "2", "--out", tmp_path / "p")
+    assert proc.returncode == 0, proc.stderr
+    assert "4 agents" in proc.stdout
+    run = tmp_path / "p"
+    assert (run / "shards" / "0" / "checkpoint.msgpack").is_file()
+    merged = load_run(run)
+    np.testing.assert_array_equal(merged.state.params, sixteen.state.params[:4])
+    for seed in range(4):
+        assert _rows(run, seed) == _rows(sixteen.run_dir, seed)
+    # eval of a multi-seed run: every seed, then the spread across seeds.
+    proc = _jaxppo("eval", run, "--episodes", "3", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert [s["seed"] for s in report["per_seed"]] == [0, 1, 2, 3]
+    spread = report["across_seeds"]
+    assert spread["seeds"] == 4 and spread["ci95"][0] <= spread["iqm"] <= spread["ci95"][1]
+    text = _jaxppo("eval", run, "--episodes", "3").stdout
+    assert "IQM" in text and "bootstrap 95% CI" in text and "seed 3" in text
+
+
+def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "job"
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jaxppo",
+                "train",
+                *FLAGS,
+                "--num-seeds",
+                "4",
+                "--out",
+                str(out),
+                "--coordinator",
+                f"127.0.0.1:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for i in (1, 0)
+    ]
+    outputs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs[1][1][-2000:]
+    assert "4 agents" in outputs[1][0]  # process 0 prints the merged summary
+    merged = load_run(out)
+    np.testing.assert_array_equal(merged.state.params, sixteen.state.params[:4])
+    for seed in range(4):
+        assert _rows(out, seed) == _rows(sixteen.run_dir, seed)
+
+
+def test_scale_flags_are_checked():
+    proc = _jaxppo("train", *FLAGS, "--coordinator", "127.0.0.1:1")
+    assert proc.returncode == 2 and "go together" in proc.stderr
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "3", "--processes", "2", "--out", "x")
+    assert proc.returncode == 2 and "must divide" in proc.stderr
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "0")
+    assert proc.returncode == 2 and "num_seeds" in proc.stderr
+
+
+@pytest.mark.slow  # about 50 s: two runs of two processes each
+def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
+    import signal
+    import time
+
+    run = tmp_path / "term"
+    slow = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *slow, "--num-seeds", "2",
+         "--processes", "2", "--out", str(run)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + 120
+    shards = [run / "shards" / str(k) / "checkpoint.msgpack" for k in (0, 1)]
+    while not all(p.exists() for p in shards) and time.time() < deadline:
+        time.sleep(0.2)
+    parent.send_signal(signal.SIGTERM)
+    _, err = parent.communicate(timeout=120)
+    assert parent.returncode == 130 and "--resume" in err and "Traceback" not in err
+    proc = _jaxppo("train", "--resume", run)
+    assert proc.returncode == 0, proc.stderr
+    with (run / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    updates = 153600 // 256
+    assert len(rows) == 2 * updates
+    assert sorted({int(r["seed"]) for r in rows}) == [0, 1]
+    assert [int(r["update"]) for r in rows[::2]] == list(range(1, updates + 1))
+
+
+def test_progress_of_processes_shows_the_running_return(tmp_path):
+    """The parent of a multi-process run follows its shards' rows: its progress line shows
+    their running return, not `nan` (it used to, the whole run)."""
+    flags = [f for f in FLAGS if f != "--no-progress"]
+    proc = _jaxppo("train", *flags, "--num-seeds", "2", "--processes", "2", "--out", tmp_path / "p")
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("train:")]
+    assert lines and "(100%)" in lines[-1], proc.stderr
+    shown = float(lines[-1].rsplit("return ", 1)[1])
+    with (tmp_path / "p" / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert np.isfinite(shown)
+    last = [float(r["episode_return"]) for r in rows if int(r["update"]) == len(rows) // 2]
+    finite = [r for r in last if np.isfinite(r)] or [shown]
+    assert min(finite) - 1e-3 <= shown <= max(finite) + 1e-3
+
+
+def test_shard_tail_follows_a_growing_file(tmp_path):
+    from jaxppo.store import metrics
+    from jaxppo.store.run_folder import RunFolder
+    from jaxppo.store.shards import ShardTail
+
+    folder = RunFolder(tmp_path)
+    tail = ShardTail(folder)
+    tail.poll()  # no file yet
+    assert tail.rows == 0 and np.isnan(tail.recent_return)
+    header = ",".join(metrics.COLUMNS)
+    column = metrics.COLUMNS.index("episode_return")
+
+    def row(value):
+        fields = ["0"] * len(metrics.COLUMNS)
+        fields[column] = value
+        return ",".join(fields)
+
+    folder.metrics_path.write_text(f"{header}\n{row('nan')}\n{row('-5.0')}\n{row('-3')}")
+    tail.poll()  # the last line is still being written: not counted yet
+    assert tail.rows == 2 and tail.recent_return == -5.0
+    with folder.metrics_path.open("a") as f:
+        f.write(f"\n{row('nan')}\n")
+    tail.poll()
+    assert tail.rows == 4 and tail.recent_return == -3.0  # a chunk without episodes keeps it
+    folder.metrics_path.write_text(f"{header}\n{row('-1')}\n")  # rewritten shorter on resume
+    tail.poll()
+    assert tail.rows == 1 and tail.recent_return == -1.0
+
+
+def test_default_processes_follow_the_work(monkeypatch):
+    """A second process only where the work repays its start-up (1M steps per process)."""
+    from jaxppo.presets import PRESETS
+    from jaxppo.store.spec import RunSpec
+    from jaxppo.training import processes
+
+    monkeypatch.setattr(processes, "available_cores", lambda: [0, 1])
+    fast = PRESETS["fast"]
+
+    def spec(num_seeds, total_steps):
+        config = dataclasses.replace(fast.config, total_steps=total_steps)
+        return RunSpec(config, fast.hparams, 0, num_seeds).validate()
+
+    small, big = spec(2, 40_960), spec(16, 500_000)
+    assert processes.default_processes(small) == 1
+    assert "too little work" in processes.describe_processes(small, 1)
+    assert processes.default_processes(big) == 2
+    assert "2 processes" in processes.describe_processes(big, 2)
+    assert processes.default_processes(spec(1, 10_000_000)) == 1  # one agent: one process
+    assert processes.describe_processes(spec(1, 10_000_000), 1) == ""
+    assert processes.default_processes(spec(3, 2_000_000)) == 1  # 3 seeds do not split in 2

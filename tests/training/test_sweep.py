@@ -1,0 +1,144 @@
+"""`jaxppo sweep`: grids and random search in one compile, static groups, ranked reports."""
+
+import csv
+import tomllib
+
+import numpy as np
+import pytest
+
+from jaxppo.analysis.policy import load_run
+from jaxppo.cli import main
+from jaxppo.config import load_toml
+from jaxppo.errors import ConfigError
+from jaxppo.presets import PRESETS
+from jaxppo.training import sweep
+
+TINY = [
+    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
+    "--minibatch-size", "64", "--num-epochs", "1", "--hidden-sizes", "8", "--no-progress",
+]  # fmt: skip
+
+
+def test_grid_sweep_writes_ranked_reports(tmp_path, capsys):
+    out = tmp_path / "grid"
+    code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--ent-coef", "0,0.01", "--num-seeds", "2",
+                 "--processes", "1", "--out", str(out)])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert "swept 4 combinations x 2 seeds; best:" in capsys.readouterr().out
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 and [int(r["rank"]) for r in rows] == [1, 2, 3, 4]
+    iqms = [float(r["iqm"]) for r in rows]
+    assert iqms == sorted(iqms, reverse=True)
+    for r in rows:
+        assert float(r["ci95_low"]) <= float(r["iqm"]) <= float(r["ci95_high"])
+    assert {(r["lr"], r["ent_coef"]) for r in rows} == {
+        ("0.0001", "0.0"), ("0.0001", "0.01"), ("0.001", "0.0"), ("0.001", "0.01")
+    }  # fmt: skip
+    assert "| 1 |" in (out / "sweep.md").read_text()
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    # One run folder holds all 4 x 2 agents: one compile.
+    run = load_run(out / "runs" / "all")
+    assert len(run.spec.members) == 8 and run.state.params.shape[0] == 8
+    # best.toml is a ready config whose values are the best row's.
+    best = load_toml(out / "best.toml")
+    assert best["lr"] == pytest.approx(float(rows[0]["lr"]))
+    assert best["ent_coef"] == pytest.approx(float(rows[0]["ent_coef"]))
+    assert best["num_envs"] == 8 and best["hidden_sizes"] == [8]
+    tomllib.loads((out / "best.toml").read_text())
+
+
+def test_a_combination_trains_as_it_would_alone(tmp_path):
+    from jaxppo.config import Config, HyperParams
+    from jaxppo.training.trainer import train
+
+    config = Config(total_steps=1024, num_envs=8, num_steps=32, minibatch_size=64,
+                    num_epochs=1, hidden_sizes=(8,))  # fmt: skip
+    combos = ((("lr", 1e-4),), (("lr", 1e-3),))
+    swept = train(config, HyperParams(), seed=2, num_seeds=2, sweep=combos, processes=1,
+                  out_dir=tmp_path / "s", progress=False)  # fmt: skip
+    alone = train(config, HyperParams(lr=1e-3), seed=3, out_dir=tmp_path / "a", progress=False)
+    index = swept.members.index((1, 3))
+    np.testing.assert_array_equal(swept.state.params[index], alone.state.params[0])
+
+
+def test_random_search_and_static_groups(tmp_path, capsys):
+    out = tmp_path / "random"
+    args = ["--lr", "1e-5:1e-2", "--clip-eps", "0.1,0.3", "--random", "3", "--num-envs", "4,8"]
+    code = main(["sweep", *TINY, *args, "--num-seeds", "1", "--processes", "1", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    assert "2 static combinations, one compile each" in capsys.readouterr().out
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6 and {r["group"] for r in rows} == {"num_envs=4", "num_envs=8"}
+    for r in rows:
+        assert 1e-5 <= float(r["lr"]) <= 1e-2 and r["clip_eps"] in ("0.1", "0.3")
+
+
+def test_ranges_are_log_uniform_when_they_span_a_decade():
+    rng = np.random.default_rng(0)
+    wide, narrow = sweep.Range(1e-5, 1e-1), sweep.Range(0.1, 0.3)
+    assert wide.log_uniform and not narrow.log_uniform
+    logs = np.log10([wide.sample(rng) for _ in range(4000)])
+    assert abs(np.median(logs) - (-3.0)) < 0.1  # uniform in log space: median at the middle
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--lr", "1e-4,abc"], "comma-separated numbers"),
+        (["--lr", "1e-3:1e-4"], "lo < hi"),
+        (["--lr", "1e-5:1e-2"], "needs --random"),
+        (["--lr=-1,1e-3"], "lr must be"),
+        (["--num-envs", "4,x"], "num-envs"),
+        ([], "name at least one field"),
+        (["--lr", "1e-4", "--hidden-sizes", "100000,100000/8"], "GiB"),
+        (["--lr", "1e-4", "--num-envs", "16,16"], "num_envs lists 16 twice"),
+        (["--lr", "1e-4,3e-4,1e-4"], "lr lists 0.0001 twice"),
+    ],
+)
+def test_bad_sweeps_are_one_line(tmp_path, capsys, args, message):
+    assert main(["sweep", *TINY, *args, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_plan_validates_every_combination():
+    preset = PRESETS["article"]
+    with pytest.raises(ConfigError, match="gamma"):
+        sweep.plan(preset.config, preset.hparams, {"gamma": [0.9, 1.5]}, {})
+
+
+def test_combinations_split_over_processes_merge_in_the_runs_numbering(tmp_path):
+    # Two combinations x one seed over two processes: each process trains one combination,
+    # numbered 0 in its own shard; the merged run must number them 0 and 1 and keep each
+    # combination's own results (this crashed after training, then broke eval and resume).
+    import subprocess
+    import sys
+
+    out = tmp_path / "split"
+    argv = ["sweep", *TINY, "--lr", "1e-4,3e-4", "--num-seeds", "1", "--processes", "2",
+            "--out", str(out)]  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "jaxppo.cli", *argv], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    folder = out / "runs" / "all"
+    with (folder / "metrics.csv").open() as f:
+        merged = list(csv.DictReader(f))
+    assert sorted({r["combo"] for r in merged}) == ["0", "1"]
+    for combo in (0, 1):
+        with (folder / "shards" / str(combo) / "metrics.csv").open() as f:
+            own = [r["policy_loss"] for r in csv.DictReader(f)]
+        assert [r["policy_loss"] for r in merged if r["combo"] == str(combo)] == own
+    run = load_run(folder)
+    assert [m.combo for m in run.spec.members] == [0, 1]
+    assert run.state.params.shape[0] == 2
+    evaluated = subprocess.run(
+        [sys.executable, "-m", "jaxppo.cli", "eval", str(folder), "--episodes", "2"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert evaluated.returncode == 0, evaluated.stderr
