@@ -14,7 +14,10 @@ variables, running the same `jaxppo` command line with the compile cache off.
 
 Prints one row per pair (wall and CPU seconds of each side, ratio B/A) and the median ratio
 with its min-max; writes `benchmarks/results/paired_<name>.json` with the machine's record.
-Every run gets a fresh `--out` folder (in a temporary directory) when the command trains.
+Every run gets a fresh `--out` folder (in a temporary directory) when the command trains
+or benchmarks. For `bench`, each run's own figures of jaxppo (steady SPS, process, compile
+and wall seconds of every jaxppo row of its JSON) are kept too, and their median B/A is
+printed per figure: `-- bench --quick` compares two checkouts' whole benchmark, pair by pair.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -62,6 +65,26 @@ class Timing:
     wall_s: float
     cpu_s: float  # user + system of the child process and its children
     final_return: str  # as the summary printed it ('' if it printed none)
+    figures: dict[str, float] = field(default_factory=dict)  # a bench's jaxppo figures
+
+
+FIGURES = ("steady_sps", "process_s", "compile_s", "jaxppo_sps", "wall_s")
+
+
+def bench_figures(out_dir: Path) -> dict[str, float]:
+    """`table[i].figure` -> value for jaxppo's rows in the bench JSON written to `out_dir`."""
+    figures = {}
+    for path in sorted(out_dir.glob("bench_*.json")):
+        for table, rows in json.loads(path.read_text()).items():
+            if not isinstance(rows, list):
+                continue
+            for i, row in enumerate(rows):
+                if not isinstance(row, dict) or row.get("system", "jaxppo") != "jaxppo":
+                    continue
+                for name in FIGURES:
+                    if isinstance(row.get(name), int | float):
+                        figures[f"{table}[{i}].{name}"] = float(row[name])
+    return figures
 
 
 def checkout(ref: str, workdir: Path) -> Path:
@@ -90,7 +113,7 @@ def parse_env(pairs: list[str]) -> dict[str, str]:
 def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
     launch = LAUNCH if (side.checkout / "jaxppo" / "__main__.py").exists() else LAUNCH_OLD
     argv = list(command)
-    if argv and argv[0] in ("train", "sweep") and "--out" not in argv:
+    if argv and argv[0] in ("train", "sweep", "bench") and "--out" not in argv:
         argv += ["--out", str(out_dir)]
     argv = [sys.executable, "-c", launch, str(side.checkout), *argv]
     if side.command is not None:
@@ -111,7 +134,8 @@ def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
         raise SystemExit(f"paired.py: {side.label} failed:\n{done.stderr[-2000:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     found = FINAL_RETURN.findall(done.stdout + done.stderr)
-    return Timing(wall, cpu, found[-1] if found else "")
+    figures = bench_figures(out_dir) if command[:1] == ["bench"] else {}
+    return Timing(wall, cpu, found[-1] if found else "", figures)
 
 
 def summarise(ratios: list[float]) -> str:
@@ -173,6 +197,14 @@ def main() -> None:
     cpu = [b.cpu_s / a.cpu_s for a, b in rows]
     info = machine_info()
     print(f"median B/A wall {summarise(wall)}; CPU {summarise(cpu)}")
+    shared = sorted(set.intersection(*(set(t.figures) for pair in rows for t in pair)))
+    figure_ratios = {
+        name: statistics.median(b.figures[name] / a.figures[name] for a, b in rows)
+        for name in shared
+        if all(a.figures[name] for a, _ in rows)
+    }
+    for name, ratio in figure_ratios.items():
+        print(f"  {name}: median B/A {ratio:.3f}")
     print(f"machine: {describe(info)}")
     if args.name:
         out = REPO / "benchmarks" / "results" / f"paired_{args.name}.json"
@@ -183,6 +215,7 @@ def main() -> None:
             "pairs": [{"a": asdict(a), "b": asdict(b)} for a, b in rows],
             "median_wall_ratio": statistics.median(wall),
             "median_cpu_ratio": statistics.median(cpu),
+            "median_figure_ratios": figure_ratios,
             "machine": info,
         }
         out.write_text(json.dumps(record, indent=2) + "\n")

@@ -87,12 +87,10 @@ def _scan_loop(step_batch, reset_batch, sample, num_steps: int):
     return jax.jit(run)
 
 
-def jaxppo_steps_per_second(
-    num_envs: int, num_steps: int, repeats: int = 3, env_id: str = DEFAULT_ENV
-) -> float:
+def jaxppo_env_loop(env, num_envs: int, num_steps: int):
+    """The jitted random-action loop (`run(key)`) over `num_envs` of jaxppo's `env`."""
     from jaxppo import envs
 
-    env = envs.make(env_id)
     params = env.default_params
     vec = envs.VecEnv(env, num_envs)
 
@@ -101,7 +99,15 @@ def jaxppo_steps_per_second(
         return obs, state, reward
 
     sample = action_sampler(env.action_space, num_envs)
-    run = _scan_loop(step_batch, lambda key: vec.reset(key, params)[1], sample, num_steps)
+    return _scan_loop(step_batch, lambda key: vec.reset(key, params)[1], sample, num_steps)
+
+
+def jaxppo_steps_per_second(
+    num_envs: int, num_steps: int, repeats: int = 3, env_id: str = DEFAULT_ENV
+) -> float:
+    from jaxppo import envs
+
+    run = jaxppo_env_loop(envs.make(env_id), num_envs, num_steps)
     return num_envs * num_steps / _time_best(lambda: run(jax.random.key(0)), repeats)
 
 

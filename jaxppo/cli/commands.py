@@ -78,7 +78,6 @@ def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from jaxppo.store.spec import check_seed
     from jaxppo.system import compile_cache
     from jaxppo.training.trainer import train
 
@@ -108,7 +107,7 @@ def run_train(args: argparse.Namespace) -> int:
         config, hparams = resolve(args.preset, args.config, overrides)
         config.validate()
         hparams.validate()
-        seed = check_seed(args.seed if args.seed is not None else 0)
+        seed = args.seed if args.seed is not None else 0  # RunSpec checks it, before compiling
         num_seeds = args.num_seeds if args.num_seeds is not None else 1
         compile_cache.enable()
         cluster = _cluster(args)

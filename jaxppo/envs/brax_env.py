@@ -42,13 +42,10 @@ PREFIX = "brax:"
 INSTALL_HINT = "pip install -e '.[brax]'"
 DEFAULT_EPISODE_LENGTH = 1000
 BACKENDS = ("generalized", "mjx", "positional", "spring")
-# The pipeline each env gets when `backend` is not given: the fastest at 64 environments on
-# a 2-core CPU (env-only steps/s on one core, brax 0.14.2, mujoco-mjx 3.17; compile s apart):
-#   inverted_pendulum         spring 249k (8 s)  positional 92k  generalized 84k  mjx 66k
-#   inverted_double_pendulum  spring 176k (9 s)  mjx 63k  positional 57k  generalized 56k
-# (For these two envs brax gives spring and positional 4 substeps of 5 ms per env step, the
-# others 2 of the model's timestep: an env step is 20 ms of simulated time everywhere except
-# inverted_pendulum on generalized and mjx, 40 ms.) Other envs keep their brax default.
+# The pipeline each env gets when `backend` is not given: the fastest env-only at 64
+# environments on one CPU core, as `python benchmarks/brax_pipelines.py` measures (its table,
+# with each pipeline's simulated time per env step, is benchmarks/results/brax_pipelines.md).
+# Other envs keep their brax default.
 FASTEST_BACKEND = {
     "inverted_pendulum": "spring",
     "inverted_double_pendulum": "spring",

@@ -368,7 +368,8 @@ def make_run_chunk(
     (`count` is traced): a loop of `count` updates writing row `i` of a `[length]` buffer, so
     any number of updates needs neither a divisor search nor a second compile. Metrics rows
     past `count` are zeros. (A scan of `length` steps with a `lax.cond` on `i < count` does
-    the same but cost 15-20% of the steady phase on a CPU, and kept a second core busy.)
+    the same, but the cond costs a CPU a large share of the steady phase and keeps a second
+    core busy: `benchmarks/results/paired_article-vs-57e2e8e.json` measures the change.)
     """
     # Jitted so that the shapes below and the loop body share one trace of the update.
     update = jax.jit(make_update(config))

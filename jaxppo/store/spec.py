@@ -13,10 +13,10 @@ import jax
 
 from jaxppo.config import Config, HyperParams, from_dict, stack_hparams, to_dict
 from jaxppo.errors import ConfigError, RunFolderError
-from jaxppo.ppo.seeding import keys_from_seeds
+from jaxppo.ppo.seeding import SEED_LIMIT, keys_from_seeds
 
 FORMAT = 2  # of config.json: 2 added seeds, sweeps and processes (1 held one seed)
-MAX_SEED = 2**64 - 1
+MAX_SEED = SEED_LIMIT - 1  # every seed names its own PRNG stream (ppo.seeding)
 RUN_FIELDS = ("format", "seed", "num_seeds", "sweep", "processes")  # beside config's own
 
 

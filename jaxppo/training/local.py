@@ -41,8 +41,8 @@ def compile_program(spec: RunSpec, length: int) -> Program:
 
 
 def _import_meanwhile() -> None:
-    """Imports what the run needs after compiling (pyplot for curve.png, tensorboardX: 1.1 s
-    together) on a thread, while XLA compiles with the GIL released."""
+    """Imports what the run needs after compiling (pyplot for curve.png, tensorboardX: most
+    of a second together) on a thread, while XLA compiles with the GIL released."""
 
     def imports():
         plotting.pyplot()
@@ -93,7 +93,7 @@ def train_locked(
 
     rows = _covered_rows(folder, done_updates, len(members))
     wall_offset = float(rows[-1]["wall_s"]) if rows else 0.0
-    # Written between chunks from the host copies of the rows: costs ~2 ms a chunk.
+    # Written between chunks from the host copies of the rows (a small part of a chunk).
     tb_log = TensorBoardLog(
         folder.path, members, flat_config, previous_rows=rows, name_agents=shard
     )

@@ -28,10 +28,10 @@ from jaxppo.training.progress import Progress
 from jaxppo.training.result import TrainResult, write_merged
 from jaxppo.training.share import COMPILED
 
-# A second process costs its own start-up and its wait for the first one's compile (about 4 s
-# on a 2-core machine), so it pays only for work that takes one core twice that: each process
-# gets at least this many env steps (all its agents together). Measured: 2 seeds x 41k steps
-# took 11.3 s over two processes and 4.2 s in one.
+# A second process costs its own start-up and its wait for the first one's compile (seconds
+# on a CPU), so it pays only for work that takes one core twice that: each process gets at
+# least this many env steps (all its agents together). `jaxppo bench`'s seeds table
+# (whole commands) shows where two processes start to pay.
 MIN_STEPS_PER_PROCESS = 1_000_000
 
 
