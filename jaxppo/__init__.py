@@ -1,4 +1,4 @@
-"""jaxppo: PPO for continuous control in pure JAX, fast on a CPU.
+"""jaxppo: PPO in pure JAX, fast on a CPU (continuous and discrete actions).
 
 The public API, imported lazily so that `jaxppo --help` does not pay for JAX's start-up:
 

@@ -34,6 +34,14 @@ class UsageError(Exception):
     """A bad command line; its message is the whole line printed (exit status 2)."""
 
 
+class ClusterError(RuntimeError):
+    """A `jax.distributed` job that could not form (a process missing, a port in use)."""
+
+
+class ProcessError(RuntimeError):
+    """A process of a run over processes failed: killed, or stopped by its own error."""
+
+
 class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite (the last good checkpoint is kept)."""
 
@@ -60,6 +68,6 @@ def report_errors(work: Callable[[], int]) -> int:
         where = f": {e.filename}" if e.filename else ""
         print(f"jaxppo: error: {e.strerror or e}{where}", file=sys.stderr)
         return EXIT_FAILED
-    except TrainingDiverged as e:
+    except (TrainingDiverged, ClusterError, ProcessError) as e:
         print(f"jaxppo: error: {e}", file=sys.stderr)
         return EXIT_FAILED

@@ -26,7 +26,7 @@ def _cluster(args: argparse.Namespace):
                 "jaxppo train: error: --distributed reads the job from the environment; "
                 "drop --coordinator, --num-processes and --process-id"
             )
-        return Cluster(None, None, None)
+        return Cluster(None, None, None, args.join_timeout)
     if all(v is None for v in given):
         return None
     if any(v is None for v in given):
@@ -38,7 +38,9 @@ def _cluster(args: argparse.Namespace):
             f"process-id must be in [0, num-processes - 1] and num-processes >= 1; got "
             f"{args.process_id} of {args.num_processes}"
         )
-    return Cluster(args.coordinator, args.num_processes, args.process_id)
+    if args.join_timeout < 1:
+        raise ConfigError(f"join-timeout must be at least 1 second, got {args.join_timeout}")
+    return Cluster(args.coordinator, args.num_processes, args.process_id, args.join_timeout)
 
 
 def run_check(args: argparse.Namespace) -> int:

@@ -21,6 +21,10 @@ from jaxppo.envs.kwargs import parse_env_kwargs
 from jaxppo.errors import ConfigError, UsageError
 from jaxppo.presets import DEFAULT_PRESET, PRESETS
 
+# How long the processes of a jax.distributed job wait for each other to join (JAX's own
+# default is 300 s, then a C++ abort): long enough for hosts that start a minute apart.
+JOIN_TIMEOUT_S = 60
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one readable line instead of usage + message
@@ -43,6 +47,16 @@ def _parse_sizes(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated integers, got {text!r}"
         ) from None
+
+
+def _parse_address(text: str) -> str:
+    """`HOST:PORT` with a port in 1..65535 (IPv6 hosts in brackets: `[::1]:1234`)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(
+            f"--coordinator takes HOST:PORT with a port in 1..65535, got {text!r}"
+        )
+    return text
 
 
 def _parse_env_kwargs(text: str) -> tuple:
@@ -114,9 +128,11 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--coordinator",
+        type=_parse_address,
         metavar="HOST:PORT",
         help="join a jax.distributed job (with --num-processes and --process-id) whose "
-        "process 0 listens there; each process trains its share, process 0 writes the run",
+        "process 0 listens there (on that interface only); each process trains its share, "
+        "process 0 writes the run",
     )
     group.add_argument("--num-processes", type=int, metavar="P", help="processes in the job")
     group.add_argument("--process-id", type=int, metavar="I", help="this process, 0..P-1")
@@ -124,6 +140,13 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
         "--distributed",
         action="store_true",
         help="join a jax.distributed job described by the environment (SLURM and friends)",
+    )
+    group.add_argument(
+        "--join-timeout",
+        type=int,
+        default=JOIN_TIMEOUT_S,
+        metavar="S",
+        help="seconds to wait for every process of a jax.distributed job to join",
     )
 
 

@@ -36,6 +36,7 @@ import numpy as np
 from flax import struct
 
 from jaxppo.envs.environment import Environment
+from jaxppo.envs.kwargs import INT32_MAX, POSITIVE_INT
 from jaxppo.envs.spaces import Box
 
 PREFIX = "brax:"
@@ -158,8 +159,12 @@ def _checked_kwargs(env_id: str, kwargs: dict[str, Any]) -> tuple[tuple[str, Any
 
 
 def _checked_episode_length(env_id: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{env_id}: episode_length must be a positive integer, got {value!r}")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Integral)
+        or not 1 <= value <= INT32_MAX
+    ):
+        raise ValueError(f"{env_id}: episode_length must be {POSITIVE_INT}, got {value!r}")
     return int(value)
 
 

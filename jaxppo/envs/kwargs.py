@@ -18,7 +18,8 @@ from jaxppo.errors import ConfigError
 EnvKwargs = tuple[tuple[str, Any], ...]  # sorted (name, value) pairs: hashable
 
 # What a parameter must be (each rule's text is how the error says it).
-POSITIVE_INT = "a positive integer"
+POSITIVE_INT = "a positive integer below 2^31"  # a step count: int32 inside the program
+INT32_MAX = 2**31 - 1
 BOOL = "true or false"
 NUMBER = "a finite number"
 POSITIVE = "> 0"  # and finite
@@ -34,7 +35,9 @@ def _checked(env_id: str, name: str, rule: str, value: Any) -> Any:
             raise bad()
         return value
     if rule == POSITIVE_INT:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise bad()
+        if not 1 <= value <= INT32_MAX:
             raise bad()
         return int(value)
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):

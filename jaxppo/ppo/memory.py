@@ -69,8 +69,14 @@ class Estimate(NamedTuple):
             ("minibatches", self.minibatches),
             ("activations", self.activations),
         )
-        biggest = max(parts, key=lambda p: p[1])
-        return f"{self.total / GIB:.1f} GiB (mostly {biggest[0]}: {biggest[1] / GIB:.1f} GiB)"
+        name, size = max(parts, key=lambda p: p[1])
+        share = size / max(1, sum(part for _, part in parts))
+        return f"{_gib(self.total)} (mostly {name}: {share:.0%} of it)"
+
+
+def _gib(nbytes: float) -> str:
+    """A size in GiB with three significant digits (0.0123 GiB, 12.3 GiB, 1.23e+03 GiB)."""
+    return f"{nbytes / GIB:.3g} GiB"
 
 
 def estimate_training(config: Config, num_seeds: int = 1) -> Estimate:
@@ -98,7 +104,7 @@ def check_training_fits(config: Config, num_seeds: int = 1) -> Estimate:
     limit = int(USABLE * available_memory())
     if estimate.total > limit:
         raise ConfigError(
-            f"this run needs about {estimate.describe()} but {limit / GIB:.1f} GiB of memory "
+            f"this run needs about {estimate.describe()} but {_gib(limit)} of memory "
             "is usable here; lower num_envs, num_steps, num_epochs, hidden_sizes or the seeds"
         )
     return estimate

@@ -40,6 +40,8 @@ CHECKPOINT_FILE = "checkpoint.msgpack"
 SUMMARY_FILE = "summary.json"
 CURVE_FILE = "curve.png"
 LOCK_FILE = ".lock"
+TB_DIR = "tb"  # TensorBoard's event files (store.tensorboard)
+SHARDS_DIR = "shards"  # the shares of a run over processes (store.shards)
 LOCK_ATTEMPTS = 5
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE)
 
@@ -145,6 +147,7 @@ class RunFolder:
         try:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            self._refuse_links()
             yield
         finally:
             # Removed while still held, so a process that opened it meanwhile sees (above)
@@ -152,6 +155,17 @@ class RunFolder:
             with contextlib.suppress(OSError):
                 os.unlink(lock_path)
             os.close(fd)  # releases the lock
+
+    def _refuse_links(self) -> None:
+        """A writer never writes through a symlink among the folder's own entries (a folder
+        received from someone else could point metrics, checkpoints or logs anywhere)."""
+        for name in (*RUN_FILES, SUMMARY_FILE, CURVE_FILE, TB_DIR, SHARDS_DIR):
+            path = self.path / name
+            if path.is_symlink():
+                raise RunFolderError(
+                    f"{str(path)!r} is a symlink; a run folder's files must be plain files "
+                    "(remove it if you trust the folder)"
+                )
 
     def _make_folder(self) -> None:
         if str(self.path) in ("", "."):

@@ -16,14 +16,37 @@ import numpy as np
 
 from jaxppo.errors import RunFolderError
 from jaxppo.store import checkpoint
-from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.run_folder import SHARDS_DIR, RunFolder
 from jaxppo.store.spec import RunSpec
 
-SHARDS = "shards"
+SHARDS = SHARDS_DIR
 
 
 def shard_folder(folder: RunFolder, index: int) -> RunFolder:
     return RunFolder(folder.path / SHARDS / str(index))
+
+
+def check_shards(folder: RunFolder, spec: RunSpec) -> None:
+    """Refuses, in one line, shards a resume must not use: a `shards` folder or a shard that
+    is a symlink (a received folder could point a run's writes anywhere), or a number of
+    shards the spec's processes cannot have made (an edited config.json: resuming would
+    silently retrain every agent from scratch)."""
+    root = folder.path / SHARDS
+    if root.is_symlink():
+        raise RunFolderError(f"{str(root)!r} is a symlink; a run folder's files must be plain")
+    if not root.exists():
+        return
+    shards = sorted(p for p in root.iterdir() if p.name.isdigit())
+    for path in shards:
+        if path.is_symlink():
+            raise RunFolderError(f"{str(path)!r} is a symlink; a run folder's files must be plain")
+    # Fewer shards than processes is an interrupted start (a share not begun yet).
+    if shards and (spec.processes == 1 or len(shards) > spec.processes):
+        raise RunFolderError(
+            f"{str(folder.path)!r} holds {len(shards)} shards but its config.json says "
+            f"processes {spec.processes}; a run cannot change how its agents split (set "
+            f"processes back to {len(shards)})"
+        )
 
 
 def load_shards(folder: RunFolder, spec: RunSpec):

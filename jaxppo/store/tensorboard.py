@@ -43,9 +43,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from jaxppo.store.run_folder import TB_DIR
 from jaxppo.store.spec import RUN_FIELDS
-
-TB_DIR = "tb"
 
 # metrics.csv column -> TensorBoard tag.
 TAGS: dict[str, str] = {

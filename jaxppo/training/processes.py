@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from jaxppo.errors import RunFolderError, TrainingInterrupted
+from jaxppo.errors import EXIT_USAGE, ProcessError, RunFolderError, TrainingInterrupted
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import SHARDS, ShardTail, load_shards, shard_folder
 from jaxppo.store.spec import RunSpec
@@ -117,16 +117,21 @@ def train_local_processes(
             )
             shown = rows
 
+    failed: int | None = None  # the first process seen to fail (the others are then stopped)
     try:
         first = launch(0)
+        compiled = False
         for line in first.stdout:  # until process 0 has compiled (or ended)
             if line.strip() == COMPILED:
+                compiled = True
                 break
-        for k in range(1, spec.processes):
-            launch(k)
+        if compiled:  # else process 0 failed: no point starting the others
+            for k in range(1, spec.processes):
+                launch(k)
         while any(c.poll() is None for c in children):
-            if any(c.poll() not in (None, 0) for c in children):
-                break  # one failed: stop the others rather than merge a partial run
+            failed = next((k for k, c in enumerate(children) if c.poll() not in (None, 0)), None)
+            if failed is not None:
+                break  # stop the others rather than merge a partial run
             time.sleep(1.0)
             report()
         report()  # the rows of the last second
@@ -138,7 +143,7 @@ def train_local_processes(
                 c.send_signal(signal.SIGTERM)
         for c in children:
             c.wait()
-        raise TrainingInterrupted(_interrupted(folder)) from None
+        raise TrainingInterrupted(_interrupted(folder, spec)) from None
     finally:
         bar.close()
         for c in children:
@@ -153,19 +158,38 @@ def train_local_processes(
             own_cache.cleanup()
     codes = [c.returncode for c in children]
     if any(codes) or len(children) < spec.processes:
-        k = next((i for i, code in enumerate(codes) if code), 0)
+        k = failed if failed is not None else next((i for i, c in enumerate(codes) if c), 0)
         if codes[k] == 130:
-            raise TrainingInterrupted(_interrupted(folder))
-        detail = messages[k].removeprefix("jaxppo: ").removeprefix("error: ") or f"exit {codes[k]}"
-        raise RunFolderError(f"process {k} of {spec.processes} failed: {detail}")
-    return merge_shards(folder, spec, start)
+            raise TrainingInterrupted(_interrupted(folder, spec))
+        raise _failure(k, spec.processes, codes[k], messages[k])
+    try:
+        return merge_shards(folder, spec, start)
+    except KeyboardInterrupt:  # the shares are complete: a resume merges them again
+        raise TrainingInterrupted(_interrupted(folder, spec)) from None
 
 
-def _interrupted(folder: RunFolder) -> str:
+def _interrupted(folder: RunFolder, spec: RunSpec) -> str:
+    """What an interrupted multi-process run says: what its shards hold, and how to go on."""
+    saved = [k for k in range(spec.processes) if shard_folder(folder, k).checkpoint_path.exists()]
+    resume = f"resume with: jaxppo train --resume {folder.path}"
+    if not saved:
+        return f"interrupted before any share finished an update ({resume})"
     return (
-        f"interrupted; every share's last checkpoint is kept in {folder.path / SHARDS} "
-        f"(resume with: jaxppo train --resume {folder.path})"
+        f"interrupted; the last checkpoint of {len(saved)} of {spec.processes} shares is kept "
+        f"in {folder.path / SHARDS} ({resume})"
     )
+
+
+def _failure(k: int, processes: int, code: int, message: str) -> Exception:
+    """The parent's one line for the process that failed first: its own line passed on (its
+    exit status kept: 2 bad input, such as a corrupt checkpoint; 1 otherwise), or how it
+    died."""
+    detail = message.removeprefix("jaxppo: ").removeprefix("error: ")
+    if code < 0:
+        name = signal.Signals(-code).name if -code in signal.valid_signals() else str(-code)
+        detail = detail or f"killed by {name}"
+    where = f"process {k} of {processes} failed: {detail or f'exit {code}'}"
+    return RunFolderError(where) if code == EXIT_USAGE else ProcessError(where)
 
 
 def _last_message(log) -> str:

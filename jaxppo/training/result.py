@@ -69,10 +69,13 @@ class TrainResult:
             spread = f", 95% CI [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else ""
             final = f"final return {self.final_return:.1f} (mean of {n} agents{spread})"
         seeds = "" if n == 1 else f" x {n} agents"
+        if math.isfinite(self.steady_sps) and self.steady_sps > 0:
+            pace = f"steady {self.steady_sps:,.0f} SPS after compiling"
+        else:
+            pace = "nothing left to train"
         return (
             f"trained {self.env_steps:,} steps{seeds} in {self.total_s:.1f} s (compile "
-            f"{self.compile_s:.1f} s, steady {self.steady_sps:,.0f} SPS); {final}; "
-            f"run: {self.run_dir}"
+            f"{self.compile_s:.1f} s, {pace}); {final}; run: {self.run_dir}"
         )
 
     def to_json(self) -> dict:
@@ -156,8 +159,19 @@ def write_merged(
         metrics=columns,
         total_s=time.perf_counter() - start,
         compile_s=float(timings[:, 0].max()),
-        steady_sps=float(np.nansum(timings[:, 1])),  # the shares ran side by side
+        steady_sps=_side_by_side_sps(timings),
         final_returns=final_returns(columns["episode_return"]),
     )
     write_outputs(folder, spec, merged)
     return merged
+
+
+def _side_by_side_sps(timings: np.ndarray) -> float:
+    """Env steps per second of shares that trained side by side, `timings [K, 3]` holding
+    each share's compile s, steady SPS and total s: every share's steps of this call over
+    the longest share's seconds after compiling (so the figure agrees with wall time);
+    NaN when no share trained."""
+    compile_s, sps, total_s = timings[:, 0], np.nan_to_num(timings[:, 1]), timings[:, 2]
+    run_s = np.maximum(total_s - compile_s, 0.0)
+    steps = float(np.sum(sps * run_s))
+    return steps / float(run_s.max()) if steps > 0 and run_s.max() > 0 else math.nan

@@ -34,7 +34,7 @@ from jaxppo.config import (
     to_dict,
 )
 from jaxppo.errors import ConfigError, RunFolderError
-from jaxppo.store.run_folder import RunFolder, write_atomic
+from jaxppo.store.run_folder import write_atomic
 from jaxppo.store.spec import Combo
 
 
@@ -154,6 +154,18 @@ def default_sweep_dir() -> Path:
     return Path("sweeps") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
 
 
+def check_sweep_folder(out: str | Path) -> None:
+    """A sweep writes a new, named folder: not the current one, not a file, not a folder
+    that holds anything (a `RunFolderError`, one line, before anything trains)."""
+    path = Path(out)
+    if str(out) in ("", "."):
+        raise RunFolderError("the sweep folder must be a named folder, not the current one")
+    if path.exists() and not path.is_dir():
+        raise RunFolderError(f"sweep folder {str(out)!r} exists and is not a folder")
+    if path.is_dir() and any(path.iterdir()):
+        raise RunFolderError(f"sweep folder {str(out)!r} is not empty; pick another --out")
+
+
 def run(
     groups: list[Group],
     hparams: HyperParams,
@@ -170,8 +182,7 @@ def run(
 
     for group in groups:  # refuse what cannot fit before the first compile
         check_training_fits(group.config, len(group.combos) * num_seeds)
-    if RunFolder(out).path.exists() and any(RunFolder(out).path.iterdir()):
-        raise RunFolderError(f"sweep folder {str(out)!r} is not empty; pick another --out")
+    check_sweep_folder(out)
     rows = []
     if len(groups) > 1:
         say(f"sweep: {len(groups)} static combinations, one compile each, run one after another")

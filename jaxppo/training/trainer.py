@@ -13,9 +13,10 @@ import time
 from pathlib import Path
 
 from jaxppo.config import Config, HyperParams
-from jaxppo.errors import ConfigError
+from jaxppo.errors import ConfigError, TrainingInterrupted
 from jaxppo.ppo.memory import check_training_fits
 from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.shards import check_shards
 from jaxppo.store.spec import Combo, RunSpec
 from jaxppo.training.local import train_locked
 from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
@@ -79,11 +80,25 @@ def train(
         spec = dataclasses.replace(spec, processes=processes).validate()
     check_trainable(spec, resume)
     with folder.lock():
-        if not resume:
+        if resume:
+            check_shards(folder, spec)
+        else:
             folder.create(spec)
-        if spec.processes > 1:
-            return train_local_processes(folder, spec, start, progress)
-        return train_locked(folder, spec, start, resume, progress, stop_after)
+        try:
+            if spec.processes > 1:
+                return train_local_processes(folder, spec, start, progress)
+            return train_locked(folder, spec, start, resume, progress, stop_after)
+        except TrainingInterrupted:
+            raise
+        except KeyboardInterrupt:  # while compiling: the folder holds the run, no update
+            if spec.config.env_backend == "jax":
+                how = f"resume with: jaxppo train --resume {folder.path}"
+            else:
+                how = "gymnasium-backend runs cannot be resumed"
+            raise TrainingInterrupted(
+                f"interrupted before the first update; {folder.path} holds the run's "
+                f"settings ({how})"
+            ) from None
 
 
 def check_trainable(spec: RunSpec, resume: bool) -> None:

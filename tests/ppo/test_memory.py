@@ -36,3 +36,13 @@ def test_an_absurd_discrete_run_is_refused_in_one_line():
     with pytest.raises(ConfigError, match="GiB") as info:
         check_training_fits(config)
     assert "\n" not in str(info.value)
+
+
+def test_a_refusal_of_many_seeds_names_a_part_that_matters():
+    # Parts are per seed and the total covers every seed: the refusal gives the biggest
+    # part's share of the total, never "mostly activations: 0.0 GiB".
+    config = Config(hidden_sizes=(64, 64))
+    with pytest.raises(ConfigError) as info:
+        check_training_fits(config, num_seeds=10**7)
+    message = str(info.value)
+    assert "0.0 GiB" not in message and "% of it" in message, message

@@ -413,3 +413,33 @@ def test_sigint_during_import_is_one_line():
     out, err = proc.communicate(timeout=60)
     assert "Traceback" not in err
     assert proc.returncode in (0, 130)  # 0 only if the import won the race
+
+
+@pytest.mark.parametrize(
+    "kwargs", ["max_episode_steps=2147483648", "max_episode_steps=99999999999999"]
+)
+def test_a_time_limit_past_int32_is_one_line_and_writes_nothing(tmp_path, kwargs):
+    run = tmp_path / "big"
+    line = one_line_error(jaxppo("train", *TINY, "--env-kwargs", kwargs, "--out", run), (2,))
+    assert "max_episode_steps must be a positive integer below 2^31" in line
+    assert not run.exists()
+
+
+@pytest.mark.parametrize("name", ["metrics.csv", "checkpoint.msgpack", "tb"])
+def test_a_planted_symlink_among_a_runs_files_is_refused_on_resume(tmp_path, trained, name):
+    import shutil
+
+    run = tmp_path / "received"
+    shutil.copytree(trained, run)
+    target = tmp_path / f"precious-{name}"
+    original = run / name
+    if original.is_dir():
+        shutil.move(original, target)
+    else:
+        target.write_bytes(original.read_bytes())
+        original.unlink()
+    original.symlink_to(target)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    line = one_line_error(jaxppo("train", "--resume", run), (2,))
+    assert "is a symlink" in line and name in line
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before

@@ -259,3 +259,76 @@ def test_default_processes_follow_the_work(monkeypatch):
     assert processes.default_processes(spec(1, 10_000_000)) == 1  # one agent: one process
     assert processes.describe_processes(spec(1, 10_000_000), 1) == ""
     assert processes.default_processes(spec(3, 2_000_000)) == 1  # 3 seeds do not split in 2
+
+
+def _share_pid(run, share: int) -> int | None:
+    """The pid of the process training `share` of `run` (from /proc), or None."""
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"jaxppo.training.share" in argv and str(run).encode() in argv:
+            if argv[argv.index(b"--share") + 1] == str(share).encode():
+                return int(entry)
+    return None
+
+
+def test_a_killed_process_is_named_and_is_exit_1(tmp_path):
+    import signal
+    import time
+
+    run = tmp_path / "killed"
+    slow = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *slow, "--num-seeds", "2",
+         "--processes", "2", "--out", str(run)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + 120
+    checkpoint = run / "shards" / "1" / "checkpoint.msgpack"
+    while not checkpoint.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    pid = _share_pid(run, 1)
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+    _, err = parent.communicate(timeout=120)
+    lines = [line for line in err.splitlines() if line.startswith("jaxppo:")]
+    assert parent.returncode == 1, err[-2000:]
+    assert "Traceback" not in err
+    assert lines[-1] == "jaxppo: error: process 1 of 2 failed: killed by SIGKILL", lines
+
+
+def test_editing_processes_in_config_json_is_refused_not_retrained(tmp_path):
+    import json
+
+    run = tmp_path / "edited"
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    args = [*FLAGS, "--num-seeds", "2", "--processes", "2", "--out", str(run)]
+    assert _jaxppo("train", *args).returncode == 0
+    before = (run / "metrics.csv").read_text()
+    config = json.loads((run / "config.json").read_text())
+    config["processes"] = 1
+    (run / "config.json").write_text(json.dumps(config))
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxppo", "train", "--resume", str(run)],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "holds 2 shards but its config.json says processes 1" in proc.stderr
+    assert (run / "metrics.csv").read_text() == before  # nothing retrained
+
+
+def test_a_symlinked_shard_is_refused_on_resume(tmp_path):
+    run = tmp_path / "linked"
+    proc = _jaxppo("train", *FLAGS, "--num-seeds", "2", "--processes", "2", "--out", run)
+    assert proc.returncode == 0, proc.stderr
+    elsewhere = tmp_path / "elsewhere"
+    (run / "shards" / "1").rename(elsewhere)
+    (run / "shards" / "1").symlink_to(elsewhere)
+    proc = _jaxppo("train", "--resume", run)
+    assert proc.returncode == 2 and "is a symlink" in proc.stderr, proc.stderr

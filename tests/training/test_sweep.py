@@ -104,6 +104,20 @@ def test_bad_sweeps_are_one_line(tmp_path, capsys, args, message):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("kind", ["current", "file", "full"])
+def test_a_sweep_folder_must_be_new_and_named(tmp_path, capsys, monkeypatch, kind):
+    monkeypatch.chdir(tmp_path)
+    out = {"current": "", "file": "taken.txt", "full": "full"}[kind]
+    (tmp_path / "taken.txt").write_text("not a folder\n")
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "notes.md").write_text("mine\n")
+    assert main(["sweep", *TINY, "--lr", "1e-4,3e-4", "--out", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "sweep folder" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full", "taken.txt"]  # nothing added
+    assert (tmp_path / "taken.txt").read_text() == "not a folder\n"
+
+
 def test_plan_validates_every_combination():
     preset = PRESETS["article"]
     with pytest.raises(ConfigError, match="gamma"):
