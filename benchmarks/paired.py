@@ -119,6 +119,10 @@ def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
     if side.command is not None:
         argv = side.command
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0", **side.env}
+    if side.command is None:  # the processes a command starts import the same checkout
+        env["PYTHONPATH"] = os.pathsep.join(
+            filter(None, [str(side.checkout), env.get("PYTHONPATH")])
+        )
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run(

@@ -162,19 +162,26 @@ def test_scale_flags_are_checked():
     assert proc.returncode == 2 and "num_seeds" in proc.stderr
 
 
+SLOW = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+
+
+def _start_slow_two_process_run(run) -> subprocess.Popen:
+    """`jaxppo train` of 2 seeds over 2 processes, long enough to be hit mid-run."""
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *SLOW, "--num-seeds", "2",
+         "--processes", "2", "--out", str(run)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
 @pytest.mark.slow  # about 50 s: two runs of two processes each
 def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
     import signal
     import time
 
     run = tmp_path / "term"
-    slow = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
-    parent = subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *slow, "--num-seeds", "2",
-         "--processes", "2", "--out", str(run)],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    parent = _start_slow_two_process_run(run)
     deadline = time.time() + 120
     shards = [run / "shards" / str(k) / "checkpoint.msgpack" for k in (0, 1)]
     while not all(p.exists() for p in shards) and time.time() < deadline:
@@ -282,13 +289,7 @@ def test_a_killed_process_is_named_and_is_exit_1(tmp_path):
     import time
 
     run = tmp_path / "killed"
-    slow = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
-    parent = subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *slow, "--num-seeds", "2",
-         "--processes", "2", "--out", str(run)],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    parent = _start_slow_two_process_run(run)
     deadline = time.time() + 120
     checkpoint = run / "shards" / "1" / "checkpoint.msgpack"
     while not checkpoint.exists() and time.time() < deadline:
