@@ -88,6 +88,15 @@ def _oserror(action: str, path: Path, e: OSError) -> RunFolderError:
 # --- metrics -----------------------------------------------------------------------------------
 
 
+def refuse_link(path: Path) -> None:
+    """A one-line `RunFolderError` when `path` is a symlink (never followed by a writer)."""
+    if path.is_symlink():
+        raise RunFolderError(
+            f"{str(path)!r} is a symlink; a run folder's files must be plain files "
+            "(remove it if you trust the folder)"
+        )
+
+
 class RunFolder:
     """One run folder on disk. Readers use `open`; the single writer uses `create`/`resume`
     inside `lock()`."""
@@ -160,12 +169,7 @@ class RunFolder:
         """A writer never writes through a symlink among the folder's own entries (a folder
         received from someone else could point metrics, checkpoints or logs anywhere)."""
         for name in (*RUN_FILES, SUMMARY_FILE, CURVE_FILE, TB_DIR, SHARDS_DIR):
-            path = self.path / name
-            if path.is_symlink():
-                raise RunFolderError(
-                    f"{str(path)!r} is a symlink; a run folder's files must be plain files "
-                    "(remove it if you trust the folder)"
-                )
+            refuse_link(self.path / name)
 
     def _make_folder(self) -> None:
         if str(self.path) in ("", "."):

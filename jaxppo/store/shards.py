@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxppo.errors import RunFolderError
 from jaxppo.store import checkpoint
-from jaxppo.store.run_folder import SHARDS_DIR, RunFolder
+from jaxppo.store.run_folder import SHARDS_DIR, RunFolder, refuse_link
 from jaxppo.store.spec import RunSpec
 
 SHARDS = SHARDS_DIR
@@ -32,14 +32,12 @@ def check_shards(folder: RunFolder, spec: RunSpec) -> None:
     shards the spec's processes cannot have made (an edited config.json: resuming would
     silently retrain every agent from scratch)."""
     root = folder.path / SHARDS
-    if root.is_symlink():
-        raise RunFolderError(f"{str(root)!r} is a symlink; a run folder's files must be plain")
+    refuse_link(root)
     if not root.exists():
         return
     shards = sorted(p for p in root.iterdir() if p.name.isdigit())
     for path in shards:
-        if path.is_symlink():
-            raise RunFolderError(f"{str(path)!r} is a symlink; a run folder's files must be plain")
+        refuse_link(path)
     # Fewer shards than processes is an interrupted start (a share not begun yet).
     if shards and (spec.processes == 1 or len(shards) > spec.processes):
         raise RunFolderError(
