@@ -32,6 +32,27 @@ from jaxppo.reference.evaluate import (
 
 __all__ = ["EVAL_BATCH", "EvalResult", "evaluate_gymnasium", "evaluate_jax"]
 
+# Env steps one evaluation may take per agent (episodes x the env's time limit): minutes at
+# each backend's speed on a CPU (the jax evaluator steps millions a second, gymnasium's Python
+# loop about 10k). Past it an evaluation would look hung, so it is refused before it starts.
+EVAL_STEP_BUDGET = {"jax": 2 * 10**9, "gymnasium": 2 * 10**7}
+
+
+def check_eval_budget(config, episodes: int, backend: str) -> None:
+    """Refuses, in one line, an evaluation whose episodes could take more env steps than
+    `EVAL_STEP_BUDGET` allows (a `max_episode_steps` of 2^31 - 1 would never end)."""
+    from jaxppo.errors import ConfigError
+
+    env = envs.make(config.env, **dict(config.env_kwargs))
+    horizon = int(env.default_params.max_episode_steps)
+    budget = EVAL_STEP_BUDGET[backend]
+    if episodes * horizon > budget:
+        raise ConfigError(
+            f"episodes x max_episode_steps ({episodes:,} x {horizon:,}) must be at most "
+            f"{budget:,} env steps per agent with --backend {backend}; lower --episodes or "
+            "the env's max_episode_steps"
+        )
+
 
 def _start(env, env_params, keys: BatchKeys, n: int, starts):
     """`(obs [n, O], state)` of a batch: `reset`, or the injected start states if given."""

@@ -96,7 +96,7 @@ def load_run(run_dir: str | Path) -> LoadedRun:
     and last checkpoint. One-line `RunFolderError`/`CheckpointError` when unusable."""
     folder = RunFolder(run_dir)
     spec = folder.read_spec()
-    check_training_fits(spec.config, len(spec.members))
+    check_training_fits(spec.config, spec.agents)
     if spec.processes > 1 and not folder.checkpoint_path.exists():
         state, update = load_shards(folder, spec)  # still training, or interrupted
         return LoadedRun(spec, state, update)

@@ -9,19 +9,9 @@ from __future__ import annotations
 from jaxppo.cli import commands
 from jaxppo.cli.parser import build_parser
 from jaxppo.errors import report_errors
+from jaxppo.system import signals
 
 __all__ = ["build_parser", "main"]
-
-
-def _install_sigterm() -> None:
-    """SIGTERM (a cluster's or a user's `kill`) takes the Ctrl-C path: the run stops at the
-    next chunk boundary's check, keeps its checkpoint and says how to resume."""
-    import signal
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +20,9 @@ def main(argv: list[str] | None = None) -> int:
     Exit status: 0 success, 1 a failed run (diverged, a failed check, an OS error such as a
     full disk), 2 bad input (flags, values, files), 130 interrupted.
     """
-    _install_sigterm()
+    # SIGTERM (a cluster's or a user's `kill`) takes the Ctrl-C path: the run stops, keeps
+    # its checkpoint and says how to resume; a second signal waits for that (system.signals).
+    signals.stop_on_first_signal(signals.inherited_ignored())
     return report_errors(lambda: _dispatch(argv))
 
 

@@ -185,7 +185,7 @@ def run_render(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
-    from jaxppo.analysis.evaluate import evaluate_run
+    from jaxppo.analysis.evaluate import check_eval_budget, evaluate_run
     from jaxppo.analysis.policy import load_run
     from jaxppo.store.spec import check_seed
     from jaxppo.system import compile_cache
@@ -201,11 +201,7 @@ def run_eval(args: argparse.Namespace) -> int:
         )
     check_seed(args.seed)
     run = load_run(args.run_dir)
-    if args.backend == "gymnasium" and args.episodes > 100_000:
-        raise ConfigError(
-            "episodes must be at most 100,000 with --backend gymnasium (its Python loop runs "
-            f"about 10k steps/s); got {args.episodes}"
-        )
+    check_eval_budget(run.config, args.episodes, args.backend)
     compile_cache.enable()
     report = evaluate_run(
         run, args.episodes, args.seed, backend=args.backend, stochastic=args.stochastic

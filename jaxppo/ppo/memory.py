@@ -22,6 +22,9 @@ FLOAT = 4  # bytes
 SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the state
 USABLE = 0.8  # of the memory available, leave this share for everything else
 GIB = 2**30
+# One JAX process's own memory before its run's buffers (the runtime, XLA, the compiled
+# programs): about 370 MB resident measured for a small run, rounded up.
+PROCESS_BYTES = 400 * 2**20
 
 
 def available_memory() -> int:
@@ -98,13 +101,20 @@ def estimate_training(config: Config, num_seeds: int = 1) -> Estimate:
     return Estimate(params, rollout, minibatches, activations, total)
 
 
-def check_training_fits(config: Config, num_seeds: int = 1) -> Estimate:
-    """Raises `ConfigError` in one line when the run would not fit in memory."""
+def check_training_fits(config: Config, num_seeds: int = 1, processes: int = 1) -> Estimate:
+    """Raises `ConfigError` in one line when the run, its `num_seeds` agents over
+    `processes` processes, would not fit in memory."""
     estimate = estimate_training(config, num_seeds)
     limit = int(USABLE * available_memory())
     if estimate.total > limit:
         raise ConfigError(
             f"this run needs about {estimate.describe()} but {_gib(limit)} of memory "
             "is usable here; lower num_envs, num_steps, num_epochs, hidden_sizes or the seeds"
+        )
+    if estimate.total + processes * PROCESS_BYTES > limit:
+        raise ConfigError(
+            f"processes: {processes} processes need about {_gib(processes * PROCESS_BYTES)} "
+            f"of their own beside the run's {_gib(estimate.total)}, but {_gib(limit)} is "
+            "usable here; use fewer --processes"
         )
     return estimate

@@ -29,7 +29,9 @@ from jaxppo.reference.gym_env import check_twin, gymnasium_kwargs
 RENDER_EXTRA = "pip install -e '.[render]'"
 FFMPEG_PACKAGE = "imageio-ffmpeg"
 FORMATS = (".gif", ".mp4")
-MIN_SIZE, MAX_SIZE = 64, 2048
+# Past 1024 pixels a GIF of a 200-step episode takes gigabytes to assemble and tens of MB on
+# disk, for no detail that a smaller one lacks.
+MIN_SIZE, MAX_SIZE = 64, 1024
 
 
 class RenderResult(NamedTuple):
@@ -79,6 +81,31 @@ def check_size(size: int | None) -> int | None:
     if size is not None and not MIN_SIZE <= size <= MAX_SIZE:
         raise ConfigError(f"--render-size must be in [{MIN_SIZE}, {MAX_SIZE}] pixels, got {size}")
     return size
+
+
+# Bytes an episode keeps per pixel of each frame until it is written: the drawn RGB frame,
+# Pillow's RGB copy and its one-byte palette copy.
+BYTES_PER_PIXEL = 3 + 3 + 1
+
+
+def check_frames_fit(frame: np.ndarray, size: int | None, steps: int | None) -> None:
+    """Refuses in one line an episode of up to `steps` frames shaped like `frame` (scaled to
+    `size` pixels wide) that could not be held in memory until written."""
+    from jaxppo.ppo.memory import USABLE, available_memory
+
+    height, width = frame.shape[:2]
+    if size is not None:
+        height, width = max(2, round(height * size / width)), size
+    if steps is None:
+        raise ConfigError("--render needs an env with a time limit (max_episode_steps)")
+    need = steps * height * width * BYTES_PER_PIXEL
+    usable = int(USABLE * available_memory())
+    if need > usable:
+        raise ConfigError(
+            f"--render: an episode of up to {steps:,} frames of {width}x{height} pixels needs "
+            f"about {need / 2**30:.3g} GiB but {usable / 2**30:.3g} GiB is usable here; lower "
+            "--render-size or the env's max_episode_steps"
+        )
 
 
 def check_dependencies() -> None:
@@ -192,6 +219,7 @@ def render_episode(
         fps = env.metadata["render_fps"]
         limit = env.spec.max_episode_steps if env.spec is not None else None
         obs, _ = env.reset(seed=seed)
+        check_frames_fit(env.render(), size, limit)
         frames, labels = [], []
         total, step, done = 0.0, 0, False
         while not done:

@@ -21,10 +21,10 @@ import numpy as np
 from flax import serialization
 
 from jaxppo._version import __version__
-from jaxppo.errors import CheckpointError
+from jaxppo.errors import CheckpointError, RunFolderError
 from jaxppo.ppo.stacking import over_seeds
 from jaxppo.ppo.update import TrainState, make_init
-from jaxppo.store.run_folder import write_atomic
+from jaxppo.store.run_folder import read_bounded, write_atomic
 from jaxppo.store.spec import RunSpec, member_inputs
 
 FORMAT = 2  # 2: checksummed, seed axis; 1 (unchecksummed, one seed) is no longer read
@@ -96,11 +96,19 @@ def save(path: str | Path, state: Any, config: dict, update: int) -> Path:
     return path
 
 
-def _decode(path: Path) -> dict:
+def _size_limit(expected: Any) -> int:
+    """The most bytes a checkpoint of the state `expected` (`ShapeDtypeStruct`s) can take:
+    its arrays at up to 8 bytes a value (a float64 run read in float32), plus the config,
+    versions and msgpack framing."""
+    values = sum(int(np.prod(leaf.shape)) for leaf in jax.tree_util.tree_leaves(expected))
+    return 8 * values + (1 << 20)
+
+
+def _decode(path: Path, limit: int) -> dict:
     try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise CheckpointError(f"cannot read checkpoint {str(path)!r} ({e})") from None
+        data = read_bounded(path, limit)
+    except RunFolderError as e:
+        raise CheckpointError(str(e)) from None
     if not data.startswith(MAGIC):
         raise CheckpointError(
             f"checkpoint {str(path)!r} is not a jaxppo format-{FORMAT} checkpoint "
@@ -139,7 +147,8 @@ def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {str(path)!r}")
-    payload = _decode(path)
+    expected = jax.tree_util.tree_map(_host_spec, target, is_leaf=_is_key)
+    payload = _decode(path, _size_limit(expected))
     if payload["format"] != FORMAT:
         raise CheckpointError(
             f"checkpoint {str(path)!r} has format {payload['format']}; expected {FORMAT}"
@@ -151,7 +160,6 @@ def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any
             f"checkpoint {str(path)!r} was written for another config "
             f"(fields differ: {', '.join(diff)})"
         )
-    expected = jax.tree_util.tree_map(_host_spec, target, is_leaf=_is_key)
     try:
         restored = serialization.from_state_dict(expected, payload["state"])
         pairs = list(

@@ -25,6 +25,7 @@ import fcntl
 import io
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -85,7 +86,42 @@ def _oserror(action: str, path: Path, e: OSError) -> RunFolderError:
     return RunFolderError(f"cannot {action} {str(path)!r}: {reason}")
 
 
-# --- metrics -----------------------------------------------------------------------------------
+# --- reading files ---------------------------------------------------------------------------
+
+# A run folder may come from someone else: its files are read only up to the size the run
+# they claim to hold can write, checked before a byte is read (a 20 GB sparse checkpoint or a
+# 1 GB metrics.csv of short lines would otherwise take gigabytes of memory).
+MAX_JSON_BYTES = 1 << 20  # config.json, summary.json: a few KiB even for a sizeable sweep
+MAX_FIELD_BYTES = 32  # of one metrics.csv value: a 64-bit seed (20 digits), a float's repr
+
+
+def read_bounded(path: Path, limit: int) -> bytes:
+    """The bytes of the plain file `path`, never followed through a symlink, refused in one
+    line (`RunFolderError`) when it holds more than `limit` bytes."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            refuse_link(path)
+        raise RunFolderError(f"cannot read {str(path)!r} ({e.strerror or e})") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise RunFolderError(f"{str(path)!r} is not a file")
+    with os.fdopen(fd, "rb") as f:
+        if info.st_size > limit:
+            raise RunFolderError(
+                f"{str(path)!r} holds {info.st_size:,} bytes, more than the {limit:,} its run "
+                "can write; refused before reading (a damaged or planted file)"
+            )
+        return f.read(limit + 1)[:limit]
+
+
+def metrics_limit(spec: RunSpec) -> int:
+    """The most bytes metrics.csv of `spec` can hold: a header and one row per update and
+    agent, each field at most `MAX_FIELD_BYTES`."""
+    rows = 1 + spec.config.num_updates * spec.agents
+    return rows * (MAX_FIELD_BYTES + 1) * len(COLUMNS)
 
 
 def refuse_link(path: Path) -> None:
@@ -246,8 +282,8 @@ class RunFolder:
         if not self.config_path.is_file():
             raise RunFolderError(f"{str(self.path)!r} is not a run folder (no {CONFIG_FILE})")
         try:
-            data = json.loads(self.config_path.read_text())
-        except (OSError, UnicodeDecodeError) as e:
+            data = json.loads(read_bounded(self.config_path, MAX_JSON_BYTES).decode())
+        except UnicodeDecodeError as e:
             raise RunFolderError(f"cannot read {str(self.config_path)!r} ({e})") from None
         except json.JSONDecodeError as e:
             raise RunFolderError(f"{str(self.config_path)!r} is not valid JSON ({e})") from None
@@ -260,13 +296,12 @@ class RunFolder:
         False when the file held anything beyond the returned rows (so a writer rewrites it).
         """
         path = self.metrics_path
-        if not path.exists():
+        if not path.exists() and not path.is_symlink():
             return [], False
-        if not path.is_file():
-            raise RunFolderError(f"{str(path)!r} is not a file")
+        limit = metrics_limit(self.read_spec())
         try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as e:
+            text = read_bounded(path, limit).decode()
+        except UnicodeDecodeError as e:
             raise RunFolderError(f"cannot read {str(path)!r} ({e})") from None
         columns = COLUMNS
         lines = text.split("\n")
@@ -291,7 +326,7 @@ class RunFolder:
 
     def read_summary(self) -> dict[str, Any] | None:
         try:
-            data = json.loads(self.summary_path.read_text())
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+            data = json.loads(read_bounded(self.summary_path, MAX_JSON_BYTES).decode())
+        except (RunFolderError, json.JSONDecodeError, UnicodeDecodeError):
             return None
         return data if isinstance(data, dict) else None

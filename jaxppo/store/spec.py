@@ -18,6 +18,9 @@ from jaxppo.ppo.seeding import SEED_LIMIT, keys_from_seeds
 FORMAT = 2  # of config.json: 2 added seeds, sweeps and processes (1 held one seed)
 MAX_SEED = SEED_LIMIT - 1  # every seed names its own PRNG stream (ppo.seeding)
 RUN_FIELDS = ("format", "seed", "num_seeds", "sweep", "processes")  # beside config's own
+# Agents (combinations x seeds) of one run: far past what trains in memory here, and a bound
+# checked arithmetically before any per-agent list is built (10^8 seeds would take 8 GB).
+MAX_AGENTS = 100_000
 
 
 def check_seed(seed: Any, name: str = "seed") -> int:
@@ -62,6 +65,11 @@ class RunSpec:
         return self.sweep or ((),)
 
     @property
+    def agents(self) -> int:
+        """How many agents the run trains: `len(members)`, without building them."""
+        return len(self.combos) * self.num_seeds
+
+    @property
     def members(self) -> tuple[Member, ...]:
         return tuple(Member(c, s) for c in range(len(self.combos)) for s in self.seeds)
 
@@ -77,11 +85,16 @@ class RunSpec:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         check_seed(self.seed + self.num_seeds - 1, "seed + num_seeds - 1")
+        if self.agents > MAX_AGENTS:
+            raise ConfigError(
+                f"num_seeds x sweep combinations must be at most {MAX_AGENTS:,} agents, got "
+                f"{self.num_seeds:,} x {len(self.combos):,}"
+            )
         for combo in self.sweep:
             self.hparams.replace(**dict(combo)).validate()
-        if self.processes > len(self.members):
+        if self.processes > self.agents:
             raise ConfigError(
-                f"processes must be at most the number of agents ({len(self.members)}), "
+                f"processes must be at most the number of agents ({self.agents}), "
                 f"got {self.processes}"
             )
         self.shard(0)  # the members must split evenly over the processes

@@ -48,7 +48,10 @@ def _import_meanwhile() -> None:
         plotting.pyplot()
         tensorboard.import_tensorboardx()
 
-    threading.Thread(target=imports, name="jaxppo-imports", daemon=True).start()
+    # Not a daemon: the interpreter waits for it at exit. A daemon thread killed mid-import
+    # of a C extension (a SIGTERM during compile ends the process early) can crash Python's
+    # shutdown with a segmentation fault.
+    threading.Thread(target=imports, name="jaxppo-imports", daemon=False).start()
 
 
 def _first_bad_update(metrics: UpdateMetrics, count: int) -> int | None:

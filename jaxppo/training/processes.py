@@ -37,15 +37,13 @@ MIN_STEPS_PER_PROCESS = 1_000_000
 
 def _work(spec: RunSpec) -> int:
     """Env steps the run takes, all its agents together."""
-    return spec.config.num_updates * spec.config.batch_size * len(spec.members)
+    return spec.config.num_updates * spec.config.batch_size * spec.agents
 
 
 def default_processes(spec: RunSpec) -> int:
     """As many processes as cores, at most one per agent and one per `MIN_STEPS_PER_PROCESS`
     steps of work, splitting the agents evenly."""
-    most = min(
-        len(available_cores()), len(spec.members), max(1, _work(spec) // MIN_STEPS_PER_PROCESS)
-    )
+    most = min(len(available_cores()), spec.agents, max(1, _work(spec) // MIN_STEPS_PER_PROCESS))
     for k in range(most, 0, -1):
         if spec.num_seeds % k == 0 or len(spec.combos) % k == 0:
             return k
@@ -54,7 +52,7 @@ def default_processes(spec: RunSpec) -> int:
 
 def describe_processes(spec: RunSpec, processes: int) -> str:
     """The one line a run prints about the processes it chose itself."""
-    agents = len(spec.members)
+    agents = spec.agents
     if processes > 1:
         return f"{processes} processes, one per core, share the {agents} agents"
     cores = len(available_cores())
@@ -91,12 +89,13 @@ def train_local_processes(
         logs.append(log)
         cmd = [sys.executable, "-m", "jaxppo.training.share", str(folder.path)]
         cmd += ["--share", str(k), "--core", str(cores[k % len(cores)])]
+        cmd += ["--parent", str(os.getpid())]  # a child dies with this process
         child = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True)
         children.append(child)
         return child
 
     steps_per_row = spec.config.batch_size
-    total = spec.config.num_updates * steps_per_row * len(spec.members)
+    total = spec.config.num_updates * steps_per_row * spec.agents
     bar = Progress(total, 0, enabled=progress)
     tails = [ShardTail(shard_folder(folder, k)) for k in range(spec.processes)]
     shown = 0  # rows the bar has counted

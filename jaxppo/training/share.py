@@ -1,14 +1,16 @@
 """One process's share of a run over processes or hosts: trains share `k` of the run into
 `shards/<k>/` with the ordinary single-process driver, resuming what the shard holds.
 
-`python -m jaxppo.training.share RUN --share K --core C` is the process the local launcher
-(`processes.py`) starts; `train_share` also serves each host of a `jax.distributed` job.
+`python -m jaxppo.training.share RUN --share K --core C --parent PID` is the process the
+local launcher (`processes.py`) starts; `train_share` also serves each host of a
+`jax.distributed` job.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -17,7 +19,7 @@ from jaxppo.errors import RunFolderError, report_errors
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import shard_folder
 from jaxppo.store.spec import RunSpec
-from jaxppo.system import compile_cache
+from jaxppo.system import compile_cache, signals
 from jaxppo.training.local import train_locked
 from jaxppo.training.result import TrainResult
 
@@ -54,13 +56,18 @@ def run_local_share(folder: RunFolder, index: int, core: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m jaxppo.training.share RUN_DIR --share K --core C`: one process of a local
-    multi-process run (started by `train_local_processes`)."""
+    """`python -m jaxppo.training.share RUN_DIR --share K --core C --parent PID`: one process
+    of a local multi-process run (started by `train_local_processes`)."""
     parser = argparse.ArgumentParser(prog="jaxppo-share")
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--share", type=int, required=True)
     parser.add_argument("--core", type=int, required=True)
+    parser.add_argument("--parent", type=int, required=True, help="the launcher's pid")
     args = parser.parse_args(argv)
+    signals.die_with_parent(args.parent)
+    # SIGTERM keeps its default (the launcher's stop ends a child at once; its files hold at
+    # any instant); a second Ctrl-C waits for the first one's clean-up.
+    signals.stop_on_first_signal(signals.inherited_ignored() | {signal.SIGTERM})
 
     def work() -> int:
         run_local_share(RunFolder(args.run_dir), args.share, args.core)

@@ -112,4 +112,4 @@ def check_trainable(spec: RunSpec, resume: bool) -> None:
 
         check_twin(spec.config.env, instead="train with env_backend='jax'")
         gymnasium_kwargs(spec.config.env, spec.config.env_kwargs)  # refuses what it cannot say
-    check_training_fits(spec.config, len(spec.members))
+    check_training_fits(spec.config, spec.agents, spec.processes)

@@ -1,0 +1,76 @@
+"""How a jaxppo process takes Ctrl-C and SIGTERM: the first one stops the work, later ones
+wait for its clean-up.
+
+The first SIGINT or SIGTERM raises `KeyboardInterrupt` where the process is (the training
+loop turns it into "interrupted; the checkpoint of update N is kept"). A second one while
+that clean-up runs (a user pressing Ctrl-C twice, a scheduler's SIGTERM after its SIGINT)
+would otherwise raise inside the clean-up, lose its message, and reach Python's own
+handler, which exits by SIGINT (status -2 instead of 130). So after the first, both are only
+noted.
+
+A signal that the process inherited as ignored (`nohup`, a background job of a
+non-interactive shell) stays ignored: whoever started the process asked for that.
+"""
+
+from __future__ import annotations
+
+import signal
+
+STOPPING = (signal.SIGINT, signal.SIGTERM)
+
+
+def inherited_ignored() -> frozenset[int]:
+    """The stopping signals this process inherited as ignored (`SIG_IGN`)."""
+    return frozenset(sig for sig in STOPPING if signal.getsignal(sig) == signal.SIG_IGN)
+
+
+def stop_on_first_signal(ignored: frozenset[int] = frozenset()) -> None:
+    """Installs the handler above for SIGINT and SIGTERM, except those in `ignored`
+    (`inherited_ignored()`, taken before anything changed the handlers)."""
+    stopping = [False]
+
+    def handler(signum, frame):
+        if stopping[0]:
+            return  # the clean-up of the first one is under way
+        stopping[0] = True
+        raise KeyboardInterrupt
+
+    for sig in STOPPING:
+        if sig not in ignored:
+            signal.signal(sig, handler)
+
+
+def note_signals(ignored: frozenset[int]) -> tuple[list[int], dict]:
+    """Only notes SIGINT and SIGTERM (those not in `ignored`) while the caller imports: returns
+    `(noted, previous handlers)` for `restore`."""
+    noted: list[int] = []
+    previous = {
+        sig: signal.signal(sig, lambda signum, frame: noted.append(signum))
+        for sig in STOPPING
+        if sig not in ignored
+    }
+    return noted, previous
+
+
+def restore(previous: dict) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Makes the kernel send this process SIGTERM when its parent dies (Linux's
+    `PR_SET_PDEATHSIG`), so a child of a killed `jaxppo train` never trains on under PID 1
+    holding its shard's lock. If the parent is already gone (it died before this ran),
+    ends now."""
+    import ctypes
+    import os
+    import sys
+
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGTERM)

@@ -1,0 +1,137 @@
+"""Signals as a user or a scheduler sends them: twice, during compile, inherited as ignored,
+and a parent killed under its children. Each case is a real `jaxppo train` subprocess."""
+
+import fcntl
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.training.test_reliability import (  # noqa: F401 -- the module's compile cache
+    SLOW,
+    TINY,
+    _env,
+    metric_updates,
+    one_line_error,
+    shared_compile_cache,
+)
+from tests.training.test_seeds import _share_pid
+
+
+def _start(args, **popen):
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", "train", *map(str, args)],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
+
+
+def _wait_for(path, timeout=120):
+    deadline = time.time() + timeout
+    while not path.exists():
+        assert time.time() < deadline, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def test_a_second_ctrl_c_waits_for_the_first_ones_clean_up(tmp_path):
+    # Before: a second SIGINT raised inside the first one's clean-up, so the message was lost
+    # ("nothing was written") or Python's own handler exited by SIGINT (status -2). The
+    # second one is sent exactly there: from inside the clean-up (TensorBoard's close).
+    run = tmp_path / "twice"
+    code = (
+        "import os, signal, sys\n"
+        "from jaxppo.store import tensorboard\n"
+        "real = tensorboard.TensorBoardLog.close\n"
+        "def close(self):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    real(self)\n"
+        "tensorboard.TensorBoardLog.close = close\n"
+        "from jaxppo.cli import main\n"
+        f"sys.exit(main(['train', *{[*TINY, *SLOW]!r}, '--out', {str(run)!r}]))\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], env=_env(), stderr=subprocess.PIPE, text=True
+    )
+    _wait_for(run / "checkpoint.msgpack")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (proc.returncode, err)
+    lines = [line for line in err.splitlines() if line.startswith("jaxppo:")]
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert "the checkpoint of update" in lines[0] and "--resume" in lines[0], lines
+
+
+def test_an_inherited_ignored_sigint_stays_ignored(tmp_path):
+    # Before: honoured in the first second (while importing), ignored after.
+    run = tmp_path / "nohup"
+    proc = _start(
+        [*TINY, "--out", run],
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    for _ in range(6):  # during the import, the compile and the first updates
+        time.sleep(0.25)
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    assert metric_updates(run)[-1] == 40
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.4, 1.0])
+def test_sigterm_during_compile_ends_cleanly(tmp_path, delay):
+    # Before: a daemon thread still importing pyplot at exit could crash the interpreter's
+    # shutdown (a segmentation fault, exit 139, after the one line).
+    run = tmp_path / "compiling"
+    env = {**_env(), "JAXPPO_COMPILE_CACHE": "0"}  # a real compile to be interrupted
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxppo", "train", *TINY, "--out", str(run)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for(run / "config.json")  # the folder is made just before compiling
+    time.sleep(delay)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    proc.stdout, proc.stderr = out, err
+    if proc.returncode == 0:  # a fast machine finished first: nothing to test
+        return
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "interrupted" in one_line_error(proc, (130,))
+
+
+def _lock_is_free(path) -> bool:
+    if not path.exists():
+        return True
+    with path.open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        fcntl.flock(f, fcntl.LOCK_UN)
+        return True
+
+
+def test_children_die_with_a_killed_parent(tmp_path):
+    # Before: kill -9 of the parent left both children training under PID 1, holding the
+    # shard locks, so a resume was refused until they finished.
+    run = tmp_path / "orphans"
+    parent = _start([*TINY, *SLOW, "--num-seeds", "2", "--processes", "2", "--out", run])
+    _wait_for(run / "shards" / "1" / "checkpoint.msgpack")
+    children = [_share_pid(run, k) for k in (0, 1)]
+    assert None not in children
+    parent.kill()
+    parent.communicate(timeout=60)
+    locks = [run / "shards" / str(k) / ".lock" for k in (0, 1)]
+    deadline = time.time() + 20  # a chunk may have to end first
+    while time.time() < deadline:
+        if not any(_share_pid(run, k) for k in (0, 1)) and all(map(_lock_is_free, locks)):
+            break
+        time.sleep(0.1)
+    assert not any(_share_pid(run, k) for k in (0, 1)), "a child outlived its parent"
+    assert all(map(_lock_is_free, locks)), "a shard is still locked"
