@@ -88,6 +88,17 @@ class Config:
         # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs.
         object.__setattr__(self, "env_kwargs", normalize_env_kwargs(self.env_kwargs))
 
+    def replace(self, **changes: Any) -> Config:
+        """A copy with `changes` (field name -> value) applied, validated: an unknown name or
+        an invalid result is a `ConfigError` naming the field (`dataclasses.replace` would
+        raise a TypeError, or accept the bad value until something compiles)."""
+        unknown = sorted(set(changes) - set(CONFIG_FIELDS))
+        if unknown:
+            raise ConfigError(
+                f"unknown Config field {unknown[0]!r}; known fields: {', '.join(CONFIG_FIELDS)}"
+            )
+        return dataclasses.replace(self, **_coerced(changes)).validate()
+
     @property
     def batch_size(self) -> int:
         """Transitions per update: `num_envs * num_steps`."""
@@ -230,6 +241,16 @@ CONFIG_FIELDS = {f.name: f for f in dataclasses.fields(Config)}
 HPARAM_FIELDS = {f.name: f for f in dataclasses.fields(HyperParams)}
 
 
+def _coerced(config_updates: dict[str, Any]) -> dict[str, Any]:
+    """Config updates as the fields hold them: a TOML or JSON list of sizes becomes a tuple
+    (a list would make the config unhashable, so every jit of it would fail)."""
+    out = dict(config_updates)
+    sizes = out.get("hidden_sizes")
+    if isinstance(sizes, list):
+        out["hidden_sizes"] = tuple(sizes)
+    return out
+
+
 def apply_overrides(
     config: Config, hparams: HyperParams, overrides: dict[str, Any]
 ) -> tuple[Config, HyperParams]:
@@ -240,10 +261,7 @@ def apply_overrides(
             f"unknown field {unknown[0]!r}; known fields: "
             + ", ".join([*CONFIG_FIELDS, *HPARAM_FIELDS])
         )
-    config_updates = {k: v for k, v in overrides.items() if k in CONFIG_FIELDS}
-    if "hidden_sizes" in config_updates:
-        sizes = config_updates["hidden_sizes"]
-        config_updates["hidden_sizes"] = tuple(sizes) if isinstance(sizes, list | tuple) else sizes
+    config_updates = _coerced({k: v for k, v in overrides.items() if k in CONFIG_FIELDS})
     hparam_updates = {k: v for k, v in overrides.items() if k in HPARAM_FIELDS}
     return dataclasses.replace(config, **config_updates), hparams.replace(**hparam_updates)
 

@@ -155,3 +155,13 @@ def test_the_readme_config_file_example_resolves(tmp_path):
     hparams.validate()
     assert config.env == "CartPole-v1" and config.num_envs == 16
     assert dict(config.env_kwargs) == {"max_episode_steps": 300}
+
+
+def test_config_replace_is_validated_like_the_rest():
+    config = Config().replace(num_envs=4, hidden_sizes=[32, 32])
+    assert config.num_envs == 4 and config.hidden_sizes == (32, 32)  # a list becomes a tuple
+    assert hash(config) == hash(Config(num_envs=4, hidden_sizes=(32, 32)))
+    with pytest.raises(ConfigError, match="minibatch_size must divide"):
+        Config().replace(minibatch_size=100)
+    with pytest.raises(ConfigError, match="unknown Config field 'lr'; known fields: env"):
+        Config().replace(lr=1e-3)  # a hyperparameter: HyperParams.replace

@@ -21,9 +21,10 @@ from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.spec import Member, RunSpec
 
 FINAL_FRACTION = 0.1  # the final return averages the last 10% of a run's updates
+FINAL_RETURN_MEANING = f"mean training return over the last {FINAL_FRACTION:.0%} of updates"
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(repr=False)  # the generated repr would print every array
 class TrainResult:
     """What `train` returns. Per-seed arrays have a leading seed axis `[S]`."""
 
@@ -60,14 +61,34 @@ class TrainResult:
         steps = self.metrics["env_steps"]
         return int(steps[0, -1]) if steps.size else 0
 
+    @property
+    def updates(self) -> int:
+        """Updates of one agent so far (every call's)."""
+        return int(self.metrics["env_steps"].shape[-1]) if "env_steps" in self.metrics else 0
+
+    def __repr__(self) -> str:
+        """One line: where, how many agents and updates, the final return, the timings."""
+        finite = self.final_returns[np.isfinite(self.final_returns)]
+        final = f"{self.final_return:.1f}"
+        if finite.size > 1:
+            final += f" (agents {finite.min():.1f} to {finite.max():.1f})"
+        return (
+            f"TrainResult(run_dir={str(self.run_dir)!r}, agents={len(self.members)}, "
+            f"updates={self.updates}, env_steps={self.env_steps:,}, final_return={final}, "
+            f"total_s={self.total_s:.1f}, compile_s={self.compile_s:.1f}, "
+            f"steady_sps={self.steady_sps:,.0f})"
+        )
+
     def summary(self) -> str:
         n = len(self.members)
         interval = self.final_return_interval
+        # "final return" alone reads like eval's number; say which return it is.
+        what = FINAL_RETURN_MEANING
         if n == 1:
-            final = f"final return {self.final_return:.1f}"
+            final = f"final return {self.final_return:.1f} ({what})"
         else:
             spread = f", 95% CI [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else ""
-            final = f"final return {self.final_return:.1f} (mean of {n} agents{spread})"
+            final = f"final return {self.final_return:.1f} ({what}; mean of {n} agents{spread})"
         seeds = "" if n == 1 else f" x {n} agents"
         if math.isfinite(self.steady_sps) and self.steady_sps > 0:
             pace = f"steady {self.steady_sps:,.0f} SPS after compiling"
