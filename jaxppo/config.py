@@ -11,6 +11,7 @@ from these declarations, so a field is documented in exactly one place.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 import typing
@@ -287,6 +288,36 @@ def to_dict(config: Config, hparams: HyperParams) -> dict[str, Any]:
     out["env_kwargs"] = dict(config.env_kwargs)
     out.update({name: float(getattr(hparams, name)) for name in HPARAM_FIELDS})
     return out
+
+
+def to_toml(config: Config, hparams: HyperParams, header: str = "") -> str:
+    """The config file `load_toml` reads back to the same `config` and `hparams`: every field
+    (each under its help as a comment), then the `[env_kwargs]` table; `header` lines go
+    first, as comments. Every field is written, so the file needs no preset."""
+    data = to_dict(config, hparams)
+    env_kwargs = data.pop("env_kwargs")
+    lines = [f"# {line}" for line in header.splitlines()]
+    fields = {**CONFIG_FIELDS, **HPARAM_FIELDS}
+    for name, value in data.items():
+        lines += [f"# {fields[name].metadata['help']}", f"{name} = {_toml_value(value)}"]
+    # Written even when empty: an absent table would leave the kwargs to the default preset.
+    lines += ["", f"# {CONFIG_FIELDS['env_kwargs'].metadata['help']}", "[env_kwargs]"]
+    lines += [f"{name} = {_toml_value(value)}" for name, value in env_kwargs.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):  # before int: a bool is an int
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)  # shortest text that reads back to the same float
+    if isinstance(value, str):
+        return json.dumps(value)  # a TOML basic string (JSON's escapes are TOML's)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {value!r}")
 
 
 def from_dict(data: dict[str, Any]) -> tuple[Config, HyperParams]:

@@ -243,3 +243,90 @@ def test_config_json_records_env_kwargs_and_eval_uses_them(tmp_path, capsys):
     # gymnasium has no max_torque: the eval refuses instead of comparing another system.
     assert main(["eval", str(out), "--episodes", "2", "--backend", "gymnasium"]) == 2
     assert "cannot express max_torque=1.5" in capsys.readouterr().err
+
+
+# --- what --help shows, --print-config, aliases ------------------------------------------
+
+
+def _field_helps(argv):
+    """`{dest: help}` of the field flags of `argv`'s subcommand, as --help would show them."""
+    sub = build_parser(argv)._subparsers._group_actions[0].choices[argv[0]]
+    return {a.dest: a.help for a in sub._actions if a.dest in {"lr", "num_envs", "hidden_sizes"}}
+
+
+def test_help_shows_each_fields_default_and_the_named_presets(capsys):
+    from jaxppo.presets import PRESETS
+
+    fast, cartpole = PRESETS["fast"], PRESETS["cartpole"]
+    helps = _field_helps(["train", "--help"])
+    assert helps["num_envs"].endswith(f"(default {fast.config.num_envs})")
+    assert helps["lr"].endswith(f"(default {fast.hparams.lr!r})")
+    assert helps["hidden_sizes"].endswith("(default 64,64)")
+    for argv in (["train", "--preset", "cartpole", "--help"], ["train", "--preset=cartpole"]):
+        assert _field_helps(argv)["num_envs"].endswith(f"(default {cartpole.config.num_envs})")
+    assert _field_helps(["sweep", "--preset", "cartpole", "-h"])["lr"].endswith(
+        f"(default {cartpole.hparams.lr!r})"
+    )
+    # The whole help, as printed: the defaults' source is named once per group.
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--preset", "acrobot", "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
+    assert e.value.code == 0 and "hyperparameters (traced); defaults from preset acrobot" in text
+    assert "default Acrobot-v1)" in text and "(default 0.0025)" in text
+
+
+def test_help_applies_a_config_file_on_the_same_line(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text('preset = "cartpole"\nnum_envs = 4\n')
+    assert _field_helps(["train", "--config", str(path), "--help"])["num_envs"].endswith(
+        "(default 4)"
+    )
+    # A preset that does not exist: the default preset's values (the parse reports it).
+    assert _field_helps(["train", "--preset", "nope", "--help"])["num_envs"].endswith(
+        "(default 64)"
+    )
+
+
+def test_print_config_round_trips_through_config(tmp_path, monkeypatch, capsys):
+    from jaxppo.presets import resolve
+
+    monkeypatch.chdir(tmp_path)
+    given = tmp_path / "given.toml"
+    given.write_text(
+        "num_envs = 4\nminibatch_size = 64\nent_coef = 0.02\n"
+        "\n[env_kwargs]\nmax_episode_steps = 300\n"
+    )
+    argv = ["--preset", "cartpole", "--config", str(given), "--lr", "0.002", "--gamma", "0.9"]
+    assert main(["train", *argv, "--hidden-sizes", "32,16", "--print-config"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("# jaxppo train's resolved config (preset cartpole, then ")
+    path = tmp_path / "printed.toml"
+    path.write_text(printed)
+    flags = {"lr": 0.002, "gamma": 0.9, "hidden_sizes": (32, 16)}
+    assert resolve(None, path, {}) == resolve("cartpole", given, flags)
+    config, hparams = resolve(None, path, {})
+    assert config.num_envs == 4 and config.env == "CartPole-v1" and hparams.ent_coef == 0.02
+    assert dict(config.env_kwargs) == {"max_episode_steps": 300}
+    # Printed again from the printed file: the same fields.
+    assert main(["train", "--config", str(path), "--print-config"]) == 0
+    again = capsys.readouterr().out
+    assert again.split("\n", 2)[2] == printed.split("\n", 2)[2]
+    assert not (tmp_path / "runs").exists()  # nothing trained
+
+
+def test_print_config_validates_like_a_run(capsys):
+    assert main(["train", "--minibatch-size", "100", "--print-config"]) == 2
+    err = capsys.readouterr().err
+    assert "minibatch_size" in err and len(err.strip().splitlines()) == 1
+
+
+def test_other_libraries_flag_names_are_aliases():
+    args = _train_args(
+        "--learning-rate", "1e-3", "--total-timesteps", "5000", "--update-epochs", "3",
+        "--clip-coef", "0.1",
+    )  # fmt: skip
+    assert (args.lr, args.total_steps, args.num_epochs, args.clip_eps) == (1e-3, 5000, 3, 0.1)
+    args = _train_args("--n-epochs", "7", "--clip-range", "0.3")
+    assert (args.num_epochs, args.clip_eps) == (7, 0.3)
+    sweep = build_parser().parse_args(["sweep", "--learning-rate", "1e-4,3e-4", "--n-epochs", "2"])
+    assert sweep.lr == "1e-4,3e-4" and sweep.num_epochs == "2"

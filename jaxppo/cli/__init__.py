@@ -6,6 +6,8 @@ exit status 2 and one line on stderr, never a traceback.
 
 from __future__ import annotations
 
+import sys
+
 from jaxppo.cli import commands
 from jaxppo.cli.parser import build_parser
 from jaxppo.errors import report_errors
@@ -35,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _dispatch(argv: list[str] | None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)  # argv: `train --preset NAME --help` shows NAME's values
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()

@@ -6,13 +6,13 @@ import argparse
 import json
 from typing import Any
 
-from jaxppo.cli.parser import flag_type
+from jaxppo.cli.fields import flag_type
 from jaxppo.config import (
     CONFIG_FIELDS,
     HPARAM_FIELDS,
 )
 from jaxppo.errors import ConfigError, UsageError
-from jaxppo.presets import resolve
+from jaxppo.presets import DEFAULT_PRESET, resolve
 
 
 def _cluster(args: argparse.Namespace):
@@ -84,6 +84,8 @@ def run_train(args: argparse.Namespace) -> int:
     from jaxppo.training.trainer import train
 
     overrides = _train_overrides(args)
+    if args.print_config:
+        return _print_config(args, overrides)
     if args.resume is not None:
         given = [
             flag
@@ -128,6 +130,40 @@ def run_train(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_json()))
     else:
         print(result.summary())
+    return 0
+
+
+def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
+    """`train --print-config`: the resolved config as a TOML file for `--config` (a resumed
+    run's own, with `--resume`), validated like a run's; nothing trains or compiles."""
+    from jaxppo.config import to_toml
+
+    if args.resume is not None:
+        from jaxppo.store.run_folder import RunFolder
+
+        spec = RunFolder(args.resume).read_spec()
+        config, hparams, source = spec.config, spec.hparams, f"the run {args.resume}"
+    else:
+        config, hparams = resolve(args.preset, args.config, overrides)
+        config.validate()
+        hparams.validate()
+        if args.preset:
+            first = f"preset {args.preset}"
+        elif args.config is not None:
+            first = f"the file's preset, else {DEFAULT_PRESET}"
+        else:
+            first = f"preset {DEFAULT_PRESET}, the default"
+        steps = [first]
+        steps += [str(args.config)] if args.config is not None else []
+        steps += ["flags " + ", ".join(f"--{k.replace('_', '-')}" for k in overrides)] * bool(
+            overrides
+        )
+        source = ", then ".join(steps)
+    header = (
+        f"jaxppo train's resolved config ({source}).\n"
+        "Train it with: jaxppo train --config FILE (seeds are flags: --seed, --num-seeds)."
+    )
+    print(to_toml(config, hparams, header), end="")
     return 0
 
 

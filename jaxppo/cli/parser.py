@@ -1,25 +1,25 @@
-"""The `jaxppo` command's flags: one per config and hyperparameter field (their help and
-defaults come from the declarations in `config.py`), plus each command's own."""
+"""The `jaxppo` command's flags: one per config and hyperparameter field (`cli.fields`: their
+help comes from the declarations in `config.py`), plus each command's own."""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
-import typing
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from jaxppo._version import __version__
-from jaxppo.config import (
-    CONFIG_FIELDS,
-    HPARAM_FIELDS,
-    Config,
-    HyperParams,
+from jaxppo.cli.fields import (
+    add_sweep_field_flags,
+    add_train_field_flags,
+    flag_type,
+    help_defaults,
+    parse_env_kwargs_flag,
 )
-from jaxppo.envs.kwargs import parse_env_kwargs
-from jaxppo.errors import ConfigError, UsageError
+from jaxppo.config import CONFIG_FIELDS
+from jaxppo.errors import UsageError
 from jaxppo.presets import DEFAULT_PRESET, PRESETS
+
+__all__ = ["build_parser", "flag_type"]
 
 # How long the processes of a jax.distributed job wait for each other to join (JAX's own
 # default is 300 s, then a C++ abort): long enough for hosts that start a minute apart.
@@ -31,24 +31,6 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
 
 
-def _parse_bool(text: str) -> bool:
-    lowered = text.strip().lower()
-    if lowered in ("1", "true", "yes", "on"):
-        return True
-    if lowered in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-
-
-def _parse_sizes(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(part) for part in text.split(","))  # "64,,64" is a typo, not 64,64
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
-        ) from None
-
-
 def _parse_address(text: str) -> str:
     """`HOST:PORT` with a port in 1..65535 (IPv6 hosts in brackets: `[::1]:1234`)."""
     host, sep, port = text.rpartition(":")
@@ -57,56 +39,6 @@ def _parse_address(text: str) -> str:
             f"--coordinator takes HOST:PORT with a port in 1..65535, got {text!r}"
         )
     return text
-
-
-def _parse_env_kwargs(text: str) -> tuple:
-    try:
-        return parse_env_kwargs(text)
-    except ConfigError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-
-
-@functools.cache
-def _field_types() -> dict[str, Any]:
-    """Each field's type, resolved (config.py's annotations are strings)."""
-    return {**typing.get_type_hints(Config), **typing.get_type_hints(HyperParams)}
-
-
-def flag_type(field: dataclasses.Field):
-    kind = _field_types()[field.name]
-    if field.metadata.get("kind") == "pairs":
-        return _parse_env_kwargs, "NAME=VALUE,..."
-    if kind is bool:
-        return _parse_bool, "BOOL"
-    if kind is int:
-        return int, "N"
-    if kind is float:
-        return float, "X"
-    if kind == tuple[int, ...]:
-        return _parse_sizes, "N,N"
-    return str, "NAME"
-
-
-def _add_field_flags(parser: argparse.ArgumentParser) -> None:
-    groups = (
-        ("static config (recompiles)", CONFIG_FIELDS),
-        ("hyperparameters (traced)", HPARAM_FIELDS),
-    )
-    for title, fields in groups:
-        group = parser.add_argument_group(title)
-        for name, field in fields.items():
-            parse, metavar = flag_type(field)
-            help_text = field.metadata["help"]
-            if field.metadata.get("choices"):
-                help_text += f" ({'|'.join(field.metadata['choices'])})"
-            group.add_argument(
-                "--" + name.replace("_", "-"),
-                dest=name,
-                type=parse,
-                metavar=metavar,
-                default=None,
-                help=help_text,
-            )
 
 
 def _add_size_flags(parser: argparse.ArgumentParser, quick: str, full: str) -> None:
@@ -150,7 +82,11 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The `jaxppo` parser; the command line about to be parsed, `argv`, picks the defaults
+    `--help` shows (`cli.fields.help_defaults`: `train --preset cartpole --help` shows
+    cartpole's; None: the default preset's)."""
+    defaults = help_defaults(argv or ())
     parser = _Parser(
         prog="jaxppo", description="PPO for continuous control in pure JAX, fast on a CPU."
     )
@@ -187,7 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", type=Path, metavar="RUN_DIR", help="continue a run from its checkpoint"
     )
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    _add_field_flags(train)
+    train.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the resolved config (preset, then --config, then flags) as TOML for "
+        "--config, and exit without training",
+    )
+    add_train_field_flags(train, defaults)
 
     sweep = sub.add_parser(
         "sweep",
@@ -210,24 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument(
         "--env-kwargs",
-        type=_parse_env_kwargs,
+        type=parse_env_kwargs_flag,
         metavar="NAME=VALUE,...",
         help="the env's parameters, for every combination",
     )
-    for title, fields in (
-        ("hyperparameters (traced)", HPARAM_FIELDS),
-        ("static config", CONFIG_FIELDS),
-    ):
-        group = sweep.add_argument_group(title)
-        for name, field in fields.items():
-            if name in ("env", "env_backend", "env_kwargs"):
-                continue
-            group.add_argument(
-                "--" + name.replace("_", "-"),
-                dest=name,
-                metavar="VALUES",
-                help=field.metadata["help"],
-            )
+    add_sweep_field_flags(sweep, defaults)
 
     ev = sub.add_parser("eval", help="evaluate a trained run's policy")
     ev.add_argument(
@@ -333,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     check.add_argument(
         "--env-kwargs",
-        type=_parse_env_kwargs,
+        type=parse_env_kwargs_flag,
         default=(),
         metavar="NAME=VALUE,...",
         help="check this system: " + CONFIG_FIELDS["env_kwargs"].metadata["help"],
