@@ -12,9 +12,12 @@ so `tensorboard --logdir runs/` shows every run and agent. `write(rows)` takes m
 (`store.metrics.COLUMNS`) and writes, per row, one event at `step = env_steps` (that
 agent's environment steps):
 
-    charts/episode_return  charts/learning_rate  charts/SPS (once per chunk)
+    charts/episodic_return  charts/learning_rate  charts/SPS (once per chunk)
     losses/policy_loss  losses/value_loss  losses/entropy  losses/approx_kl
-    losses/clip_frac  losses/explained_variance
+    losses/clipfrac  losses/explained_variance
+
+CleanRL's names for the same quantities, so that one `tensorboard --logdir` compares jaxppo's
+curves with CleanRL's (and their dashboards) tag by tag.
 
 SPS is the agent's environment steps per second of wall time over the chunk (a chunk's rows
 share its `wall_s`; the first chunk of a call includes compiling). A non-finite value (an
@@ -46,14 +49,14 @@ from typing import Any
 from jaxppo.store.run_folder import TB_DIR
 from jaxppo.store.spec import RUN_FIELDS
 
-# metrics.csv column -> TensorBoard tag.
+# metrics.csv column -> TensorBoard tag, as CleanRL's ppo_continuous_action.py names it.
 TAGS: dict[str, str] = {
-    "episode_return": "charts/episode_return",
+    "episode_return": "charts/episodic_return",
     "policy_loss": "losses/policy_loss",
     "value_loss": "losses/value_loss",
     "entropy": "losses/entropy",
     "approx_kl": "losses/approx_kl",
-    "clip_frac": "losses/clip_frac",
+    "clip_frac": "losses/clipfrac",
     "explained_variance": "losses/explained_variance",
     "learning_rate": "charts/learning_rate",
 }

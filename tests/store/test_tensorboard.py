@@ -116,7 +116,7 @@ def test_two_seeds_one_series_each(tmp_path):
                 if math.isfinite(r[column])
             }
             assert scalars[tag] == pytest.approx(expected), tag
-        assert STEPS_PER_UPDATE not in scalars["charts/episode_return"]  # NaN: left out
+        assert STEPS_PER_UPDATE not in scalars["charts/episodic_return"]  # NaN: left out
         # SPS once per chunk, at its last update: 3 updates of 4096 steps in 2 s.
         assert scalars["charts/SPS"] == pytest.approx(
             {3 * STEPS_PER_UPDATE: 3 * STEPS_PER_UPDATE / 2.0, 6 * STEPS_PER_UPDATE: 6144.0}
@@ -242,3 +242,21 @@ def test_a_sweep_has_one_run_per_combination_and_seed(tmp_path):
         hparams = values.session_start_info.hparams
         assert hparams["lr"].number_value == pytest.approx((0.001, 0.003)[combo])
         assert hparams["combo"].number_value == combo and hparams["seed"].number_value == seed
+
+
+def test_tags_are_cleanrls(tmp_path):
+    """The tags CleanRL's PPO writes, so one dashboard compares both libraries' curves."""
+    with TensorBoardLog(tmp_path, (0,), SPEC.to_json()) as log:
+        log.write(make_rows((0,), updates=3, chunk=3))
+    scalars, _ = read_log(tmp_path / "tb")
+    assert set(scalars) == {
+        "charts/episodic_return",
+        "charts/SPS",
+        "charts/learning_rate",
+        "losses/value_loss",
+        "losses/policy_loss",
+        "losses/entropy",
+        "losses/approx_kl",
+        "losses/clipfrac",
+        "losses/explained_variance",
+    }
