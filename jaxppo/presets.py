@@ -8,7 +8,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from jaxppo.config import Config, HyperParams, apply_overrides, load_toml
+from jaxppo.config import HPARAM_FIELDS, Config, HyperParams, apply_overrides, load_toml
 from jaxppo.errors import ConfigError
 
 
@@ -172,6 +172,31 @@ def get_preset(name: str) -> Preset:
         return PRESETS[name]
     except KeyError:
         raise ConfigError(f"preset must be one of {', '.join(PRESETS)}; got {name!r}") from None
+
+
+def preset_of(config: Config, hparams: HyperParams) -> str | None:
+    """The name of the preset that is exactly `config` and `hparams`, else None."""
+    for name, preset in PRESETS.items():
+        if config != preset.config:
+            continue
+        try:  # traced leaves may be arrays: a batch of settings is no preset
+            if all(
+                float(getattr(hparams, f)) == float(getattr(preset.hparams, f))
+                for f in HPARAM_FIELDS
+            ):
+                return name
+        except (TypeError, ValueError):
+            return None
+    return None
+
+
+def starting_preset(preset: str | None, config_file: str | Path | None) -> str:
+    """The name of the preset `resolve(preset, config_file, ...)` starts from: `preset`, else
+    the file's `preset = "..."`, else the default."""
+    if preset is not None:
+        return preset
+    named = load_toml(config_file).get("preset") if config_file is not None else None
+    return named if isinstance(named, str) else DEFAULT_PRESET
 
 
 def resolve(

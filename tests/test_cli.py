@@ -330,3 +330,32 @@ def test_other_libraries_flag_names_are_aliases():
     assert (args.num_epochs, args.clip_eps) == (7, 0.3)
     sweep = build_parser().parse_args(["sweep", "--learning-rate", "1e-4,3e-4", "--n-epochs", "2"])
     assert sweep.lr == "1e-4,3e-4" and sweep.num_epochs == "2"
+
+
+def test_a_run_without_out_is_named_by_env_preset_and_seed(tmp_path, monkeypatch):
+    import re
+
+    captured = []
+
+    def fake_train(config, hparams, *args, out_dir, **kwargs):
+        captured.append(out_dir)
+        raise SystemExit(0)
+
+    monkeypatch.setattr("jaxppo.training.trainer.train", fake_train)
+    path = tmp_path / "c.toml"
+    path.write_text('preset = "acrobot"\n')
+    for argv in (
+        ["--preset", "cartpole", "--seed", "5", "--lr", "0.002"],  # flags keep the preset's name
+        ["--config", str(path), "--num-seeds", "3"],  # the file's preset
+        ["--env", "MountainCar-v0"],  # the default preset
+    ):
+        with pytest.raises(SystemExit):
+            main(["train", *argv])
+    stamp = r"__\d{8}-\d{6}-\d{6}"
+    names = [str(p) for p in captured]
+    assert re.fullmatch(r"runs/CartPole-v1__cartpole__5" + stamp, names[0]), names[0]
+    assert re.fullmatch(r"runs/Acrobot-v1__acrobot__0-2" + stamp, names[1]), names[1]
+    assert re.fullmatch(r"runs/MountainCar-v0__fast__0" + stamp, names[2]), names[2]
+    with pytest.raises(SystemExit):
+        main(["train", "--out", str(tmp_path / "mine")])
+    assert captured[-1] == tmp_path / "mine"  # --out is kept

@@ -165,3 +165,15 @@ def test_config_replace_is_validated_like_the_rest():
         Config().replace(minibatch_size=100)
     with pytest.raises(ConfigError, match="unknown Config field 'lr'; known fields: env"):
         Config().replace(lr=1e-3)  # a hyperparameter: HyperParams.replace
+
+
+def test_preset_of_names_a_preset_only_when_exact():
+    from jaxppo.presets import preset_of
+
+    cartpole = PRESETS["cartpole"]
+    assert preset_of(cartpole.config, cartpole.hparams) == "cartpole"
+    assert preset_of(cartpole.config, cartpole.hparams.replace(lr=0.5)) is None
+    assert (
+        preset_of(cartpole.config.replace(num_envs=4, minibatch_size=128), cartpole.hparams) is None
+    )
+    assert preset_of(Config(), HyperParams()) == "article"

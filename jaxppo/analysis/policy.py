@@ -114,7 +114,7 @@ def load_policy(
     """The policy of trained seed `seed` (default: the run's first) in `run_dir`'s latest
     checkpoint, ready for a gymnasium loop::
 
-    policy = jaxppo.load_policy("runs/20261213-120000")
+    policy = jaxppo.load_policy("runs/Pendulum-v1__fast__0__20261213-120000-123456")
     obs, _ = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(policy(obs))
 

@@ -12,7 +12,7 @@ from jaxppo.config import (
     HPARAM_FIELDS,
 )
 from jaxppo.errors import ConfigError, UsageError
-from jaxppo.presets import DEFAULT_PRESET, resolve
+from jaxppo.presets import DEFAULT_PRESET, resolve, starting_preset
 
 
 def _cluster(args: argparse.Namespace):
@@ -117,13 +117,19 @@ def run_train(args: argparse.Namespace) -> int:
         cluster = _cluster(args)
         if cluster is not None:
             return _train_distributed(args, config, hparams, seed, num_seeds, cluster)
+        out = args.out
+        if out is None:  # named by the preset the run started from, flags or not
+            from jaxppo.store.run_folder import default_run_path
+
+            label = starting_preset(args.preset, args.config)
+            out = default_run_path(config.env, label, seed, num_seeds)
         result = train(
             config,
             hparams,
             seed=seed,
             num_seeds=num_seeds,
             processes=args.processes,
-            out_dir=args.out,
+            out_dir=out,
             progress=not args.no_progress,
         )
     if args.json:

@@ -117,7 +117,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     _add_scale_flags(train)
     train.add_argument(
-        "--out", type=Path, metavar="DIR", help="run folder (default runs/<timestamp>)"
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="run folder (default runs/<env>__<preset>__<seed>__<timestamp>)",
     )
     train.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a run from its checkpoint"

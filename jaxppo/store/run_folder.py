@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import datetime
 import errno
 import fcntl
 import io
 import json
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,6 +48,32 @@ LOCK_ATTEMPTS = 5
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE)
 
 FILE_MODE = 0o644
+
+
+RUNS_DIR = "runs"  # where a run without --out goes
+NO_PRESET = "custom"  # the name part of a run that started from no preset
+
+
+def _safe(part: str) -> str:
+    """`part` as one folder name: every character but letters, digits, `.`, `_` and `-`
+    becomes `-` (`brax:ant` -> `brax-ant`; an env id may hold `:` or `/`)."""
+    return re.sub(r"[^A-Za-z0-9._-]", "-", part).strip(".") or "-"
+
+
+def default_run_path(
+    env_id: str,
+    preset: str | None,
+    seed: int,
+    num_seeds: int = 1,
+    now: datetime.datetime | None = None,
+) -> Path:
+    """`runs/<env>__<preset>__<seed>__<time>`, CleanRL's layout, so a folder says what it
+    trained: `runs/CartPole-v1__cartpole__0__20261213-120000-123456` (seeds `0-15` for
+    several; `custom` for no preset; microseconds keep runs started together apart)."""
+    seeds = str(seed) if num_seeds == 1 else f"{seed}-{seed + num_seeds - 1}"
+    when = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S-%f")
+    parts = (_safe(env_id), _safe(preset or NO_PRESET), seeds, when)
+    return Path(RUNS_DIR) / "__".join(parts)
 
 
 def _same_file(fd: int, path: Path) -> bool:

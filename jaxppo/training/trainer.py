@@ -7,7 +7,6 @@ stack; the run folder is locked for the whole call.
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import sys
 import time
 from pathlib import Path
@@ -15,16 +14,13 @@ from pathlib import Path
 from jaxppo.config import Config, HyperParams
 from jaxppo.errors import ConfigError, TrainingInterrupted
 from jaxppo.ppo.memory import check_training_fits
-from jaxppo.store.run_folder import RunFolder
+from jaxppo.presets import preset_of
+from jaxppo.store.run_folder import RunFolder, default_run_path
 from jaxppo.store.shards import check_shards
 from jaxppo.store.spec import Combo, RunSpec
 from jaxppo.training.local import train_locked
 from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
 from jaxppo.training.result import TrainResult
-
-
-def default_run_dir() -> Path:
-    return Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
 
 
 def train(
@@ -41,8 +37,9 @@ def train(
     stop_after: int | None = None,
 ) -> TrainResult:
     """Trains `num_seeds` agents (seeds `seed`, `seed + 1`, ...) of every sweep combination in
-    one compile, writing the run folder `out_dir` (default `runs/<timestamp>/`; see
-    `run_folder`).
+    one compile, writing the run folder `out_dir` (default
+    `runs/<env>__<preset>__<seed>__<timestamp>/`, the preset that `config` and `hparams`
+    are or `custom`; see `run_folder`).
 
     Args:
       config, hparams: the run; validated before anything compiles (ignored when resuming).
@@ -64,14 +61,19 @@ def train(
       TrainingInterrupted: Ctrl-C or SIGTERM (the last checkpoint is kept).
     """
     start = time.perf_counter()
-    folder = RunFolder(out_dir if out_dir is not None else default_run_dir())
     if resume:
+        if out_dir is None:
+            raise ConfigError("resume needs out_dir, the run folder to continue")
+        folder = RunFolder(out_dir)
         spec = folder.read_spec()
     else:
         if config is None:
             raise ConfigError("train needs a config (or resume=True with an existing run)")
         hparams = hparams if hparams is not None else HyperParams()
         spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
+        if out_dir is None:
+            out_dir = default_run_path(config.env, preset_of(config, hparams), seed, num_seeds)
+        folder = RunFolder(out_dir)
         if processes is None:
             processes = default_processes(spec)
             choice = describe_processes(spec, processes)

@@ -3,6 +3,7 @@
 import json
 import os
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -154,3 +155,18 @@ def _try_lock(path: str) -> str:
             return "acquired"
     except RunFolderError as e:
         return str(e)
+
+
+def test_default_run_path_names_env_preset_seed_and_time():
+    import datetime
+
+    from jaxppo.store.run_folder import default_run_path
+
+    now = datetime.datetime(2026, 12, 13, 12, 0, 0, 123456)
+    assert default_run_path("CartPole-v1", "cartpole", 0, now=now) == Path(
+        "runs/CartPole-v1__cartpole__0__20261213-120000-123456"
+    )
+    # No preset, several seeds, an env id with ':' and '/': one safe folder name.
+    path = default_run_path("brax:ns/ant v2", None, 3, num_seeds=4, now=now)
+    assert path == Path("runs/brax-ns-ant-v2__custom__3-6__20261213-120000-123456")
+    assert len(path.parts) == 2
