@@ -46,7 +46,8 @@ class Progress:
 
     def update(self, steps: int, sps: float, episode_return: float) -> None:
         self.done += steps
-        status = f"SPS {sps:,.0f} return {episode_return:.1f}"
+        # "recent": the last chunk's episodes, not the summary's final return (README).
+        status = f"SPS {sps:,.0f} recent return {episode_return:.1f}"
         if self._bar is not None:
             self._bar.set_postfix_str(status)
             self._bar.update(steps)
