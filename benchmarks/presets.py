@@ -51,7 +51,7 @@ def run_seed(preset: str, seed: int, run_dir: Path, cache: Path, episodes: int) 
     backend = eval_backend(get_preset(preset).config.env)
     evaluate = ["jaxppo", "eval", str(run_dir), "--backend", backend, "--json"]
     _, ev = timed([*evaluate, "--episodes", str(episodes)], env)
-    result = json.loads(ev)
+    (result,) = json.loads(ev)["per_seed"]  # one trained seed
     return {
         "preset": preset,
         "seed": seed,

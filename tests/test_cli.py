@@ -113,9 +113,17 @@ def test_train_then_eval_subprocess(tmp_path):
     assert "steps" in summary and "compile" in summary and "SPS" in summary and "return" in summary
     proc = _run("eval", str(out), "--episodes", "3", "--json")
     assert proc.returncode == 0, proc.stderr
-    result = json.loads(proc.stdout)
-    assert set(result) == {"mean_return", "std_return", "episodes", "backend", "returns", "seed"}
-    assert result["episodes"] == 3 and result["backend"] == "jax" and len(result["returns"]) == 3
+    result = json.loads(proc.stdout)  # one seed: the multi-seed schema with N = 1
+    assert set(result) == {"env", "backend", "stochastic", "episodes", "per_seed", "across_seeds"}
+    (only,) = result["per_seed"]
+    assert set(only) == {"seed", "mean_return", "std_return", "episodes", "backend", "returns"}
+    assert result["episodes"] == 3 and result["backend"] == "jax" and len(only["returns"]) == 3
+    assert result["across_seeds"] == {
+        "mean": only["mean_return"],
+        "iqm": only["mean_return"],
+        "ci95": None,
+        "seeds": 1,
+    }
     proc = _run("eval", str(out), "--episodes", "2", "--backend", "gymnasium", "--stochastic")
     assert proc.returncode == 0 and "gymnasium" in proc.stdout
     # The same folder again without --resume is refused rather than overwritten.

@@ -139,22 +139,30 @@ class SeedReport(NamedTuple):
     def seed_means(self) -> np.ndarray:
         return np.asarray([r.mean for r in self.results])
 
-    def across_seeds(self) -> dict | None:
-        """Interquartile mean of the per-seed means and its bootstrap 95% interval (rliable's
-        recommendation for few seeds); None for a single seed."""
+    def across_seeds(self) -> dict:
+        """The per-seed means' mean, interquartile mean and the IQM's bootstrap 95% interval
+        (rliable's recommendation for few seeds; None for one seed, which has no spread)."""
         means = self.seed_means
-        if means.size < 2:
-            return None
         iqm, low, high = iqm_interval(means)
-        return {"iqm": iqm, "ci95": [low, high], "seeds": int(means.size)}
+        return {
+            "mean": float(np.mean(means)),
+            "iqm": iqm,
+            "ci95": [low, high] if means.size > 1 else None,
+            "seeds": int(means.size),
+        }
 
     def to_json(self) -> dict:
-        if len(self.results) == 1:
-            return {**self.results[0].to_json(), "seed": self.seeds[0]}
+        """One schema for any number of seeds (one seed is `per_seed` of length 1)::
+
+        {"env", "backend", "stochastic", "episodes" (per seed),
+         "per_seed": [{"seed", "mean_return", "std_return", "episodes", "backend", "returns"}],
+         "across_seeds": {"mean", "iqm", "ci95" ([low, high], None for one seed), "seeds"}}
+        """
         return {
             "env": self.env_id,
             "backend": self.backend,
             "stochastic": self.stochastic,
+            "episodes": int(self.results[0].returns.size),
             "per_seed": [
                 {"seed": s, **r.to_json()} for s, r in zip(self.seeds, self.results, strict=True)
             ],

@@ -88,7 +88,7 @@ def measure_brax_task(
                 env=proc_env,
                 check=False,
             )
-            evaluation = _json_line(proc, "eval", eval_args)["mean_return"]
+            evaluation = _json_line(proc, "eval", eval_args)["across_seeds"]["mean"]
     return {
         "system": "jaxppo",
         "env": env_id,

@@ -223,10 +223,11 @@ def eval_process(run_dir: Path, backend: str = "gymnasium", episodes: int = 100)
     wall = time.perf_counter() - start
     line = [x for x in proc.stdout.splitlines() if x.startswith("{")][-1]
     report = json.loads(line)
+    (first,) = report["per_seed"]  # a bench run trains one seed
     return {
-        "eval_mean": report["mean_return"],
-        "eval_std": report["std_return"],
-        "eval_episodes": report["episodes"],
+        "eval_mean": first["mean_return"],
+        "eval_std": first["std_return"],
+        "eval_episodes": first["episodes"],
         "eval_backend": report["backend"],
         "eval_process_s": wall,
     }
