@@ -367,3 +367,20 @@ def test_a_run_without_out_is_named_by_env_preset_and_seed(tmp_path, monkeypatch
     with pytest.raises(SystemExit):
         main(["train", "--out", str(tmp_path / "mine")])
     assert captured[-1] == tmp_path / "mine"  # --out is kept
+
+
+def test_check_help_says_what_the_code_does(tmp_path, monkeypatch):
+    check = build_parser()._subparsers._group_actions[0].choices["check"]
+    helps = {a.dest + a.option_strings[0]: a.help for a in check._actions if a.option_strings}
+    assert "about a minute" in helps["mode--quick"]  # 57 s here, not three minutes
+    assert helps["mode--full"].startswith("the default") and "article" in helps["mode--full"]
+    modes = []
+
+    def fake_run(mode, out, run_dir=None, env_kwargs=(), env_id="Pendulum-v1"):
+        modes.append(mode)
+        return True, "PASS  everything"
+
+    monkeypatch.setattr("jaxppo.check.suite.run", fake_run)
+    assert main(["check", "--out", str(tmp_path)]) == 0
+    assert main(["check", "--full", "--out", str(tmp_path)]) == 0
+    assert modes == ["full", "full"]  # no flag is --full

@@ -3,8 +3,9 @@
 Four sections for the env chosen with `--env ID` (default Pendulum-v1), each PASS or FAIL
 with its figures: dynamics parity (float32 here, x64 in a subprocess), the reset distribution,
 evaluation parity of one trained policy, and learning parity of the env's preset trained on
-jaxppo's env and on gymnasium's. `--full` adds the
-article reference (`check.article`: jaxppo against the article's PyTorch trainer). Writes
+jaxppo's env and on gymnasium's. The full check (the default; `--quick` is the small one)
+adds, for Pendulum-v1, the article reference (`check.article`: jaxppo against the article's
+PyTorch trainer; reported as not run without the torch peer venv). Writes
 `<out>/report.md` and plots; the exit status is 0 only if every section passes.
 
 `env_kwargs` (e.g. `(("g", 9.81),)`, as `Config.env_kwargs`) checks that system instead of the

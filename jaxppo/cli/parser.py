@@ -238,11 +238,18 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         help="only the classic-control rows: CartPole-v1 against its peers, env-only "
         "throughput of every native env (classic_<mode>.md)",
     )
-    check = sub.add_parser("check", help="verify parity with gymnasium (report + plots)")
+    check = sub.add_parser(
+        "check",
+        help="verify parity with gymnasium (report + plots)",
+        description="With neither --quick nor --full, the full check runs.",
+    )
     _add_size_flags(
         check,
-        quick="small learning budget, about three minutes",
-        full="the full check (default), with the article reference (needs the torch peer venv)",
+        quick="smaller budgets (100k learning steps per seed, fewer cases and resets): about "
+        "a minute",
+        full="the default: the presets' whole learning budgets, and for Pendulum-v1 the "
+        "article reference when the torch peer venv exists (else reported as not run); about "
+        "15 minutes, 40 with the article reference",
     )
     check.add_argument(
         "--run",
