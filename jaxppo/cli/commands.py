@@ -215,7 +215,16 @@ def run_render(args: argparse.Namespace) -> int:
     run = load_run(args.run_dir)
     render.check_renderable(run.config.env)
     policy = Policy(run.config, run.seed_state(args.render_seed))
-    result = render.render_episode(run.config, policy, args.render, args.seed, args.render_size)
+    trained = args.render_seed if args.render_seed is not None else run.spec.seeds[0]
+    result = render.render_episode(
+        run.config,
+        policy,
+        args.render,
+        args.seed,
+        args.render_size,
+        run_name=args.run_dir.resolve().name,  # `.` names the folder too
+        trained_seed=trained,
+    )
     if args.json:
         print(json.dumps(result.to_json()))
     else:

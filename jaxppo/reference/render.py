@@ -4,8 +4,9 @@
 policy in `gymnasium.make(env_id, render_mode="rgb_array", ...)` (the env's twin, built with
 `gym_env.gymnasium_kwargs`, so env kwargs are respected and inexpressible ones refused), from
 `env.reset(seed=seed)`, and writes one frame per step: the state after the step, with the
-torque just applied (gymnasium's arrow), the step number and the return so far. The frame
-rate is the env's `metadata["render_fps"]`.
+torque just applied (gymnasium's arrow), the step number and the return so far. The first
+frame's caption, at its foot, names the run, the env and the seeds, so a GIF passed around
+still says what it shows. The frame rate is the env's `metadata["render_fps"]`.
 
 Needs the `render` extra: pygame for gymnasium's renderer; a GIF is written with Pillow (one
 palette for the whole episode), an MP4 with imageio and imageio-ffmpeg. What is missing is
@@ -38,6 +39,7 @@ class RenderResult(NamedTuple):
     fps: float
     episode_return: float
     labels: tuple[str, ...]  # the text drawn on each frame
+    caption: tuple[str, ...]  # the lines drawn at the first frame's foot
 
     def to_json(self) -> dict:
         return {
@@ -45,7 +47,19 @@ class RenderResult(NamedTuple):
             "frames": self.frames,
             "fps": self.fps,
             "episode_return": self.episode_return,
+            "caption": list(self.caption),
         }
+
+
+def caption_lines(
+    env_id: str, reset_seed: int, run_name: str | None = None, trained_seed: int | None = None
+) -> tuple[str, ...]:
+    """What the first frame says the episode is: the run (when named), the env, the trained
+    seed whose policy plays (when given) and the seed of the episode's reset."""
+    seeds = f"reset seed {reset_seed}"
+    if trained_seed is not None:
+        seeds = f"trained seed {trained_seed}, {seeds}"
+    return (*([f"run {run_name}"] if run_name else []), f"{env_id}, {seeds}")
 
 
 def check_renderable(env_id: str) -> None:
@@ -118,6 +132,28 @@ def annotate(frame: np.ndarray, label: str, size: int | None) -> np.ndarray:
     return np.asarray(image)
 
 
+def add_caption(frame: np.ndarray, lines: tuple[str, ...]) -> np.ndarray:
+    """`frame [H, W, 3]` with `lines` on a light band at its foot, each line's font shrunk
+    until the longest fits the width (a run folder's name is long)."""
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(np.ascontiguousarray(frame))
+    draw = ImageDraw.Draw(image)
+    margin = max(2, image.width // 50)
+    size = max(8, image.width // 30)
+    while size > 6 and max(draw.textlength(line, font=_font(size)) for line in lines) > (
+        image.width - 2 * margin
+    ):
+        size -= 1
+    font = _font(size)
+    step = size + size // 3
+    top = image.height - margin - step * len(lines)
+    draw.rectangle((0, top - margin, image.width, image.height), fill=(225, 225, 225))
+    for i, line in enumerate(lines):
+        draw.text((margin, top + i * step), line, fill=(0, 0, 0), font=font)
+    return np.asarray(image)
+
+
 def gif_durations(frames: int, fps: float) -> list[int]:
     """Per-frame durations in ms for a GIF (whose clock ticks in 1/100 s): whole centiseconds
     whose running sum stays within 5 ms of `i / fps`, so 30 fps plays as 30, 40, 30, ..."""
@@ -173,11 +209,19 @@ def _write(path: Path, frames: list[np.ndarray], fps: float) -> None:
 
 
 def render_episode(
-    config, policy, path: str | Path, seed: int = 0, size: int | None = None
+    config,
+    policy,
+    path: str | Path,
+    seed: int = 0,
+    size: int | None = None,
+    *,
+    run_name: str | None = None,
+    trained_seed: int | None = None,
 ) -> RenderResult:
     """Plays and writes one episode of `policy` (numpy observation -> action, e.g. a
     deterministic `analysis.policy.Policy`) of a run of `config` in gymnasium's renderer, from
-    `env.reset(seed=seed)`."""
+    `env.reset(seed=seed)`. The first frame's caption names `run_name` (the run folder's
+    name), `config.env`, `trained_seed` (the seed whose policy plays) and `seed`."""
     path = Path(path)
     check_renderable(config.env)
     check_output(path)
@@ -204,5 +248,8 @@ def render_episode(
             frames.append(annotate(env.render(), label, size))
     finally:
         env.close()
+    caption = caption_lines(config.env, seed, run_name, trained_seed)
+    if frames:
+        frames[0] = add_caption(frames[0], caption)
     _write(path, frames, fps)
-    return RenderResult(path, len(frames), float(fps), total, tuple(labels))
+    return RenderResult(path, len(frames), float(fps), total, tuple(labels), caption)

@@ -84,6 +84,30 @@ def test_gif_of_one_episode(run_dir, tmp_path, capsys):
     assert not np.array_equal(frames[0], frames[-1])
 
 
+def test_first_frame_names_the_run_env_and_seeds(run_dir, tmp_path, capsys):
+    out = tmp_path / "episode.gif"
+    argv = ["eval", str(run_dir), "--render", str(out), "--seed", "3", "--render-seed", "1"]
+    assert main([*argv, "--json"]) == 0
+    caption = json.loads(capsys.readouterr().out)["caption"]
+    assert caption == [f"run {run_dir.name}", "Pendulum-v1, trained seed 1, reset seed 3"]
+    frames, _ = gif_frames(out)
+    # gymnasium's own frames after steps 1 and 2, uncaptioned; the caption is at the foot.
+    plain = [played(run_dir, trained_seed=1, reset_seed=3, steps=t)[1] for t in (1, 2)]
+    foot = slice(-40, None)
+
+    def foot_diff(a, b):
+        return np.abs(a[foot].astype(int) - b[foot].astype(int)).mean()
+
+    assert foot_diff(frames[0], plain[0]) > 10.0  # the caption's band and text
+    assert foot_diff(frames[1], plain[1]) < 2.0  # only the first frame is captioned
+    # Without a run name or trained seed (a script's call): the env and the reset seed.
+    run = load_run(run_dir)
+    result = render.render_episode(
+        run.config, Policy(run.config, run.seed_state(0)), tmp_path / "e.gif", seed=5
+    )
+    assert result.caption == ("Pendulum-v1, reset seed 5",)
+
+
 def test_drawn_return_is_the_episode_return(run_dir, tmp_path):
     run = load_run(run_dir)
     result = render.render_episode(
