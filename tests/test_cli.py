@@ -384,3 +384,20 @@ def test_check_help_says_what_the_code_does(tmp_path, monkeypatch):
     assert main(["check", "--out", str(tmp_path)]) == 0
     assert main(["check", "--full", "--out", str(tmp_path)]) == 0
     assert modes == ["full", "full"]  # no flag is --full
+
+
+def test_print_config_of_a_run_folder(tmp_path, capsys):
+    from jaxppo.presets import PRESETS, resolve
+    from jaxppo.store.run_folder import RunFolder
+    from jaxppo.store.spec import RunSpec
+
+    preset = PRESETS["acrobot"]
+    folder = RunFolder(tmp_path / "run")
+    with folder.lock():
+        folder.create(RunSpec(preset.config, preset.hparams, seed=2, num_seeds=1))
+    assert main(["train", "--resume", str(folder.path), "--print-config"]) == 0
+    printed = capsys.readouterr().out
+    assert f"(the run {folder.path})" in printed.splitlines()[0]
+    path = tmp_path / "again.toml"
+    path.write_text(printed)
+    assert resolve(None, path, {}) == (preset.config, preset.hparams)
