@@ -11,6 +11,7 @@ from these declarations, so a field is documented in exactly one place.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 import typing
@@ -87,6 +88,17 @@ class Config:
     def __post_init__(self):
         # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs.
         object.__setattr__(self, "env_kwargs", normalize_env_kwargs(self.env_kwargs))
+
+    def replace(self, **changes: Any) -> Config:
+        """A copy with `changes` (field name -> value) applied, validated: an unknown name or
+        an invalid result is a `ConfigError` naming the field (`dataclasses.replace` would
+        raise a TypeError, or accept the bad value until something compiles)."""
+        unknown = sorted(set(changes) - set(CONFIG_FIELDS))
+        if unknown:
+            raise ConfigError(
+                f"unknown Config field {unknown[0]!r}; known fields: {', '.join(CONFIG_FIELDS)}"
+            )
+        return dataclasses.replace(self, **_coerced(changes)).validate()
 
     @property
     def batch_size(self) -> int:
@@ -230,6 +242,16 @@ CONFIG_FIELDS = {f.name: f for f in dataclasses.fields(Config)}
 HPARAM_FIELDS = {f.name: f for f in dataclasses.fields(HyperParams)}
 
 
+def _coerced(config_updates: dict[str, Any]) -> dict[str, Any]:
+    """Config updates as the fields hold them: a TOML or JSON list of sizes becomes a tuple
+    (a list would make the config unhashable, so every jit of it would fail)."""
+    out = dict(config_updates)
+    sizes = out.get("hidden_sizes")
+    if isinstance(sizes, list):
+        out["hidden_sizes"] = tuple(sizes)
+    return out
+
+
 def apply_overrides(
     config: Config, hparams: HyperParams, overrides: dict[str, Any]
 ) -> tuple[Config, HyperParams]:
@@ -240,10 +262,7 @@ def apply_overrides(
             f"unknown field {unknown[0]!r}; known fields: "
             + ", ".join([*CONFIG_FIELDS, *HPARAM_FIELDS])
         )
-    config_updates = {k: v for k, v in overrides.items() if k in CONFIG_FIELDS}
-    if "hidden_sizes" in config_updates:
-        sizes = config_updates["hidden_sizes"]
-        config_updates["hidden_sizes"] = tuple(sizes) if isinstance(sizes, list | tuple) else sizes
+    config_updates = _coerced({k: v for k, v in overrides.items() if k in CONFIG_FIELDS})
     hparam_updates = {k: v for k, v in overrides.items() if k in HPARAM_FIELDS}
     return dataclasses.replace(config, **config_updates), hparams.replace(**hparam_updates)
 
@@ -269,6 +288,36 @@ def to_dict(config: Config, hparams: HyperParams) -> dict[str, Any]:
     out["env_kwargs"] = dict(config.env_kwargs)
     out.update({name: float(getattr(hparams, name)) for name in HPARAM_FIELDS})
     return out
+
+
+def to_toml(config: Config, hparams: HyperParams, header: str = "") -> str:
+    """The config file `load_toml` reads back to the same `config` and `hparams`: every field
+    (each under its help as a comment), then the `[env_kwargs]` table; `header` lines go
+    first, as comments. Every field is written, so the file needs no preset."""
+    data = to_dict(config, hparams)
+    env_kwargs = data.pop("env_kwargs")
+    lines = [f"# {line}" for line in header.splitlines()]
+    fields = {**CONFIG_FIELDS, **HPARAM_FIELDS}
+    for name, value in data.items():
+        lines += [f"# {fields[name].metadata['help']}", f"{name} = {_toml_value(value)}"]
+    # Written even when empty: an absent table would leave the kwargs to the default preset.
+    lines += ["", f"# {CONFIG_FIELDS['env_kwargs'].metadata['help']}", "[env_kwargs]"]
+    lines += [f"{name} = {_toml_value(value)}" for name, value in env_kwargs.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):  # before int: a bool is an int
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)  # shortest text that reads back to the same float
+    if isinstance(value, str):
+        return json.dumps(value)  # a TOML basic string (JSON's escapes are TOML's)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {value!r}")
 
 
 def from_dict(data: dict[str, Any]) -> tuple[Config, HyperParams]:

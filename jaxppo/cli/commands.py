@@ -6,13 +6,13 @@ import argparse
 import json
 from typing import Any
 
-from jaxppo.cli.parser import flag_type
+from jaxppo.cli.fields import flag_type
 from jaxppo.config import (
     CONFIG_FIELDS,
     HPARAM_FIELDS,
 )
 from jaxppo.errors import ConfigError, UsageError
-from jaxppo.presets import resolve
+from jaxppo.presets import DEFAULT_PRESET, resolve, starting_preset
 
 
 def _cluster(args: argparse.Namespace):
@@ -84,6 +84,8 @@ def run_train(args: argparse.Namespace) -> int:
     from jaxppo.training.trainer import train
 
     overrides = _train_overrides(args)
+    if args.print_config:
+        return _print_config(args, overrides)
     if args.resume is not None:
         given = [
             flag
@@ -115,19 +117,59 @@ def run_train(args: argparse.Namespace) -> int:
         cluster = _cluster(args)
         if cluster is not None:
             return _train_distributed(args, config, hparams, seed, num_seeds, cluster)
+        out = args.out
+        if out is None:  # named by the preset the run started from, flags or not
+            from jaxppo.store.run_folder import default_run_path
+
+            label = starting_preset(args.preset, args.config)
+            out = default_run_path(config.env, label, seed, num_seeds)
         result = train(
             config,
             hparams,
             seed=seed,
             num_seeds=num_seeds,
             processes=args.processes,
-            out_dir=args.out,
+            out_dir=out,
             progress=not args.no_progress,
         )
     if args.json:
         print(json.dumps(result.to_json()))
     else:
         print(result.summary())
+    return 0
+
+
+def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
+    """`train --print-config`: the resolved config as a TOML file for `--config` (a resumed
+    run's own, with `--resume`), validated like a run's; nothing trains or compiles."""
+    from jaxppo.config import to_toml
+
+    if args.resume is not None:
+        from jaxppo.store.run_folder import RunFolder
+
+        spec = RunFolder(args.resume).read_spec()
+        config, hparams, source = spec.config, spec.hparams, f"the run {args.resume}"
+    else:
+        config, hparams = resolve(args.preset, args.config, overrides)
+        config.validate()
+        hparams.validate()
+        if args.preset:
+            first = f"preset {args.preset}"
+        elif args.config is not None:
+            first = f"the file's preset, else {DEFAULT_PRESET}"
+        else:
+            first = f"preset {DEFAULT_PRESET}, the default"
+        steps = [first]
+        steps += [str(args.config)] if args.config is not None else []
+        steps += ["flags " + ", ".join(f"--{k.replace('_', '-')}" for k in overrides)] * bool(
+            overrides
+        )
+        source = ", then ".join(steps)
+    header = (
+        f"jaxppo train's resolved config ({source}).\n"
+        "Train it with: jaxppo train --config FILE (seeds are flags: --seed, --num-seeds)."
+    )
+    print(to_toml(config, hparams, header), end="")
     return 0
 
 
@@ -173,7 +215,16 @@ def run_render(args: argparse.Namespace) -> int:
     run = load_run(args.run_dir)
     render.check_renderable(run.config.env)
     policy = Policy(run.config, run.seed_state(args.render_seed))
-    result = render.render_episode(run.config, policy, args.render, args.seed, args.render_size)
+    trained = args.render_seed if args.render_seed is not None else run.spec.seeds[0]
+    result = render.render_episode(
+        run.config,
+        policy,
+        args.render,
+        args.seed,
+        args.render_size,
+        run_name=args.run_dir.resolve().name,  # `.` names the folder too
+        trained_seed=trained,
+    )
     if args.json:
         print(json.dumps(result.to_json()))
     else:
