@@ -97,24 +97,19 @@ def refuse_link(path: Path) -> None:
         )
 
 
-class RunFolder:
-    """One run folder on disk. Readers use `open`; the single writer uses `create`/`resume`
-    inside `lock()`."""
+class LockedFolder:
+    """A folder one jaxppo process writes at a time: `lock()` creates it, holds its `.lock`
+    and refuses symlinks among its own entries. `kind` names it in messages; `entries` are
+    the names a writer must never follow through a symlink."""
+
+    kind = "folder"
+    entries: tuple[str, ...] = ()
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
 
-    # paths
-    config_path = property(lambda self: self.path / CONFIG_FILE)
-    metrics_path = property(lambda self: self.path / METRICS_FILE)
-    checkpoint_path = property(lambda self: self.path / CHECKPOINT_FILE)
-    summary_path = property(lambda self: self.path / SUMMARY_FILE)
-    curve_path = property(lambda self: self.path / CURVE_FILE)
-
     def __repr__(self) -> str:
-        return f"RunFolder({str(self.path)!r})"
-
-    # --- the one writer -------------------------------------------------------------------
+        return f"{type(self).__name__}({str(self.path)!r})"
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[None]:
@@ -134,7 +129,7 @@ class RunFolder:
             except OSError as e:
                 if e.errno == errno.ELOOP:
                     raise RunFolderError(
-                        f"{str(lock_path)!r} is a symlink; a run folder's files must be plain "
+                        f"{str(lock_path)!r} is a symlink; a {self.kind}'s files must be plain "
                         "files (remove it if you trust the folder)"
                     ) from None
                 raise _oserror("write to", self.path, e) from None
@@ -144,7 +139,7 @@ class RunFolder:
                 holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
                 os.close(fd)
                 raise RunFolderError(
-                    f"run folder {str(self.path)!r} is in use by another jaxppo process "
+                    f"{self.kind} {str(self.path)!r} is in use by another jaxppo process "
                     f"(pid {holder}); wait for it or use another --out"
                 ) from None
             if _same_file(fd, lock_path):
@@ -152,7 +147,7 @@ class RunFolder:
             # A holder removed the file between our open and our flock: lock the new one.
             os.close(fd)
         else:
-            raise RunFolderError(f"could not lock run folder {str(self.path)!r}; try again")
+            raise RunFolderError(f"could not lock {self.kind} {str(self.path)!r}; try again")
         try:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
@@ -168,22 +163,37 @@ class RunFolder:
     def _refuse_links(self) -> None:
         """A writer never writes through a symlink among the folder's own entries (a folder
         received from someone else could point metrics, checkpoints or logs anywhere)."""
-        for name in (*RUN_FILES, SUMMARY_FILE, CURVE_FILE, TB_DIR, SHARDS_DIR):
+        for name in self.entries:
             refuse_link(self.path / name)
 
     def _make_folder(self) -> None:
         if str(self.path) in ("", "."):
-            raise RunFolderError("the run folder must be a named folder, not the current one")
+            raise RunFolderError(f"the {self.kind} must be a named folder, not the current one")
         if self.path.exists() and not self.path.is_dir():
-            raise RunFolderError(f"run folder {str(self.path)!r} exists and is not a folder")
+            raise RunFolderError(f"{self.kind} {str(self.path)!r} exists and is not a folder")
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as e:
-            raise _oserror("create run folder", self.path, e) from None
+            raise _oserror(f"create {self.kind}", self.path, e) from None
         if not os.access(self.path, os.W_OK | os.X_OK):
             raise RunFolderError(
-                f"cannot write to run folder {str(self.path)!r}: permission denied"
+                f"cannot write to {self.kind} {str(self.path)!r}: permission denied"
             )
+
+
+class RunFolder(LockedFolder):
+    """One run folder on disk. Readers use `open`; the single writer uses `create`/`resume`
+    inside `lock()`."""
+
+    kind = "run folder"
+    entries = (*RUN_FILES, SUMMARY_FILE, CURVE_FILE, TB_DIR, SHARDS_DIR)
+
+    # paths
+    config_path = property(lambda self: self.path / CONFIG_FILE)
+    metrics_path = property(lambda self: self.path / METRICS_FILE)
+    checkpoint_path = property(lambda self: self.path / CHECKPOINT_FILE)
+    summary_path = property(lambda self: self.path / SUMMARY_FILE)
+    curve_path = property(lambda self: self.path / CURVE_FILE)
 
     def owns(self, path: Path) -> bool:
         """Whether `path` is one of this folder's own files (when it holds a run): what no
