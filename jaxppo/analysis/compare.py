@@ -22,7 +22,16 @@ from typing import NamedTuple
 import numpy as np
 
 from jaxppo import envs
-from jaxppo.analysis.plotting import BAND_LABEL, draw_solved, pyplot, save_figure, seed_band
+from jaxppo.analysis.plotting import (
+    BAND_LABEL,
+    LINESTYLES,
+    distinct_colors,
+    draw_solved,
+    legend_outside,
+    pyplot,
+    save_figure,
+    seed_band,
+)
 from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import RunFolder
 
@@ -171,27 +180,42 @@ def write_csv(curves: Sequence[Curve], path: str | Path) -> Path:
 
 def plot_curves(curves: Sequence[Curve], out: str | Path, x_axis: str = "steps") -> Path:
     """Saves the figure: each run's mean return, a band across seeds for multi-seed runs."""
+    return save_figure(curves_figure(curves, x_axis), out)
+
+
+def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = ""):
+    """Each curve's mean return in its own colour (and, past ten, line style), a band
+    across seeds for multi-seed ones; the legend outside the axes. Returns the open figure."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plt.subplots(figsize=(9.0, 4.2), dpi=120)
+    colors = distinct_colors(len(curves))
     banded = False
     for k, c in enumerate(curves):
-        color = colors[k % len(colors)]
+        color, style = colors[k], LINESTYLES[(k // 10) % len(LINESTYLES)]
         keep = np.isfinite(c.mean)
         label = c.name if len(c.seeds) == 1 else f"{c.name} (mean of {len(c.seeds)} seeds)"
-        ax.plot(c.x[keep], c.mean[keep], lw=1.6, color=color, label=label)
+        few = keep.sum() < 3  # a line of one point would not show: mark the points
+        ax.plot(c.x[keep], c.mean[keep], lw=1.6, color=color, ls=style, label=label,
+                marker="o" if few else None, ms=3)  # fmt: skip
         if len(c.seeds) > 1:
             band_label = None if banded else BAND_LABEL  # once: every band is the same kind
             banded = True
             ax.fill_between(
-                c.x[keep], c.low[keep], c.high[keep], color=color, alpha=0.2, lw=0, label=band_label
+                c.x[keep],
+                c.low[keep],
+                c.high[keep],
+                color=color,
+                alpha=0.15,
+                lw=0,
+                label=band_label,
             )
     draw_solved(ax, _solved_line({c.env for c in curves}))
     ax.set_xlabel(X_LABELS[x_axis])
     ax.set_ylabel("episode return")
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
-    return save_figure(fig, out)
+    legend_outside(ax, fontsize=8)
+    return fig
 
 
 def _solved_line(env_ids: set[str]) -> tuple[float, str] | None:

@@ -31,6 +31,51 @@ def save_figure(fig, path: str | Path) -> Path:
     return path
 
 
+def figure_png(fig) -> bytes:
+    """A laid-out figure as PNG bytes, then closed (for files written atomically)."""
+    import io
+
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    pyplot().close(fig)
+    return buffer.getvalue()
+
+
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+LINESTYLES = ("-", "--", "-.", ":")
+
+
+def distinct_colors(n: int) -> list:
+    """`n` colours no two alike: the default cycle's ten, tab20's twenty, else a sample of
+    a continuous map (the default cycle repeats after ten, so an eleventh curve would share
+    the first one's colour)."""
+    from matplotlib import colormaps
+
+    if n <= 10:
+        return list(pyplot().rcParams["axes.prop_cycle"].by_key()["color"])[:n]
+    if n <= 20:
+        return [colormaps["tab20"](i) for i in range(n)]
+    return [colormaps["turbo"](x) for x in np.linspace(0.05, 0.95, n)]
+
+
+def legend_outside(ax, handles=None, labels=None, fontsize: float = 7):
+    """A legend to the right of `ax`, outside it (a legend inside hides curves); more than
+    25 entries go in several columns."""
+    if handles is None:
+        handles, labels = ax.get_legend_handles_labels()
+    columns = max(1, -(-len(handles) // 25))
+    return ax.legend(
+        handles,
+        labels,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        borderaxespad=0.0,
+        fontsize=fontsize,
+        ncol=columns,
+    )
+
+
 def draw_solved(ax, solved: tuple[float, str] | None) -> None:
     """The env's "solved" line (`Environment.solved_return`: `(return, label)`), if it has one."""
     if solved is not None:
@@ -50,20 +95,33 @@ def plot_learning_curve(
     title: str = "",
     solved: tuple[float, str] | None = None,
 ) -> Path:
-    """Saves a PNG of episode return against env steps, one curve per entry of `curves`
-    (label -> returns `[S, U]`): with several seeds, their mean, a 95% bootstrap band and a
-    thin line per seed. `solved` is the env's `solved_return`, `(return, label)`, a line."""
+    """Saves `learning_curve_figure(...)` as a PNG at `path`."""
+    return save_figure(learning_curve_figure(env_steps, curves, title, solved), path)
+
+
+def learning_curve_figure(
+    env_steps: Sequence[float],
+    curves: dict[str, np.ndarray],
+    title: str = "",
+    solved: tuple[float, str] | None = None,
+):
+    """Episode return against env steps, one curve per entry of `curves` (label -> returns
+    `[S, U]`): with several seeds, their mean, a 95% bootstrap band and (for one curve) a
+    thin line per seed. Every curve has its own colour (and, past ten, its own line style);
+    with several curves the legend sits outside the axes. `solved` is the env's
+    `solved_return`, `(return, label)`, a line. Returns the open figure."""
     plt = pyplot()
     steps = np.asarray(env_steps, float)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    many = len(curves) > 1
+    fig, ax = plt.subplots(figsize=(9.0 if many else 6.4, 4.0), dpi=120)
+    colors = distinct_colors(len(curves))
     banded = False
     for i, (label, returns) in enumerate(curves.items()):
         rets = np.atleast_2d(np.asarray(returns, float))
         if not rets.size:
             continue
-        color = colors[i % len(colors)]
-        if rets.shape[0] > 1 and len(curves) == 1:
+        color, style = colors[i], LINESTYLES[(i // 10) % len(LINESTYLES)]
+        if rets.shape[0] > 1 and not many:
             for k, row in enumerate(rets):
                 keep = np.isfinite(row)
                 ax.plot(
@@ -76,17 +134,20 @@ def plot_learning_curve(
                 )
         mean, low, high = seed_band(rets)
         keep = np.isfinite(mean)
-        ax.plot(steps[keep], mean[keep], lw=1.8, color=color, label=label)
+        ax.plot(steps[keep], mean[keep], lw=1.8, color=color, ls=style, label=label)
         if rets.shape[0] > 1:
             band_label = None if banded else BAND_LABEL  # once: every band is the same kind
             banded = True
             ax.fill_between(
-                steps[keep], low[keep], high[keep], alpha=0.2, color=color, label=band_label
+                steps[keep], low[keep], high[keep], alpha=0.15, color=color, label=band_label
             )
     draw_solved(ax, solved)
     ax.set_xlabel("environment steps (per agent)")
     ax.set_ylabel("episode return (training)")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7)
-    return save_figure(fig, path)
+    if many:
+        legend_outside(ax)
+    else:
+        ax.legend(loc="lower right", fontsize=7)
+    return fig

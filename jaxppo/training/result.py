@@ -127,10 +127,22 @@ def write_outputs(folder: RunFolder, spec: RunSpec, result: TrainResult) -> None
         columns["env_steps"][0] if columns["env_steps"].size else [],
         curves,
         folder.curve_path,
-        title=f"{spec.config.env} ({_seed_label(spec.seeds)})",
+        title=curve_title(spec),
         solved=envs.make(spec.config.env, **dict(spec.config.env_kwargs)).solved_return,
     )
     folder.write_summary(result.to_json())
+
+
+def curve_title(spec: RunSpec) -> str:
+    """`Pendulum-v1 (seeds 0-3)`; a sweep's run names what it swept: `Pendulum-v1: sweep of
+    ent_coef x lr, 4 combinations (seeds 0-3)`."""
+    seeds = _seed_label(spec.seeds)
+    if not spec.sweep:
+        return f"{spec.config.env} ({seeds})"
+    names = sorted({name for combo in spec.sweep for name, _ in combo})
+    return (
+        f"{spec.config.env}: sweep of {' x '.join(names)}, {len(spec.sweep)} combinations ({seeds})"
+    )
 
 
 def _seed_label(seeds: tuple[int, ...]) -> str:
