@@ -214,13 +214,10 @@ def run_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_sweep(args: argparse.Namespace) -> int:
-    from jaxppo.store.spec import check_seed
-    from jaxppo.system import compile_cache
+def _sweep_fields(args: argparse.Namespace) -> tuple[dict, dict]:
+    """The swept values the flags give: `(traced, static)`, field name -> values."""
     from jaxppo.training import sweep
 
-    fixed = {k: getattr(args, k) for k in ("env", "env_kwargs") if getattr(args, k) is not None}
-    config, hparams = resolve(args.preset, args.config, fixed)
     traced, static = {}, {}
     for name in HPARAM_FIELDS:
         text = getattr(args, name, None)
@@ -240,22 +237,76 @@ def run_sweep(args: argparse.Namespace) -> int:
             raise ConfigError(
                 f"--{name.replace('_', '-')} takes comma-separated values, got {text!r}"
             ) from None
-    if not traced and not any(len(values) > 1 for values in static.values()):
+    return traced, static
+
+
+def _refuse_flags_with_resume(args: argparse.Namespace) -> None:
+    given = [
+        f"--{name.replace('_', '-')}"
+        for name in (
+            "preset",
+            "config",
+            "seed",
+            "num_seeds",
+            "random",
+            "out",
+            "processes",
+            "env",
+            "env_kwargs",
+            *HPARAM_FIELDS,
+            *CONFIG_FIELDS,
+        )  # fmt: skip
+        if getattr(args, name, None) is not None
+    ]
+    if given:
         raise UsageError(
-            "jaxppo sweep: error: name at least one field to sweep, e.g. --lr 1e-4,3e-4"
+            "jaxppo sweep: error: --resume takes everything from the sweep folder's "
+            f"sweep.json; drop {', '.join(dict.fromkeys(given))}"
         )
-    check_seed(args.seed)
-    groups = sweep.plan(config, hparams, traced, static, args.random, args.seed)
-    out = args.out if args.out is not None else sweep.default_sweep_dir()
-    compile_cache.enable()
-    rows = sweep.run(
-        groups, hparams, out, args.seed, args.num_seeds, args.processes, not args.no_progress
-    )
-    best = rows[0]
-    values = ", ".join(f"{k}={v:g}" for k, v in best.combo.items())
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    import sys
+
+    from jaxppo.analysis import sweep_report
+    from jaxppo.store.spec import check_seed
+    from jaxppo.system import compile_cache
+    from jaxppo.training import sweep, sweep_run
+
+    # With --json, stdout holds the JSON alone: the progress lines go to stderr.
+    say = (lambda line: print(line, file=sys.stderr)) if args.json else print
+    if args.resume is not None:
+        _refuse_flags_with_resume(args)
+        out = args.resume
+        compile_cache.enable()
+        report = sweep_run.resume(out, not args.no_progress, say)
+    else:
+        fixed = {k: getattr(args, k) for k in ("env", "env_kwargs") if getattr(args, k) is not None}
+        config, hparams = resolve(args.preset, args.config, fixed)
+        traced, static = _sweep_fields(args)
+        if not traced and not any(len(values) > 1 for values in static.values()):
+            raise UsageError(
+                "jaxppo sweep: error: name at least one field to sweep, e.g. --lr 1e-4,3e-4"
+            )
+        seed = check_seed(args.seed if args.seed is not None else 0)
+        num_seeds = args.num_seeds if args.num_seeds is not None else 4
+        groups = sweep.plan(config, hparams, traced, static, args.random, seed)
+        plan = sweep_run.make_plan(groups, hparams, seed, num_seeds, args.processes)
+        out = args.out if args.out is not None else sweep_run.default_sweep_dir()
+        compile_cache.enable()
+        report = sweep_run.start(plan, out, not args.no_progress, say)
+    if args.json:
+        print(json.dumps(sweep_report.to_json(report, str(out))))
+        return 0
+    seeds = "1 seed" if report.num_seeds == 1 else f"{report.num_seeds} seeds"
+    swept = f"swept {len(report.results)} combinations x {seeds}"
+    table = f"table: {out / 'sweep.md'}"
+    best = report.best
+    if best is None:
+        print(f"{swept}; {report.no_best}; {table}")
+        return 0
     print(
-        f"swept {len(rows)} combinations x {args.num_seeds} seeds; best: {best.group} {values} "
-        f"(final return IQM {best.iqm:.1f}, 95% CI [{best.low:.1f}, {best.high:.1f}]); "
-        f"table: {out / 'sweep.md'}; best config: {out / 'best.toml'}"
+        f"{swept}; best: {best.label()} (final return IQM {best.iqm:.1f}, 95% CI "
+        f"[{best.low:.1f}, {best.high:.1f}]); {table}; best config: {out / 'best.toml'}"
     )
     return 0

@@ -150,6 +150,13 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# A sweep's static values are separated by commas, except hidden sizes, whose own commas
+# separate layers: their alternatives are separated by slashes.
+SWEEP_HELP = {
+    "hidden_sizes": "hidden layer widths, alternatives separated by /, e.g. 64,64/128,128"
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="jaxppo", description="PPO for continuous control in pure JAX, fast on a CPU."
@@ -199,10 +206,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument("--preset", default=None, metavar="NAME", help="starting point")
     sweep.add_argument("--config", type=Path, metavar="FILE.toml", help="TOML file of values")
-    sweep.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    sweep.add_argument("--num-seeds", type=int, default=4, metavar="N", help="seeds (default 4)")
+    sweep.add_argument("--seed", type=int, default=None, help="first seed (default 0)")
+    sweep.add_argument("--num-seeds", type=int, default=None, metavar="N", help="seeds (default 4)")
     sweep.add_argument("--random", type=int, metavar="K", help="sample K combinations")
-    sweep.add_argument("--out", type=Path, metavar="DIR", help="default sweeps/<timestamp>")
+    sweep.add_argument(
+        "--out", type=Path, metavar="DIR", help="the sweep folder (default runs/sweep__<timestamp>)"
+    )
+    sweep.add_argument(
+        "--resume",
+        type=Path,
+        metavar="DIR",
+        help="finish an interrupted sweep: resume its started runs, train the rest, write the "
+        "reports (everything else comes from DIR/sweep.json)",
+    )
+    sweep.add_argument(
+        "--json",
+        action="store_true",
+        help="print the ranked results as JSON (also in DIR/results.json)",
+    )
     sweep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sweep.add_argument("--processes", type=int, metavar="K", help="as for train")
     sweep.add_argument(
@@ -226,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
                 "--" + name.replace("_", "-"),
                 dest=name,
                 metavar="VALUES",
-                help=field.metadata["help"],
+                help=SWEEP_HELP.get(name, field.metadata["help"]),
             )
 
     ev = sub.add_parser("eval", help="evaluate a trained run's policy")

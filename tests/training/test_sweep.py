@@ -1,6 +1,11 @@
 """`jaxppo sweep`: grids and random search in one compile, static groups, ranked reports."""
 
 import csv
+import json
+import signal
+import subprocess
+import sys
+import time
 import tomllib
 
 import numpy as np
@@ -70,9 +75,68 @@ def test_random_search_and_static_groups(tmp_path, capsys):
     assert "2 static combinations, one compile each" in capsys.readouterr().out
     with (out / "sweep.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6 and {r["group"] for r in rows} == {"num_envs=4", "num_envs=8"}
+    assert len(rows) == 6 and {r["run"] for r in rows} == {"runs/num_envs=4", "runs/num_envs=8"}
     for r in rows:
         assert 1e-5 <= float(r["lr"]) <= 1e-2 and r["clip_eps"] in ("0.1", "0.3")
+        assert r["num_envs"] == r["run"].rpartition("=")[2]
+
+
+def test_json_prints_the_ranked_results(tmp_path, capsys):
+    out = tmp_path / "json"
+    code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--num-envs", "4,8", "--num-seeds", "2",
+                 "--processes", "1", "--out", str(out), "--json"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    data = json.loads(captured.out)  # stdout is the JSON alone
+    assert data == json.loads((out / "results.json").read_text())
+    assert data["format"] == 1 and data["sweep_dir"] == str(out)
+    assert data["traced"] == ["lr"] and data["static"] == ["num_envs"] and data["num_seeds"] == 2
+    results = data["results"]
+    assert [r["rank"] for r in results] == [1, 2, 3, 4] and data["best"] == results[0]
+    assert data["no_best"] is None
+    iqms = [r["final_return_iqm"] for r in results]
+    assert iqms == sorted(iqms, reverse=True)
+    assert {(r["static"]["num_envs"], r["hparams"]["lr"]) for r in results} == {
+        (4, 1e-4), (4, 1e-3), (8, 1e-4), (8, 1e-3)
+    }  # fmt: skip
+    for r in results:
+        assert r["run_dir"] == f"{out}/runs/num_envs={r['static']['num_envs']}"
+        low, high = r["final_return_ci95"]
+        assert low <= r["final_return_iqm"] <= high
+        assert r["seeds"] == [0, 1] and len(r["final_returns"]) == 2 and r["wall_s"] > 0
+
+
+def test_a_static_only_sweep_goes_under_runs_with_a_full_table(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code = main(["sweep", *TINY, "--num-envs", "4,8", "--num-seeds", "1", "--processes", "1"])
+    assert code == 0, capsys.readouterr().err
+    (out,) = (tmp_path / "runs").glob("sweep__*")  # tensorboard --logdir runs shows it
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["num_envs=4", "num_envs=8"]
+    table = (out / "sweep.md").read_text()
+    header = next(line for line in table.splitlines() if line.startswith("| rank"))
+    assert "|  |" not in table and "group" not in header and "| num_envs |" in header
+    assert "Best: num_envs=" in table
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "curves.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_sweep_that_finishes_no_episode_names_no_best(tmp_path, capsys):
+    # 4 updates of 32 steps: each env runs 128 steps, Pendulum's episodes last 200.
+    out = tmp_path / "short"
+    code = main(["sweep", *TINY, "--total-steps", "1024", "--lr", "1e-4,1e-3", "--num-seeds",
+                 "1", "--processes", "1", "--out", str(out)])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    line = captured.out.strip().splitlines()[-1]
+    assert "best:" not in captured.out
+    assert "no best combination: no agent finished an episode" in line and "128 steps" in line
+    assert "No best combination" in (out / "sweep.md").read_text()
+    assert not (out / "best.toml").exists()
+    with (out / "sweep.csv").open() as f:
+        assert [r["rank"] for r in csv.DictReader(f)] == ["", ""]  # nothing ranked
+    data = json.loads((out / "results.json").read_text())
+    assert data["best"] is None and data["no_best"].startswith("no best combination")
+    assert [r["final_return_iqm"] for r in data["results"]] == [None, None]
 
 
 def test_ranges_are_log_uniform_when_they_span_a_decade():
@@ -102,6 +166,14 @@ def test_bad_sweeps_are_one_line(tmp_path, capsys, args, message):
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_the_hidden_sizes_help_agrees_with_the_description(capsys):
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "hidden sizes: 64,64/128,128" in text
+    assert "e.g. 64,64/128,128" in text and "e.g. 64,64 " not in text
 
 
 @pytest.mark.parametrize("kind", ["current", "file", "full"])
@@ -156,3 +228,82 @@ def test_combinations_split_over_processes_merge_in_the_runs_numbering(tmp_path)
         timeout=600,
     )
     assert evaluated.returncode == 0, evaluated.stderr
+
+
+# --- interrupted and resumed ---------------------------------------------------------------
+
+# Two static groups, long enough (1280 and 640 updates) that a signal sent once the first
+# group's run holds a checkpoint lands while the sweep is still training.
+RESUMABLE = [
+    "--preset", "article", "--total-steps", "163840", "--num-envs", "4,8", "--num-steps", "32",
+    "--minibatch-size", "64", "--num-epochs", "1", "--hidden-sizes", "8", "--lr", "1e-4,1e-3",
+    "--num-seeds", "1", "--processes", "1", "--no-progress",
+]  # fmt: skip
+
+
+def _jaxppo(args, env):
+    return subprocess.run([sys.executable, "-m", "jaxppo", *map(str, args)], capture_output=True,
+                          text=True, timeout=600, env=env)  # fmt: skip
+
+
+def _ranked(out):
+    """sweep.csv without the wall times (which no two runs share)."""
+    with (out / "sweep.csv").open() as f:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("how", [signal.SIGINT])
+def test_an_interrupted_sweep_resumes_to_the_uninterrupted_ranking(tmp_path, how):
+    import os
+
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(tmp_path / "xla")}
+    out = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "jaxppo", "sweep", *RESUMABLE, "--out", out],
+                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    checkpoint = out / "runs" / "num_envs=4" / "checkpoint.msgpack"
+    deadline = time.time() + 300
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(how)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert f"jaxppo sweep --resume {out}" in lines[0] and "sweep interrupted in group" in lines[0]
+    assert (out / "sweep.json").is_file() and not (out / "sweep.md").exists()
+
+    again = _jaxppo(["sweep", *RESUMABLE, "--out", out], env)  # the same command: refused
+    assert again.returncode == 2 and f"jaxppo sweep --resume {out}" in again.stderr
+    resumed = _jaxppo(["sweep", "--resume", out, "--no-progress"], env)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "best: " in resumed.stdout and "resuming its run" in resumed.stdout
+    for name in ("sweep.md", "sweep.csv", "sweep.png", "curves.png", "best.toml"):
+        assert (out / name).is_file(), name
+
+    straight = tmp_path / "straight"
+    done = _jaxppo(["sweep", *RESUMABLE, "--out", straight], env)
+    assert done.returncode == 0, done.stderr
+    assert _ranked(out) == _ranked(straight) and len(_ranked(out)) == 4
+    assert (out / "best.toml").read_text() == (straight / "best.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--lr", "1e-3"], "drop --lr"),
+        (["--num-seeds", "2", "--out", "x"], "drop --num-seeds, --out"),
+        (["--num-envs", "4,8"], "drop --num-envs"),
+    ],
+)
+def test_resume_takes_no_sweep_flags(tmp_path, capsys, args, message):
+    assert main(["sweep", "--resume", str(tmp_path), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and "sweep.json" in err
+
+
+def test_resume_of_a_folder_without_a_sweep_is_one_line(tmp_path, capsys):
+    (tmp_path / "sweep.json").write_text("{not json")
+    for folder, message in ((tmp_path / "none", "no such folder"), (tmp_path, "not valid JSON")):
+        assert main(["sweep", "--resume", str(folder)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
