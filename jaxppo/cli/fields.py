@@ -166,6 +166,13 @@ def add_train_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefault
             )
 
 
+# A sweep's static values are separated by commas, except hidden sizes, whose own commas
+# separate layers: their alternatives are separated by slashes.
+SWEEP_HELP = {
+    "hidden_sizes": "hidden layer widths, alternatives separated by /, e.g. 64,64/128,128"
+}
+
+
 def add_sweep_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefaults) -> None:
     """One flag per swept field, taking the values as text (`sweep.parse_hparam_values`
     and the static parsing read them); its help ends with the value used when not swept."""
@@ -181,5 +188,8 @@ def add_sweep_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefault
                 *option_strings(name),
                 dest=name,
                 metavar="VALUES",
-                help=_help(f"{field.metadata['help']} (default {defaults.value(name)})"),
+                help=_help(
+                    f"{SWEEP_HELP.get(name, field.metadata['help'])} "
+                    f"(default {defaults.value(name)})"
+                ),
             )

@@ -144,10 +144,24 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     sweep.add_argument("--preset", default=None, metavar="NAME", help="starting point")
     sweep.add_argument("--config", type=Path, metavar="FILE.toml", help="TOML file of values")
-    sweep.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    sweep.add_argument("--num-seeds", type=int, default=4, metavar="N", help="seeds (default 4)")
+    sweep.add_argument("--seed", type=int, default=None, help="first seed (default 0)")
+    sweep.add_argument("--num-seeds", type=int, default=None, metavar="N", help="seeds (default 4)")
     sweep.add_argument("--random", type=int, metavar="K", help="sample K combinations")
-    sweep.add_argument("--out", type=Path, metavar="DIR", help="default sweeps/<timestamp>")
+    sweep.add_argument(
+        "--out", type=Path, metavar="DIR", help="the sweep folder (default runs/sweep__<timestamp>)"
+    )
+    sweep.add_argument(
+        "--resume",
+        type=Path,
+        metavar="DIR",
+        help="finish an interrupted sweep: resume its started runs, train the rest, write the "
+        "reports (everything else comes from DIR/sweep.json)",
+    )
+    sweep.add_argument(
+        "--json",
+        action="store_true",
+        help="print the ranked results as JSON (also in DIR/results.json)",
+    )
     sweep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sweep.add_argument("--processes", type=int, metavar="K", help="as for train")
     sweep.add_argument(
