@@ -29,6 +29,10 @@ Resuming: a log built with the rows the checkpoint kept (`previous_rows`) starts
 file with a `SessionLog.START` at the next step, which tells TensorBoard to drop whatever an
 earlier process wrote past the checkpoint; the resumed run then writes those steps again.
 
+A multi-process run's shards log into `shards/<k>/tb/` while they train; `rewrite_log` then
+writes the merged run's `tb/` from the merged rows, from scratch (so a merge that runs again
+after a resume never duplicates an event), with the layout and tags of a one-process run.
+
 Writing is synchronous and costs about 40 us per row (tensorboardX's FileWriter would add a
 thread, a process queue and an fsync per flush, which cost more than the writing).
 """
@@ -39,6 +43,7 @@ import itertools
 import json
 import math
 import os
+import shutil
 import socket
 import struct
 import time
@@ -46,7 +51,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from jaxppo.store.run_folder import TB_DIR
+from jaxppo.store.run_folder import TB_DIR, refuse_link
 from jaxppo.store.spec import RUN_FIELDS
 
 # metrics.csv column -> TensorBoard tag, as CleanRL's ppo_continuous_action.py names it.
@@ -203,8 +208,12 @@ class TensorBoardLog:
         previous_rows: Iterable[dict[str, Any]] = (),
         *,
         name_agents: bool = False,
+        clock_start: float | None = None,
     ):
         self.members = _agent_keys(members)
+        # An event's wall time: now, or (a log written after the fact) the time its row
+        # records, `clock_start + wall_s`, so TensorBoard's relative-time axis still holds.
+        self._clock_start = clock_start
         self._writers: dict[AgentKey, _EventFile] = {}
         self._last: dict[AgentKey, tuple[float, float]] = dict.fromkeys(self.members, (0.0, 0.0))
         self.open = True
@@ -237,7 +246,7 @@ class TensorBoardLog:
                 )
                 table = text(CONFIG_TAG, config_markdown(config))
                 for summary in (table, experiment, session):
-                    self._add(writer, summary, 0)
+                    self._add(writer, summary, 0, clock_start)
 
     def write(self, rows: Sequence[dict[str, Any]]) -> None:
         """Writes metrics.csv rows (one chunk's or several chunks', in update order), then
@@ -273,10 +282,12 @@ class TensorBoardLog:
                     values.append(Summary.Value(tag=SPS_TAG, simple_value=sps))
                 self._last[key] = (float(step), wall)
             if values:
-                self._add(writer, Summary(value=values), step)
+                when = None if self._clock_start is None else self._clock_start + wall
+                self._add(writer, Summary(value=values), step, when)
 
-    def _add(self, writer: _EventFile, summary, step: int) -> None:
-        writer.write(self._Event(step=step, wall_time=time.time(), summary=summary))
+    def _add(self, writer: _EventFile, summary, step: int, when: float | None = None) -> None:
+        wall_time = time.time() if when is None else when
+        writer.write(self._Event(step=step, wall_time=wall_time, summary=summary))
 
     def flush(self) -> None:
         for writer in self._writers.values():
@@ -294,3 +305,43 @@ class TensorBoardLog:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+MERGE_PREFIX = ".tb-merge-"  # a merged log being written; a stale one (a killed merge) is removed
+
+
+def rewrite_log(
+    run_dir: str | Path,
+    members: Sequence[Any],
+    flat_config: dict[str, Any],
+    rows: Sequence[dict[str, Any]],
+) -> Path:
+    """Replaces `run_dir/tb/` with a log of `rows` (metrics.csv rows of every member, in
+    update order): a merged multi-process run's series, one per agent, exactly as one
+    process would have written them. Returns the new `tb/`.
+
+    Written from scratch in a hidden sibling folder, then swapped in by two renames (the old
+    log, if any, moved aside and removed): readers see the old log or the new one, and a
+    kill between the renames leaves no `tb/`, which the next merge writes again. Events are
+    stamped `now - (last wall_s - wall_s)`, as if each row were logged when it was trained.
+    """
+    run_dir = Path(run_dir)
+    target = run_dir / TB_DIR
+    refuse_link(target)
+    for stale in run_dir.glob(f"{MERGE_PREFIX}*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    staging = run_dir / f"{MERGE_PREFIX}{os.getpid()}-{time.time_ns()}"
+    staging.mkdir()
+    try:
+        last_wall = max((float(r["wall_s"]) for r in rows), default=0.0)
+        with TensorBoardLog(
+            staging, members, flat_config, clock_start=time.time() - last_wall
+        ) as log:
+            log.write(rows)
+        old = staging / "old"
+        if target.exists():
+            target.rename(old)
+        (staging / TB_DIR).rename(target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target

@@ -15,7 +15,7 @@ from jaxppo import envs
 from jaxppo.analysis.plotting import plot_learning_curve
 from jaxppo.analysis.stats import mean_interval
 from jaxppo.ppo.update import TrainState
-from jaxppo.store import checkpoint
+from jaxppo.store import checkpoint, tensorboard
 from jaxppo.store.metrics import rows_to_columns
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.spec import Member, RunSpec
@@ -184,6 +184,10 @@ def write_merged(
     columns = rows_to_columns(rows, spec.members)
     update = int(np.asarray(state.update_step).reshape(-1)[0])
     folder.rewrite_metrics(rows)
+    # The shards logged into shards/<k>/tb/ as they trained; the run's own tb/ holds every
+    # agent's series, as a one-process run's does (rewritten whole: a second merge after a
+    # resume must not log the same steps twice).
+    tensorboard.rewrite_log(folder.path, spec.members, spec.to_json(), rows)
     checkpoint.save(folder.checkpoint_path, state, spec.to_json(), update)
     merged = TrainResult(
         run_dir=folder.path,

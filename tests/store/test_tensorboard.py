@@ -260,3 +260,39 @@ def test_tags_are_cleanrls(tmp_path):
         "losses/clipfrac",
         "losses/explained_variance",
     }
+
+
+def test_rewritten_log_is_one_runs_log_and_never_doubles(tmp_path):
+    """A merged run's `tb/` (`rewrite_log`): the series one process writes, one per seed, in
+    TensorBoard's own reader; a second merge (after a resume) replaces, never appends, and a
+    killed merge's leftover is removed."""
+    from tensorboard.backend.event_processing import event_accumulator
+
+    from jaxppo.store.tensorboard import MERGE_PREFIX, rewrite_log
+
+    seeds = SPEC.seeds
+    rows = make_rows(seeds, updates=6, chunk=3)
+    one = tmp_path / "one"
+    with TensorBoardLog(one, seeds, SPEC.to_json()) as log:
+        for part in chunks(rows, seeds, 3):
+            log.write(part)
+    merged = tmp_path / "merged"
+    (merged / f"{MERGE_PREFIX}stale").mkdir(parents=True)  # a merge killed midway
+    rewrite_log(merged, seeds, SPEC.to_json(), rows[:6])
+    rewrite_log(merged, seeds, SPEC.to_json(), rows)  # merged again, after a resume
+    assert sorted(p.name for p in merged.iterdir()) == ["tb"]
+    assert sorted(p.name for p in (merged / "tb").iterdir()) == [f"seed-{s}" for s in seeds]
+    for seed in seeds:
+        logdir = merged / "tb" / f"seed-{seed}"
+        assert len([p for p in logdir.iterdir() if "tfevents" in p.name]) == 1
+        acc = event_accumulator.EventAccumulator(str(logdir))
+        acc.Reload()
+        expected, _ = read_log(one / "tb" / f"seed-{seed}")
+        assert set(acc.Tags()["scalars"]) == set(expected)
+        for tag, series in expected.items():
+            events = acc.Scalars(tag)
+            assert [e.step for e in events] == sorted(series), tag  # each step once
+            assert [e.value for e in events] == pytest.approx([series[s] for s in sorted(series)])
+        # Stamped with the rows' own times: 2 s of wall_s per chunk, 2 s apart in TensorBoard.
+        times = [e.wall_time for e in acc.Scalars(TAGS["policy_loss"])]
+        assert times[3] - times[0] == pytest.approx(2.0, abs=0.01)
