@@ -24,6 +24,7 @@ from jaxppo.store.metrics import chunk_rows, rows_to_columns
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.spec import RunSpec
 from jaxppo.store.tensorboard import TensorBoardLog
+from jaxppo.training.clock import RunClock
 from jaxppo.training.program import Program, chunk_length
 from jaxppo.training.progress import Progress
 from jaxppo.training.result import TrainResult, final_returns, write_outputs
@@ -72,12 +73,14 @@ def train_locked(
     stop_after: int | None = None,
     on_compiled: Callable[[], None] | None = None,
     shard: bool = False,
+    clock: RunClock | None = None,
 ) -> TrainResult:
     """Trains `spec` in this process into `folder`, whose lock the caller holds.
 
     `on_compiled()` is called once the program is compiled (the multi-process driver uses it
     to let one process compile for all); `shard` says the folder is one share of a
-    multi-process run (its TensorBoard series name their agents).
+    multi-process run (its TensorBoard series name their agents) and `clock` the run's
+    clock its `wall_s` follows (else this call's seconds after the last row's `wall_s`).
     """
     config, members = spec.config, spec.members
     flat_config = spec.to_json()
@@ -120,7 +123,10 @@ def train_locked(
                     f"non-finite loss or parameters at update {done_updates + bad + 1}; "
                     f"kept the last good checkpoint (update {done_updates}) in {folder.path}"
                 )
-            wall = wall_offset + time.perf_counter() - start
+            if clock is not None:
+                wall = max(clock.now(), wall_offset)  # never behind the shard's last row
+            else:
+                wall = wall_offset + time.perf_counter() - start
             new_rows = chunk_rows(metrics, members, done_updates + 1, count, wall)
             folder.append_metrics(new_rows)  # rows first: the checkpoint never runs ahead
             tb_log.write(new_rows)

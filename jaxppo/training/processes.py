@@ -24,6 +24,7 @@ from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import SHARDS, ShardTail, load_shards, shard_folder
 from jaxppo.store.spec import RunSpec
 from jaxppo.system.machine import available_cores
+from jaxppo.training.clock import clock_since
 from jaxppo.training.progress import Progress
 from jaxppo.training.result import TrainResult, write_merged
 from jaxppo.training.share import COMPILED
@@ -83,6 +84,10 @@ def train_local_processes(
         env["JAXPPO_COMPILE_CACHE"] = own_cache.name
     children: list[subprocess.Popen] = []
     logs = []
+    # One clock for every share: the run's seconds since this call started, after the
+    # seconds its earlier calls took (the shards would otherwise each count from their own
+    # start, and process 0 starts before the others).
+    clock = clock_since(start, _run_wall(folder, spec))
 
     def launch(k: int) -> subprocess.Popen:
         log = tempfile.TemporaryFile(mode="w+")
@@ -90,6 +95,7 @@ def train_local_processes(
         cmd = [sys.executable, "-m", "jaxppo.training.share", str(folder.path)]
         cmd += ["--share", str(k), "--core", str(cores[k % len(cores)])]
         cmd += ["--parent", str(os.getpid())]  # a child dies with this process
+        cmd += clock.to_args()
         child = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True)
         children.append(child)
         return child
@@ -165,6 +171,17 @@ def train_local_processes(
         return merge_shards(folder, spec, start)
     except KeyboardInterrupt:  # the shares are complete: a resume merges them again
         raise TrainingInterrupted(_interrupted(folder, spec)) from None
+
+
+def _run_wall(folder: RunFolder, spec: RunSpec) -> float:
+    """The run's `wall_s` so far: the largest any shard's metrics.csv holds (0 for none)."""
+    wall = 0.0
+    for k in range(spec.processes):
+        shard = shard_folder(folder, k)
+        if shard.holds_run():
+            rows, _ = shard.read_metrics()
+            wall = max([wall, *(float(r["wall_s"]) for r in rows)])
+    return wall
 
 
 def _interrupted(folder: RunFolder, spec: RunSpec) -> str:

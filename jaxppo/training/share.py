@@ -20,14 +20,22 @@ from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import shard_folder
 from jaxppo.store.spec import RunSpec
 from jaxppo.system import compile_cache, signals
+from jaxppo.training.clock import RunClock
 from jaxppo.training.local import train_locked
 from jaxppo.training.result import TrainResult
 
 COMPILED = "jaxppo-compiled"  # what process 0 prints once its program is compiled (and cached)
 
 
-def train_share(folder: RunFolder, spec: RunSpec, index: int, on_compiled=None) -> TrainResult:
-    """Trains share `index` of `spec` into `shards/<index>` (resuming what it holds)."""
+def train_share(
+    folder: RunFolder,
+    spec: RunSpec,
+    index: int,
+    on_compiled=None,
+    clock: RunClock | None = None,
+) -> TrainResult:
+    """Trains share `index` of `spec` into `shards/<index>` (resuming what it holds); its
+    `wall_s` follows the run's `clock` when one is given, else its own."""
     share = spec.shard(index)
     shard = shard_folder(folder, index)
     with shard.lock():
@@ -37,11 +45,18 @@ def train_share(folder: RunFolder, spec: RunSpec, index: int, on_compiled=None) 
         if not resume:
             shard.create(share)
         return train_locked(
-            shard, share, time.perf_counter(), resume, False, on_compiled=on_compiled, shard=True
+            shard,
+            share,
+            time.perf_counter(),
+            resume,
+            False,
+            on_compiled=on_compiled,
+            shard=True,
+            clock=clock,
         )
 
 
-def run_local_share(folder: RunFolder, index: int, core: int) -> None:
+def run_local_share(folder: RunFolder, index: int, core: int, clock: RunClock) -> None:
     """One process of `train_local_processes`: pinned to `core`, trains its share; process 0
     prints `COMPILED` once its program is compiled (and cached) for the others."""
     os.sched_setaffinity(0, {core})
@@ -52,7 +67,7 @@ def run_local_share(folder: RunFolder, index: int, core: int) -> None:
         if index == 0:
             print(COMPILED, flush=True)
 
-    train_share(folder, folder.read_spec(), index, on_compiled=announce)
+    train_share(folder, folder.read_spec(), index, on_compiled=announce, clock=clock)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--share", type=int, required=True)
     parser.add_argument("--core", type=int, required=True)
     parser.add_argument("--parent", type=int, required=True, help="the launcher's pid")
+    parser.add_argument(
+        "--clock", type=RunClock.parse, required=True, help="the run's clock: OFFSET,STARTED"
+    )
     args = parser.parse_args(argv)
     signals.die_with_parent(args.parent)
     # SIGTERM keeps its default (the launcher's stop ends a child at once; its files hold at
@@ -70,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     signals.stop_on_first_signal(signals.inherited_ignored() | {signal.SIGTERM})
 
     def work() -> int:
-        run_local_share(RunFolder(args.run_dir), args.share, args.core)
+        run_local_share(RunFolder(args.run_dir), args.share, args.core, args.clock)
         return 0
 
     return report_errors(work)
