@@ -1,7 +1,7 @@
 """Runs compared: `jaxppo plot RUN [RUN ...]` draws their episode returns in one figure.
 
 Each run's curve is the mean over its seeds, with a 95% bootstrap band across seeds for a
-multi-seed run (`plotting.seed_band`), against environment steps (per seed) or wall time; a
+multi-seed run (`plotting.seed_band`), against environment steps (per agent) or wall time; a
 sweep's run has one curve per combination, named by its overrides (`run lr=0.001`). The
 numbers behind the figure go next to it as CSV (`run, x, mean, low, high`, one row per run
 and update whose mean is finite).
@@ -25,8 +25,10 @@ from jaxppo import envs
 from jaxppo.analysis.plotting import (
     BAND_LABEL,
     LINESTYLES,
+    STEPS_LABEL,
     distinct_colors,
     draw_solved,
+    format_step_axis,
     legend_outside,
     pyplot,
     save_figure,
@@ -36,7 +38,7 @@ from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import RunFolder
 
 X_AXES = ("steps", "time")
-X_LABELS = {"steps": "environment steps (per seed)", "time": "wall time (s)"}
+X_LABELS = {"steps": STEPS_LABEL, "time": "wall time since the run started (s)"}
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf")
 CSV_COLUMNS = ("run", "x", "mean", "low", "high")
 
@@ -125,7 +127,9 @@ def load_run_curves(path: str | Path, name: str, x_axis: str = "steps") -> list[
         i = column[row["update"]]
         returns[row["combo"], seeds.index(row["seed"]), i] = row["episode_return"]
         steps[i] = row["env_steps"]
-        wall[i] = row["wall_s"]
+        # The time by which every agent had done the update (they share one clock; the
+        # shards of a multi-process run finish theirs at slightly different times).
+        wall[i] = np.fmax(wall[i], row["wall_s"])
     x = steps if x_axis == "steps" else _spread_within_chunks(wall)
     curves = []
     for c, combo in enumerate(spec.combos):
@@ -178,9 +182,23 @@ def write_csv(curves: Sequence[Curve], path: str | Path) -> Path:
     return path
 
 
-def plot_curves(curves: Sequence[Curve], out: str | Path, x_axis: str = "steps") -> Path:
+TITLE_NAMES_CHARS = 90  # run names beyond this many characters are counted, not listed
+
+
+def plot_title(names: Sequence[str], env_ids: Sequence[str]) -> str:
+    """`Pendulum-v1: run-a vs run-b`: the env(s) and the runs (`5 runs` when listing them
+    would not fit one line; the legend names each)."""
+    listed = " vs ".join(names)
+    if len(names) > 3 or len(listed) > TITLE_NAMES_CHARS:
+        listed = f"{len(names)} runs"
+    return f"{', '.join(dict.fromkeys(env_ids))}: {listed}"
+
+
+def plot_curves(
+    curves: Sequence[Curve], out: str | Path, x_axis: str = "steps", title: str = ""
+) -> Path:
     """Saves the figure: each run's mean return, a band across seeds for multi-seed runs."""
-    return save_figure(curves_figure(curves, x_axis), out)
+    return save_figure(curves_figure(curves, x_axis, title), out)
 
 
 def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = ""):
@@ -211,6 +229,8 @@ def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = "
             )
     draw_solved(ax, _solved_line({c.env for c in curves}))
     ax.set_xlabel(X_LABELS[x_axis])
+    if x_axis == "steps":
+        format_step_axis(ax.xaxis)
     ax.set_ylabel("episode return")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
@@ -235,5 +255,6 @@ def compare(
     read (and refused, in one line) before anything is written."""
     out = check_out(out)
     curves = load_curves(paths, x_axis)
-    plot_curves(curves, out, x_axis)
+    title = plot_title(run_names(paths), [c.env for c in curves])
+    plot_curves(curves, out, x_axis, title)
     return out, write_csv(curves, csv_path(out))

@@ -10,6 +10,26 @@ import numpy as np
 from jaxppo.analysis.stats import mean_band
 
 BAND_LABEL = "95% bootstrap CI of the mean"
+# One name for the x axis of every learning curve (curve.png, `jaxppo plot`, a sweep's
+# curves.png): each agent (a seed, or a sweep combination's seed) counts its own env steps.
+STEPS_LABEL = "environment steps (per agent)"
+SEED_LINES_LABEL = "each seed"
+
+
+def step_tick(value: float, _position=None) -> str:
+    """A step count as a tick label: `0`, `500`, `250k`, `1.5M`, `2B` (matplotlib's default
+    prints 1e6 as `1.0` with a `1e6` offset above the axis)."""
+    for scale, suffix in ((1e9, "B"), (1e6, "M"), (1e3, "k")):
+        if abs(value) >= scale:
+            return f"{value / scale:.4g}{suffix}"
+    return f"{value:.4g}"
+
+
+def format_step_axis(axis) -> None:
+    """Step tick labels (`step_tick`) on `axis` (`ax.xaxis`)."""
+    from matplotlib.ticker import FuncFormatter
+
+    axis.set_major_formatter(FuncFormatter(step_tick))
 
 
 def pyplot():
@@ -130,7 +150,7 @@ def learning_curve_figure(
                     lw=0.6,
                     alpha=0.35,
                     color=color,
-                    label="per seed" if k == 0 else None,
+                    label=SEED_LINES_LABEL if k == 0 else None,
                 )
         mean, low, high = seed_band(rets)
         keep = np.isfinite(mean)
@@ -142,7 +162,8 @@ def learning_curve_figure(
                 steps[keep], low[keep], high[keep], alpha=0.15, color=color, label=band_label
             )
     draw_solved(ax, solved)
-    ax.set_xlabel("environment steps (per agent)")
+    ax.set_xlabel(STEPS_LABEL)
+    format_step_axis(ax.xaxis)
     ax.set_ylabel("episode return (training)")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)

@@ -218,7 +218,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         "--x",
         choices=("steps", "time"),
         default="steps",
-        help="against environment steps per seed, or wall time (default steps)",
+        help="against environment steps per agent, or seconds since the run began (default steps)",
     )
     plot.add_argument(
         "--out",
