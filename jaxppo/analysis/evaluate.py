@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import envs
-from jaxppo.analysis.stats import iqm_interval
+from jaxppo.analysis.stats import describe_iqm, iqm_interval
 from jaxppo.envs.spaces import float_dtype
 from jaxppo.reference.evaluate import (
     EVAL_BATCH,
@@ -202,10 +202,7 @@ class SeedReport(NamedTuple):
             for s, r in zip(self.seeds, self.results, strict=True)
         ]
         spread = self.across_seeds()
-        lines.append(
-            f"  across {spread['seeds']} seeds: IQM {spread['iqm']:.1f}, bootstrap 95% CI "
-            f"[{spread['ci95'][0]:.1f}, {spread['ci95'][1]:.1f}]"
-        )
+        lines.append(f"  {describe_iqm(spread['iqm'], *spread['ci95'], spread['seeds'])}")
         return "\n".join(lines)
 
 

@@ -1,10 +1,11 @@
 """Statistics across seeds: the intervals every report of several agents shows.
 
-One place, so that `train`'s summary, `eval`'s spread, a sweep's table and every curve's band
-agree: a Student-t interval of the mean (the summary's one number), the interquartile mean
-with a percentile-bootstrap interval (the robust pair `rliable` recommends for a handful of
-seeds), and a percentile-bootstrap band of the mean per update (curves: unlike a t-band, it
-never leaves the range the seeds span).
+One place, so that `train`'s summary, `eval`'s spread and a sweep's table give the same
+aggregate, printed the same way (`describe_iqm`): the interquartile mean with a percentile-
+bootstrap interval (the robust pair `rliable` recommends for a handful of seeds; with fewer
+than four values the IQM trims nothing and is their mean). Curves show a percentile-bootstrap
+band of the mean per update (unlike a t-band, it never leaves the range the seeds span).
+`mean_interval`, a Student-t interval of the mean, is kept for comparisons of two samples.
 """
 
 from __future__ import annotations
@@ -62,6 +63,19 @@ def iqm_interval(values, confidence: float = 0.95) -> tuple[float, float, float]
         random_state=np.random.default_rng(0),
     )
     return iqm, float(boot.confidence_interval.low), float(boot.confidence_interval.high)
+
+
+def describe_iqm(
+    iqm: float, low: float, high: float, count: int, what: str = "seeds", digits: int = 1
+) -> str:
+    """`IQM -150.2 [95% bootstrap CI -160.0, -140.0] over 4 seeds` (`iqm_interval`'s triple
+    over `count` values of `what`); `-150.2 (1 seed)` for one value, which has no spread."""
+    if count < 2:
+        return f"{iqm:.{digits}f} (1 {what.removesuffix('s')})"
+    return (
+        f"IQM {iqm:.{digits}f} [95% bootstrap CI {low:.{digits}f}, {high:.{digits}f}] "
+        f"over {count} {what}"
+    )
 
 
 def mean_band(values, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

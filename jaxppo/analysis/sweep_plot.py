@@ -40,7 +40,7 @@ def sweep_figure(report: Report, title: str = "jaxppo sweep"):
         else:
             _traced_panel(ax, name, shown, styles)
         ax.set_xlabel(name)
-        ax.set_ylabel("final return (IQM, 95% CI)")
+        ax.set_ylabel("final return (IQM, 95% bootstrap CI)")
         ax.grid(alpha=0.3)
         if not shown:
             ax.text(0.5, 0.5, "no finished episode", ha="center", va="center",

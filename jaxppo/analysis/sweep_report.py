@@ -136,8 +136,8 @@ def to_markdown(report: Report) -> str:
         lines += [f"Best: {report.best.label()} (its config: [best.toml](best.toml)).", ""]
         if not all(r.ranked for r in report.results):
             lines += ["Combinations whose agents finished no episode are listed unranked.", ""]
-    columns = ["rank", *report.static, *report.traced, "final return IQM", "95% CI", "seeds",
-               "wall s of its run"]  # fmt: skip
+    columns = ["rank", *report.static, *report.traced, "final return IQM",
+               "95% bootstrap CI", "seeds", "wall s of its run"]  # fmt: skip
     lines += ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
     for rank_, r in zip(report.ranks(), report.results, strict=True):
         cells = [

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
 from jaxppo.cli.fields import flag_type
@@ -352,8 +353,12 @@ def run_sweep(args: argparse.Namespace) -> int:
     if best is None:
         print(f"{swept}; {report.no_best}; {table}")
         return 0
+    from jaxppo.analysis.stats import describe_iqm
+
+    finished = sum(math.isfinite(f) for f in best.finals)  # the seeds the IQM is over
     print(
-        f"{swept}; best: {best.label()} (final return IQM {best.iqm:.1f}, 95% CI "
-        f"[{best.low:.1f}, {best.high:.1f}]); {table}; best config: {out / 'best.toml'}"
+        f"{swept}; best: {best.label()} (final return "
+        f"{describe_iqm(best.iqm, best.low, best.high, finished)}); {table}; "
+        f"best config: {out / 'best.toml'}"
     )
     return 0

@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxppo import envs
 from jaxppo.analysis.plotting import plot_learning_curve
-from jaxppo.analysis.stats import mean_interval
+from jaxppo.analysis.stats import describe_iqm, iqm_interval
 from jaxppo.ppo.update import TrainState
 from jaxppo.store import checkpoint, tensorboard
 from jaxppo.store.metrics import rows_to_columns
@@ -22,6 +22,7 @@ from jaxppo.store.spec import Member, RunSpec
 
 FINAL_FRACTION = 0.1  # the final return averages the last 10% of a run's updates
 FINAL_RETURN_MEANING = f"mean training return over the last {FINAL_FRACTION:.0%} of updates"
+FINAL_RETURN_AGGREGATE = "IQM across agents, 95% percentile-bootstrap CI"  # as eval, sweep
 
 
 @dataclasses.dataclass(repr=False)  # the generated repr would print every array
@@ -43,13 +44,23 @@ class TrainResult:
 
     @property
     def final_return(self) -> float:
-        """Mean over seeds of the final return."""
-        return float(np.mean(self.final_returns)) if self.final_returns.size else math.nan
+        """The interquartile mean across agents of their final returns (eval's and a
+        sweep's aggregate too; with fewer than four agents, their mean)."""
+        return iqm_interval(self.final_returns)[0]
 
     @property
     def final_return_interval(self) -> tuple[float, float] | None:
-        """95% t-interval of the mean final return across seeds (None for one seed)."""
-        return mean_interval(self.final_returns)
+        """The 95% percentile-bootstrap interval of `final_return` (None for fewer than two
+        agents with a finished episode)."""
+        if np.isfinite(self.final_returns).sum() < 2:
+            return None
+        _, low, high = iqm_interval(self.final_returns)
+        return low, high
+
+    @property
+    def final_return_mean(self) -> float:
+        """The plain mean across agents of their final returns (NaN where one has none)."""
+        return float(np.mean(self.final_returns)) if self.final_returns.size else math.nan
 
     def seed_state(self, index: int) -> TrainState:
         """The state of the `index`-th seed of the stack."""
@@ -81,14 +92,16 @@ class TrainResult:
 
     def summary(self) -> str:
         n = len(self.members)
-        interval = self.final_return_interval
         # "final return" alone reads like eval's number; say which return it is.
         what = FINAL_RETURN_MEANING
         if n == 1:
             final = f"final return {self.final_return:.1f} ({what})"
         else:
-            spread = f", 95% CI [{interval[0]:.1f}, {interval[1]:.1f}]" if interval else ""
-            final = f"final return {self.final_return:.1f} ({what}; mean of {n} agents{spread})"
+            finite = int(np.isfinite(self.final_returns).sum())
+            iqm = describe_iqm(*iqm_interval(self.final_returns), finite, "agents")
+            if finite < n:
+                iqm += f" ({n - finite} without a finished episode)"
+            final = f"final return {iqm} ({what}, per agent)"
         seeds = "" if n == 1 else f" x {n} agents"
         if math.isfinite(self.steady_sps) and self.steady_sps > 0:
             pace = f"steady {self.steady_sps:,.0f} SPS after compiling"
@@ -113,6 +126,8 @@ class TrainResult:
             "steady_sps": _finite_or_none(self.steady_sps),
             "final_return": _finite_or_none(self.final_return),
             "final_return_ci95": list(interval) if interval else None,
+            "final_return_aggregate": FINAL_RETURN_AGGREGATE,
+            "final_return_mean": _finite_or_none(self.final_return_mean),
             "final_returns": [_finite_or_none(float(r)) for r in self.final_returns],
         }
 

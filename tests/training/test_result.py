@@ -65,3 +65,40 @@ def test_summary_says_what_its_return_is(tmp_path):
     assert "final return -150.0 (mean training return over the last 10% of updates)" in (
         result.summary()
     )
+
+
+def test_train_reports_the_iqm_with_a_bootstrap_interval_as_eval_and_sweep_do(tmp_path):
+    """One aggregate across agents everywhere: the IQM and its percentile-bootstrap 95%
+    interval, named where it is printed; summary.json holds the same numbers."""
+    from jaxppo.analysis.stats import describe_iqm, iqm_interval
+    from jaxppo.store.spec import Member
+
+    finals = np.array([-300.0, -160.0, -150.0, -140.0, -100.0, math.nan])
+    result = TrainResult(
+        run_dir=tmp_path,
+        members=tuple(Member(0, s) for s in range(6)),
+        state=None,
+        metrics={"env_steps": np.array([[256.0, 512.0]] * 6)},
+        total_s=1.0,
+        compile_s=0.5,
+        steady_sps=1000.0,
+        final_returns=finals,
+    )
+    iqm, low, high = iqm_interval(finals)
+    assert result.final_return == iqm and low <= iqm <= high
+    text = result.summary()
+    assert f"final return IQM {iqm:.1f} [95% bootstrap CI {low:.1f}, {high:.1f}] over 5 agents" in (
+        text
+    )
+    assert "(1 without a finished episode)" in text
+    summary = result.to_json()
+    assert summary["final_return"] == iqm and summary["final_return_ci95"] == [low, high]
+    assert summary["final_return_aggregate"].startswith("IQM")
+    assert summary["final_return_mean"] is None  # one agent has no final return
+    # Two agents: the IQM trims nothing (their mean) and the interval stays between them,
+    # where a t-interval of two values reaches 6.4 times their spread past each.
+    two = TrainResult(tmp_path, ((0, 0), (0, 1)), None, result.metrics, 1.0, 0.5, 1.0,
+                      np.array([-200.0, -100.0]))  # fmt: skip
+    assert two.final_return == -150.0
+    assert -200.0 <= two.final_return_interval[0] <= two.final_return_interval[1] <= -100.0
+    assert describe_iqm(-150.0, -150.0, -150.0, 1) == "-150.0 (1 seed)"

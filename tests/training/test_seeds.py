@@ -62,7 +62,8 @@ def test_multi_seed_run_folder(sixteen):
     assert summary["seeds"] == list(range(16)) and len(summary["final_returns"]) == 16
     low, high = summary["final_return_ci95"]
     assert low < summary["final_return"] < high
-    assert "16 agents" in sixteen.summary() and "95% CI" in sixteen.summary()
+    assert "IQM" in sixteen.summary() and "[95% bootstrap CI " in sixteen.summary()
+    assert "over 16 agents" in sixteen.summary()
     assert (run / "curve.png").read_bytes()[:4] == b"\x89PNG"
     loaded = load_run(run)
     assert loaded.state.params.shape[0] == 16
@@ -107,7 +108,8 @@ def test_seeds_over_two_processes_equal_one_process(tmp_path, sixteen):
     spread = report["across_seeds"]
     assert spread["seeds"] == 4 and spread["ci95"][0] <= spread["iqm"] <= spread["ci95"][1]
     text = _jaxppo("eval", run, "--episodes", "3").stdout
-    assert "IQM" in text and "bootstrap 95% CI" in text and "seed 3" in text
+    assert "IQM" in text and "[95% bootstrap CI " in text and "over 4 seeds" in text
+    assert "seed 3" in text
 
 
 def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
