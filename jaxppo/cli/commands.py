@@ -107,7 +107,13 @@ def run_train(args: argparse.Namespace) -> int:
                 f"drop {', '.join(given)}"
             )
         compile_cache.enable()
-        result = train(None, out_dir=args.resume, resume=True, progress=not args.no_progress)
+        result = train(
+            None,
+            out_dir=args.resume,
+            resume=True,
+            progress=not args.no_progress,
+            log_every=args.log_every,
+        )
     else:
         config, hparams = resolve(args.preset, args.config, overrides)
         config.validate()
@@ -132,6 +138,7 @@ def run_train(args: argparse.Namespace) -> int:
             processes=args.processes,
             out_dir=out,
             progress=not args.no_progress,
+            log_every=args.log_every,
         )
     if args.json:
         print(json.dumps(result.to_json()))

@@ -41,6 +41,16 @@ def _parse_address(text: str) -> str:
     return text
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return value
+
+
 def _add_size_flags(parser: argparse.ArgumentParser, quick: str, full: str) -> None:
     """`--quick` / `--full`, exclusive, stored as `args.mode` (None when neither is given)."""
     size = parser.add_mutually_exclusive_group()
@@ -126,6 +136,13 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         "--resume", type=Path, metavar="RUN_DIR", help="continue a run from its checkpoint"
     )
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    train.add_argument(
+        "--log-every",
+        type=_positive_int,
+        metavar="N",
+        help="print one line every N updates: update, env steps, recent return, policy and "
+        "value loss, entropy, SPS (with --processes 1)",
+    )
     train.add_argument(
         "--print-config",
         action="store_true",

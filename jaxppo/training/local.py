@@ -26,7 +26,7 @@ from jaxppo.store.spec import RunSpec
 from jaxppo.store.tensorboard import TensorBoardLog
 from jaxppo.training.clock import RunClock
 from jaxppo.training.program import Program, chunk_length
-from jaxppo.training.progress import Progress
+from jaxppo.training.progress import Progress, UpdateLog
 from jaxppo.training.result import TrainResult, final_returns, write_outputs
 
 
@@ -74,13 +74,15 @@ def train_locked(
     on_compiled: Callable[[], None] | None = None,
     shard: bool = False,
     clock: RunClock | None = None,
+    log_every: int | None = None,
 ) -> TrainResult:
     """Trains `spec` in this process into `folder`, whose lock the caller holds.
 
     `on_compiled()` is called once the program is compiled (the multi-process driver uses it
     to let one process compile for all); `shard` says the folder is one share of a
     multi-process run (its TensorBoard series name their agents) and `clock` the run's
-    clock its `wall_s` follows (else this call's seconds after the last row's `wall_s`).
+    clock its `wall_s` follows (else this call's seconds after the last row's `wall_s`);
+    `log_every` prints one line every that many updates (`progress.UpdateLog`).
     """
     config, members = spec.config, spec.members
     flat_config = spec.to_json()
@@ -106,6 +108,7 @@ def train_locked(
 
     batch = config.batch_size * len(members)
     bar = Progress(num_updates * batch, done_updates * batch, enabled=progress)
+    lines = UpdateLog(log_every, num_updates, bar) if log_every else None
     run_start = time.perf_counter()
     updates_this_call = 0
     saved = done_updates  # the update the checkpoint on disk holds
@@ -138,6 +141,8 @@ def train_locked(
             recent = _mean_return(metrics, count, recent)
             sps = updates_this_call * batch / (time.perf_counter() - run_start)
             bar.update(count * batch, sps=sps, episode_return=recent)
+            if lines is not None:
+                lines.write(new_rows, sps)
     except KeyboardInterrupt:
         raise _interrupted(spec, folder, saved) from None
     finally:

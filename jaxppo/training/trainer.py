@@ -35,6 +35,7 @@ def train(
     resume: bool = False,
     progress: bool = True,
     stop_after: int | None = None,
+    log_every: int | None = None,
 ) -> TrainResult:
     """Trains `num_seeds` agents (seeds `seed`, `seed + 1`, ...) of every sweep combination in
     one compile, writing the run folder `out_dir` (default
@@ -54,6 +55,8 @@ def train(
       progress: show progress (a bar on a terminal, a line every few seconds otherwise).
       stop_after: stop after about this many updates in this call (whole chunks); the
         checkpoint lets a later `resume=True` call finish the run (one process only).
+      log_every: print one line (update, env steps, recent return, losses, entropy, SPS)
+        every this many updates, terminal or not (one process only; None: none).
 
     Raises:
       ConfigError (and its RunFolderError, CheckpointError): bad input, one line.
@@ -89,7 +92,9 @@ def train(
         try:
             if spec.processes > 1:
                 return train_local_processes(folder, spec, start, progress)
-            return train_locked(folder, spec, start, resume, progress, stop_after)
+            return train_locked(
+                folder, spec, start, resume, progress, stop_after, log_every=log_every
+            )
         except TrainingInterrupted:
             raise
         except KeyboardInterrupt:  # while compiling: the folder holds the run, no update
