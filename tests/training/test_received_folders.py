@@ -13,6 +13,7 @@ from tests.training.test_reliability import (  # noqa: F401 -- the module's comp
     jaxppo,
     one_line_error,
     shared_compile_cache,
+    train_tiny,
 )
 
 GB = 10**9
@@ -20,10 +21,7 @@ GB = 10**9
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    run = tmp_path_factory.mktemp("received") / "done"
-    proc = jaxppo("train", *TINY, "--out", run)
-    assert proc.returncode == 0, proc.stderr
-    return run
+    return train_tiny(tmp_path_factory, "received")
 
 
 def _copy(trained, dst):

@@ -89,12 +89,17 @@ def checkpoint_update(run):
     return load_run(run).update
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    run = tmp_path_factory.mktemp("rel") / "done"
+def train_tiny(tmp_path_factory, name: str = "rel"):
+    """A finished TINY run in a fresh folder (what the attacks below start from)."""
+    run = tmp_path_factory.mktemp(name) / "done"
     proc = jaxppo("train", *TINY, "--out", run)
     assert proc.returncode == 0, proc.stderr
     return run
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    return train_tiny(tmp_path_factory)
 
 
 # --- two writers -------------------------------------------------------------------------------
