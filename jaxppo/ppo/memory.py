@@ -22,9 +22,9 @@ FLOAT = 4  # bytes
 SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the state
 USABLE = 0.8  # of the memory available, leave this share for everything else
 GIB = 2**30
-# One JAX process's own memory before its run's buffers (the runtime, XLA, the compiled
-# programs): about 370 MB resident measured for a small run, rounded up.
-PROCESS_BYTES = 400 * 2**20
+# One JAX process's own memory beside its run's buffers (the runtime, XLA, the compiled
+# programs, pyplot): `jaxppo train --preset fast` peaks at about 730 MB resident here.
+PROCESS_BYTES = 768 * 2**20
 
 
 def available_memory() -> int:
