@@ -34,6 +34,7 @@ from jaxppo.analysis.plotting import (
 )
 from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import RunFolder
+from jaxppo.store.shards import read_shard_rows
 
 X_AXES = ("steps", "time")
 X_LABELS = {"steps": "environment steps (per seed)", "time": "wall time (s)"}
@@ -111,6 +112,8 @@ def load_run_curves(path: str | Path, name: str, x_axis: str = "steps") -> list[
     folder = RunFolder(path)
     spec = folder.read_spec()
     rows, _ = folder.read_metrics()
+    if not rows and spec.processes > 1:  # still training or interrupted: its shards' rows
+        rows = read_shard_rows(folder, spec)
     members = set(spec.members)
     rows = [r for r in rows if (r["combo"], r["seed"]) in members]
     if not rows:

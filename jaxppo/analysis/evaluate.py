@@ -155,6 +155,7 @@ class SeedReport(NamedTuple):
     stochastic: bool
     seeds: tuple[int, ...]
     results: tuple[EvalResult, ...]  # one per seed
+    updates: tuple[int, ...] = ()  # the update each agent's checkpoint holds, when they differ
 
     @property
     def seed_means(self) -> np.ndarray:
@@ -179,7 +180,9 @@ class SeedReport(NamedTuple):
          "per_seed": [{"seed", "mean_return", "std_return", "episodes", "backend", "returns"}],
          "across_seeds": {"mean", "iqm", "ci95" ([low, high], None for one seed), "seeds"}}
         """
+        held = {"updates": list(self.updates)} if self.updates else {}
         return {
+            **held,
             "env": self.env_id,
             "backend": self.backend,
             "stochastic": self.stochastic,
@@ -193,13 +196,14 @@ class SeedReport(NamedTuple):
     def describe(self) -> str:
         mode = "stochastic" if self.stochastic else "deterministic"
         head = f"{self.env_id} on {self.backend}, {mode}"
+        held = [f" (checkpoint of update {u})" for u in self.updates] or [""] * len(self.results)
         if len(self.results) == 1:
             r = self.results[0]
             return f"{head}: mean return {r.mean:.1f} ± {r.std:.1f} over {r.returns.size} episodes"
         lines = [f"{head}, {self.results[0].returns.size} episodes per seed:"]
         lines += [
-            f"  seed {s}: mean return {r.mean:.1f} ± {r.std:.1f}"
-            for s, r in zip(self.seeds, self.results, strict=True)
+            f"  seed {s}: mean return {r.mean:.1f} ± {r.std:.1f}{h}"
+            for s, r, h in zip(self.seeds, self.results, held, strict=True)
         ]
         spread = self.across_seeds()
         lines.append(
@@ -244,4 +248,6 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
             )
         results.append(result)
     seeds = tuple(m.seed for m in run.spec.members)
-    return SeedReport(config.env, backend, stochastic, seeds, tuple(results))
+    # A run read while its shares train: its agents' checkpoints may hold different updates.
+    updates = run.member_updates if run.updates_differ else ()
+    return SeedReport(config.env, backend, stochastic, seeds, tuple(results), updates)

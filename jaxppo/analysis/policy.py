@@ -68,7 +68,13 @@ class LoadedRun(NamedTuple):
 
     spec: RunSpec
     state: TrainState
-    update: int  # updates the checkpoint holds
+    update: int  # updates the checkpoint holds (the fewest, for a run read from its shards)
+    member_updates: tuple[int, ...] = ()  # per member when read from shards (they may differ)
+
+    @property
+    def updates_differ(self) -> bool:
+        """Whether the agents' checkpoints hold different updates (a run still training)."""
+        return len(set(self.member_updates)) > 1
 
     @property
     def config(self) -> Config:
@@ -98,8 +104,8 @@ def load_run(run_dir: str | Path) -> LoadedRun:
     spec = folder.read_spec()
     check_training_fits(spec.config, spec.agents)
     if spec.processes > 1 and not folder.checkpoint_path.exists():
-        state, update = load_shards(folder, spec)  # still training, or interrupted
-        return LoadedRun(spec, state, update)
+        state, updates = load_shards(folder, spec)  # still training, or interrupted
+        return LoadedRun(spec, state, min(updates), updates)
     if not folder.checkpoint_path.exists():
         raise checkpoint.CheckpointError(
             f"{str(folder.path)!r} has no checkpoint yet (no update has finished)"

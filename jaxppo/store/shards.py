@@ -1,8 +1,9 @@
 """The shards of a run split over processes: `shards/<k>/` holds share k as a run folder of
 its own (its lock, metrics and checkpoints, so each share resumes by itself).
 
-`load_shards` merges their checkpoints (for a run still training or interrupted, whose merged
-checkpoint is missing or old); `ShardTail` follows a shard's metrics.csv as it grows.
+`load_shards` stacks their latest checkpoints and `read_shard_rows` merges their metrics (for a
+run still training or interrupted, whose merged files are missing or old); `ShardTail`
+follows a shard's metrics.csv as it grows.
 """
 
 from __future__ import annotations
@@ -48,25 +49,48 @@ def check_shards(folder: RunFolder, spec: RunSpec) -> None:
 
 
 def load_shards(folder: RunFolder, spec: RunSpec):
-    """`(stacked state, update)` merged from the shard checkpoints of a multi-process run
-    (for a run still training or interrupted, whose merged checkpoint is missing or old)."""
+    """`(stacked state, updates)` from the shard checkpoints of a multi-process run (for a
+    run still training or interrupted, whose merged checkpoint is missing or old): each
+    shard's latest, so `updates` (one per member, in `spec.members` order) may differ while
+    the shares train side by side. Read-only: nothing is locked or written."""
     parts, updates = [], []
     for k in range(spec.processes):
         share, shard = spec.shard(k), shard_folder(folder, k)
+        if not shard.checkpoint_path.exists():
+            raise RunFolderError(
+                f"share {k} of {str(folder.path)!r} has no checkpoint yet (no update of it "
+                "has finished)"
+            )
         state, payload = checkpoint.load(
             shard.checkpoint_path, checkpoint.state_template(share), share.to_json()
         )
         parts.append(state)
-        updates.append(int(payload["update"]))
-    if len(set(updates)) != 1:
-        raise RunFolderError(
-            f"the shards of {str(folder.path)!r} stand at different updates ({updates}); "
-            f"finish them with jaxppo train --resume {folder.path}"
-        )
+        updates += [int(payload["update"])] * len(spec.shard_members(k))
     merged_members = [m for k in range(spec.processes) for m in spec.shard_members(k)]
     order = [merged_members.index(m) for m in spec.members]
     state = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[np.asarray(order)], *parts)
-    return state, updates[0]
+    return state, tuple(updates[i] for i in order)
+
+
+def read_shard_rows(folder: RunFolder, spec: RunSpec, upto_update: int | None = None):
+    """Every shard's metrics rows merged in the run's numbering (a share of a sweep numbers
+    its combinations from 0), ordered by update then member; up to the update every shard
+    has reached (`upto_update` lowers it). Read-only: a run still training may be read."""
+    shards = [shard_folder(folder, k) for k in range(spec.processes)]
+    per_shard = [s.read_metrics(upto_update)[0] if s.holds_run() else [] for s in shards]
+    reached = min((max((r["update"] for r in rows), default=0) for rows in per_shard), default=0)
+    rows = []
+    for k, shard_rows in enumerate(per_shard):
+        local = {
+            (m.combo, m.seed): g
+            for m, g in zip(spec.shard(k).members, spec.shard_members(k), strict=True)
+        }
+        for row in shard_rows:
+            if row["update"] <= reached:
+                row["combo"] = local[(row["combo"], row["seed"])].combo
+                rows.append(row)
+    rows.sort(key=lambda r: (r["update"], spec.members.index((r["combo"], r["seed"]))))
+    return rows
 
 
 class ShardTail:

@@ -21,7 +21,7 @@ import numpy as np
 
 from jaxppo.errors import EXIT_USAGE, ProcessError, RunFolderError, TrainingInterrupted
 from jaxppo.store.run_folder import RunFolder
-from jaxppo.store.shards import SHARDS, ShardTail, load_shards, shard_folder
+from jaxppo.store.shards import SHARDS, ShardTail, load_shards, read_shard_rows, shard_folder
 from jaxppo.store.spec import RunSpec
 from jaxppo.system.machine import available_cores
 from jaxppo.training.progress import Progress
@@ -202,22 +202,14 @@ def _last_message(log) -> str:
 def merge_shards(folder: RunFolder, spec: RunSpec, start: float) -> TrainResult:
     """Writes the run folder's merged metrics, checkpoint, curve and summary from its
     finished shards (all on this machine); returns the merged `TrainResult`."""
-    state, update = load_shards(folder, spec)
-    rows = []
-    summaries = []
-    for k in range(spec.processes):
-        shard = shard_folder(folder, k)
-        shard_rows, _ = shard.read_metrics(upto_update=update)
-        # A share of a sweep numbers its combinations from 0: back to the run's numbering.
-        local = {
-            (m.combo, m.seed): g
-            for m, g in zip(spec.shard(k).members, spec.shard_members(k), strict=True)
-        }
-        for row in shard_rows:
-            row["combo"] = local[(row["combo"], row["seed"])].combo
-        rows += shard_rows
-        summaries.append(shard.read_summary() or {})
-    rows.sort(key=lambda r: (r["update"], spec.members.index((r["combo"], r["seed"]))))
+    state, updates = load_shards(folder, spec)
+    if len(set(updates)) != 1:
+        raise RunFolderError(
+            f"the shards of {str(folder.path)!r} stand at different updates "
+            f"({sorted(set(updates))}); finish them with jaxppo train --resume {folder.path}"
+        )
+    rows = read_shard_rows(folder, spec, upto_update=updates[0])
+    summaries = [shard_folder(folder, k).read_summary() or {} for k in range(spec.processes)]
     timings = np.array(
         [
             [s.get("compile_s") or 0.0, s.get("steady_sps") or np.nan, s.get("total_s") or 0.0]
