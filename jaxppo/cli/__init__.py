@@ -32,6 +32,7 @@ def _dispatch(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser(argv)  # argv: `train --preset NAME --help` shows NAME's values
     args = parser.parse_args(argv)
+    args.argv = list(argv)  # a process of a jax.distributed job runs it again, watched
     if args.command is None:
         parser.print_help()
         return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 from typing import Any
 
 from jaxppo.cli.fields import flag_type
@@ -13,6 +14,7 @@ from jaxppo.config import (
 )
 from jaxppo.errors import ConfigError, UsageError
 from jaxppo.presets import DEFAULT_PRESET, resolve, starting_preset
+from jaxppo.system import signals
 
 
 def _cluster(args: argparse.Namespace):
@@ -26,7 +28,7 @@ def _cluster(args: argparse.Namespace):
                 "jaxppo train: error: --distributed reads the job from the environment; "
                 "drop --coordinator, --num-processes and --process-id"
             )
-        return Cluster(None, None, None, args.join_timeout)
+        return Cluster(None, None, None, *_cluster_timeouts(args))
     if all(v is None for v in given):
         return None
     if any(v is None for v in given):
@@ -38,9 +40,15 @@ def _cluster(args: argparse.Namespace):
             f"process-id must be in [0, num-processes - 1] and num-processes >= 1; got "
             f"{args.process_id} of {args.num_processes}"
         )
-    if args.join_timeout < 1:
-        raise ConfigError(f"join-timeout must be at least 1 second, got {args.join_timeout}")
-    return Cluster(args.coordinator, args.num_processes, args.process_id, args.join_timeout)
+    return Cluster(args.coordinator, args.num_processes, args.process_id, *_cluster_timeouts(args))
+
+
+def _cluster_timeouts(args: argparse.Namespace) -> tuple[int, int]:
+    for name in ("join_timeout", "heartbeat_timeout"):
+        if getattr(args, name) < 1:
+            flag = name.replace("_", "-")
+            raise ConfigError(f"{flag} must be at least 1 second, got {getattr(args, name)}")
+    return args.join_timeout, args.heartbeat_timeout
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -106,6 +114,9 @@ def run_train(args: argparse.Namespace) -> int:
                 f"drop {', '.join(given)}"
             )
         compile_cache.enable()
+        cluster = _cluster(args)
+        if cluster is not None:  # the distributed run resumes over the hosts named
+            return _train_distributed(args, None, cluster, args.resume)
         result = train(None, out_dir=args.resume, resume=True, progress=not args.no_progress)
     else:
         config, hparams = resolve(args.preset, args.config, overrides)
@@ -116,7 +127,14 @@ def run_train(args: argparse.Namespace) -> int:
         compile_cache.enable()
         cluster = _cluster(args)
         if cluster is not None:
-            return _train_distributed(args, config, hparams, seed, num_seeds, cluster)
+            if args.out is None:
+                raise UsageError(
+                    "jaxppo train: error: a distributed run needs --out (the same everywhere)"
+                )
+            from jaxppo.store.spec import RunSpec
+
+            spec = RunSpec(config, hparams, seed, num_seeds).validate()  # before joining
+            return _train_distributed(args, spec, cluster, args.out)
         out = args.out
         if out is None:  # named by the preset the run started from, flags or not
             from jaxppo.store.run_folder import default_run_path
@@ -173,19 +191,32 @@ def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     return 0
 
 
-def _train_distributed(args, config, hparams, seed, num_seeds, cluster) -> int:
-    """One process of a `jax.distributed` job (`train.hosts`); process 0 prints the summary."""
+def _train_distributed(args, spec, cluster, out) -> int:
+    """One process of a `jax.distributed` job (`train.hosts`) training `spec` into `out`
+    (`spec` None: resuming the run there); process 0 prints the summary."""
     from jaxppo.store.run_folder import RunFolder
-    from jaxppo.store.spec import RunSpec
+    from jaxppo.training import host_guard
     from jaxppo.training.hosts import train_on_hosts
 
-    if args.out is None:
-        raise UsageError("jaxppo train: error: a distributed run needs --out (the same everywhere)")
-    spec = RunSpec(config, hparams, seed, num_seeds).validate()  # bad input fails before joining
-    result = train_on_hosts(RunFolder(args.out), spec, cluster)
+    if not host_guard.is_child():  # the work runs in a child whose end is one line
+        return _watched(args, cluster)
+    signals.die_with_parent(host_guard.parent_pid(), signal.SIGKILL)  # killed together
+    result = train_on_hosts(RunFolder(out), spec, cluster)
     if result is not None:
         print(json.dumps(result.to_json()) if args.json else result.summary())
     return 0
+
+
+def _watched(args: argparse.Namespace, cluster) -> int:
+    """Runs this process of the job as a watched child (`training.host_guard`)."""
+    from jaxppo.training import host_guard
+
+    if cluster.coordinator is not None:
+        where = f"process {cluster.process_id} of {cluster.num_processes} of the job at "
+        describe = where + cluster.coordinator
+    else:
+        describe = "this process of the jax.distributed job"
+    return host_guard.run_watched(args.argv, describe, cluster.heartbeat_timeout_s)
 
 
 MAX_EVAL_EPISODES = 10_000_000

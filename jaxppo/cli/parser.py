@@ -24,6 +24,9 @@ __all__ = ["build_parser", "flag_type"]
 # How long the processes of a jax.distributed job wait for each other to join (JAX's own
 # default is 300 s, then a C++ abort): long enough for hosts that start a minute apart.
 JOIN_TIMEOUT_S = 60
+# How long a process of a running job may go silent (killed, its host down) before the others
+# stop (JAX's own default is 100 s).
+HEARTBEAT_TIMEOUT_S = 30
 
 
 class _Parser(argparse.ArgumentParser):
@@ -79,6 +82,14 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
         default=JOIN_TIMEOUT_S,
         metavar="S",
         help="seconds to wait for every process of a jax.distributed job to join",
+    )
+    group.add_argument(
+        "--heartbeat-timeout",
+        type=int,
+        default=HEARTBEAT_TIMEOUT_S,
+        metavar="S",
+        help="seconds a process of a running jax.distributed job may go silent (killed, its "
+        "host down) before the others stop, in one line",
     )
 
 

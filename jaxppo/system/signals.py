@@ -60,8 +60,8 @@ def restore(previous: dict) -> None:
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def die_with_parent(parent_pid: int) -> None:
-    """Makes the kernel send this process SIGTERM when its parent dies (Linux's
+def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM) -> None:
+    """Makes the kernel send this process `sig` when its parent dies (Linux's
     `PR_SET_PDEATHSIG`), so a child of a killed `jaxppo train` never trains on under PID 1
     holding its shard's lock. If the parent is already gone (it died before this ran),
     ends now."""
@@ -71,6 +71,6 @@ def die_with_parent(parent_pid: int) -> None:
 
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        libc.prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
     if os.getppid() != parent_pid:
-        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), sig)

@@ -12,9 +12,11 @@ all of it; nothing here speaks to the network itself. The processes compile side
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
+import socket
 import sys
 import threading
 import time
@@ -44,6 +46,7 @@ class Cluster(NamedTuple):
     num_processes: int | None
     process_id: int | None
     join_timeout_s: int = 60  # how long every process waits for the others to join
+    heartbeat_timeout_s: int = 30  # how long a silent process may go before the job stops
 
 
 @contextlib.contextmanager
@@ -52,6 +55,8 @@ def joined(cluster: Cluster):
     yields `(process index, process count)`. Process 0 listens on the coordinator's own
     interface only; a job that does not form within `join_timeout_s` is a `ClusterError`."""
     where = f"at {cluster.coordinator} " if cluster.coordinator else ""
+    if cluster.coordinator and cluster.process_id == 0:
+        check_port_free(cluster.coordinator)
     # A job that does not form makes JAX abort the process from C++ (a stack, no exception):
     # a watchdog says so in one line first, and JAX's own deadline is set past it.
     watchdog = threading.Timer(
@@ -69,6 +74,9 @@ def joined(cluster: Cluster):
             num_processes=cluster.num_processes,
             process_id=cluster.process_id,
             initialization_timeout=cluster.join_timeout_s + JAX_DEADLINE_MARGIN_S,
+            # A lost process ends the job after this long (JAX's default: 100 s), from C++:
+            # `host_guard` turns that end into one line.
+            heartbeat_timeout_seconds=cluster.heartbeat_timeout_s,
             coordinator_bind_address=cluster.coordinator,
         )
     except (RuntimeError, ValueError) as e:  # JAX's own: no job found, a bad address
@@ -83,6 +91,32 @@ def joined(cluster: Cluster):
         yield jax.process_index(), jax.process_count()
     finally:
         jax.distributed.shutdown()
+
+
+def check_port_free(address: str) -> None:
+    """Refuses, in one line, a coordinator address process 0 cannot listen on: a port in use
+    (another job's coordinator, whose processes JAX's runtime would otherwise reach and
+    crash) or a host that is not this machine's. JAX's own bind does not fail cleanly (its
+    server shares ports), so a plain socket tries first: bound, then closed, never used."""
+    host, _, port = address.rpartition(":")
+    host = host.strip("[]")
+    try:
+        found = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM)
+        family, kind, proto, _, where = found[0]
+        with socket.socket(family, kind, proto) as probe:
+            # A port left in TIME_WAIT by an earlier job is free to listen on.
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(where)
+    except OSError as e:
+        if e.errno == errno.EADDRINUSE:
+            raise ClusterError(
+                f"port {port} of {host} is in use (another job's coordinator?): process 0 "
+                f"cannot listen at {address}; give this job a free --coordinator port"
+            ) from None
+        raise ClusterError(
+            f"process 0 cannot listen at {address} ({e.strerror or e}): --coordinator names "
+            "process 0's own host and a free port"
+        ) from None
 
 
 def _give_up(message: str) -> None:
@@ -155,12 +189,16 @@ def _agree(spec: RunSpec) -> None:
         )
 
 
-def train_on_hosts(folder: RunFolder, spec: RunSpec, cluster: Cluster) -> TrainResult | None:
+def train_on_hosts(folder: RunFolder, spec: RunSpec | None, cluster: Cluster) -> TrainResult | None:
     """One process of a `jax.distributed` job training `spec` (its `processes` ignored: the
     job's size decides): its share into `shards/<process id>`; process 0 locks the folder,
     creates or checks it, and returns the merged result (None elsewhere). Started again
-    with the same flags, every process resumes its share."""
+    with the same flags, every process resumes its share. `spec` None: resume the run in
+    `folder` (`train --resume RUN` with cluster flags), whose spec process 0 reads and
+    passes to every process."""
     with joined(cluster) as (index, count):
+        if spec is None:
+            spec = _resumed_spec(folder, index, count)
         spec = RunSpec(
             spec.config, spec.hparams, spec.seed, spec.num_seeds, spec.sweep, processes=count
         ).validate()
@@ -178,3 +216,28 @@ def train_on_hosts(folder: RunFolder, spec: RunSpec, cluster: Cluster) -> TrainR
                     "started again with the same flags"
                 )
             return run_distributed(folder, spec)
+
+
+def _resumed_spec(folder: RunFolder, index: int, count: int) -> RunSpec:
+    """The spec of the run to resume, read by process 0 (the others may not see its
+    config.json: another host's disk) and sent to every process over the job's own
+    collectives; a run that cannot be resumed is refused by every process alike."""
+    payload = b""
+    if index == 0:
+        try:
+            spec = folder.read_spec()
+            if spec.processes != count:
+                raise ConfigError(
+                    f"{str(folder.path)!r} was trained over {spec.processes} processes; resume "
+                    f"it with --num-processes {spec.processes} (a run cannot change how its "
+                    "agents split)"
+                )
+            payload = json.dumps({"spec": spec.to_json()}).encode()
+        except ConfigError as e:
+            payload = json.dumps({"error": str(e)}).encode()
+    size = int(multihost_utils.broadcast_one_to_all(np.int32(len(payload))))
+    data = np.frombuffer(payload, np.uint8) if index == 0 else np.zeros(size, np.uint8)
+    received = json.loads(bytes(np.asarray(multihost_utils.broadcast_one_to_all(data))))
+    if "error" in received:
+        raise ConfigError(received["error"])
+    return RunSpec.from_json(received["spec"], "process 0's config.json")
