@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 from typing import Any
 
+from jaxppo.cli.cluster import cluster_from_flags, train_distributed
 from jaxppo.cli.fields import flag_type
 from jaxppo.config import (
     CONFIG_FIELDS,
@@ -15,41 +15,6 @@ from jaxppo.config import (
 )
 from jaxppo.errors import ConfigError, UsageError
 from jaxppo.presets import DEFAULT_PRESET, resolve, starting_preset
-from jaxppo.system import signals
-
-
-def _cluster(args: argparse.Namespace):
-    """The `jax.distributed` job the flags describe (None when training locally)."""
-    from jaxppo.training.hosts import Cluster
-
-    given = [args.coordinator, args.num_processes, args.process_id]
-    if args.distributed:
-        if any(v is not None for v in given):
-            raise UsageError(
-                "jaxppo train: error: --distributed reads the job from the environment; "
-                "drop --coordinator, --num-processes and --process-id"
-            )
-        return Cluster(None, None, None, *_cluster_timeouts(args))
-    if all(v is None for v in given):
-        return None
-    if any(v is None for v in given):
-        raise UsageError(
-            "jaxppo train: error: --coordinator, --num-processes and --process-id go together"
-        )
-    if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
-        raise ConfigError(
-            f"process-id must be in [0, num-processes - 1] and num-processes >= 1; got "
-            f"{args.process_id} of {args.num_processes}"
-        )
-    return Cluster(args.coordinator, args.num_processes, args.process_id, *_cluster_timeouts(args))
-
-
-def _cluster_timeouts(args: argparse.Namespace) -> tuple[int, int]:
-    for name in ("join_timeout", "heartbeat_timeout"):
-        if getattr(args, name) < 1:
-            flag = name.replace("_", "-")
-            raise ConfigError(f"{flag} must be at least 1 second, got {getattr(args, name)}")
-    return args.join_timeout, args.heartbeat_timeout
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -115,9 +80,9 @@ def run_train(args: argparse.Namespace) -> int:
                 f"drop {', '.join(given)}"
             )
         compile_cache.enable()
-        cluster = _cluster(args)
+        cluster = cluster_from_flags(args)
         if cluster is not None:  # the distributed run resumes over the hosts named
-            return _train_distributed(args, None, cluster, args.resume)
+            return train_distributed(args, None, cluster, args.resume)
         result = train(
             None,
             out_dir=args.resume,
@@ -132,7 +97,7 @@ def run_train(args: argparse.Namespace) -> int:
         seed = args.seed if args.seed is not None else 0  # RunSpec checks it, before compiling
         num_seeds = args.num_seeds if args.num_seeds is not None else 1
         compile_cache.enable()
-        cluster = _cluster(args)
+        cluster = cluster_from_flags(args)
         if cluster is not None:
             if args.out is None:
                 raise UsageError(
@@ -141,7 +106,7 @@ def run_train(args: argparse.Namespace) -> int:
             from jaxppo.store.spec import RunSpec
 
             spec = RunSpec(config, hparams, seed, num_seeds).validate()  # before joining
-            return _train_distributed(args, spec, cluster, args.out)
+            return train_distributed(args, spec, cluster, args.out)
         out = args.out
         if out is None:  # named by the preset the run started from, flags or not
             from jaxppo.store.run_folder import default_run_path
@@ -197,34 +162,6 @@ def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     )
     print(to_toml(config, hparams, header), end="")
     return 0
-
-
-def _train_distributed(args, spec, cluster, out) -> int:
-    """One process of a `jax.distributed` job (`train.hosts`) training `spec` into `out`
-    (`spec` None: resuming the run there); process 0 prints the summary."""
-    from jaxppo.store.run_folder import RunFolder
-    from jaxppo.training import host_guard
-    from jaxppo.training.hosts import train_on_hosts
-
-    if not host_guard.is_child():  # the work runs in a child whose end is one line
-        return _watched(args, cluster)
-    signals.die_with_parent(host_guard.parent_pid(), signal.SIGKILL)  # killed together
-    result = train_on_hosts(RunFolder(out), spec, cluster)
-    if result is not None:
-        print(json.dumps(result.to_json()) if args.json else result.summary())
-    return 0
-
-
-def _watched(args: argparse.Namespace, cluster) -> int:
-    """Runs this process of the job as a watched child (`training.host_guard`)."""
-    from jaxppo.training import host_guard
-
-    if cluster.coordinator is not None:
-        where = f"process {cluster.process_id} of {cluster.num_processes} of the job at "
-        describe = where + cluster.coordinator
-    else:
-        describe = "this process of the jax.distributed job"
-    return host_guard.run_watched(args.argv, describe, cluster.heartbeat_timeout_s)
 
 
 MAX_EVAL_EPISODES = 10_000_000
