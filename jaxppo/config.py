@@ -290,13 +290,19 @@ def to_dict(config: Config, hparams: HyperParams) -> dict[str, Any]:
     return out
 
 
-def to_toml(config: Config, hparams: HyperParams, header: str = "") -> str:
+def to_toml(
+    config: Config, hparams: HyperParams, header: str = "", preset: str | None = None
+) -> str:
     """The config file `load_toml` reads back to the same `config` and `hparams`: every field
     (each under its help as a comment), then the `[env_kwargs]` table; `header` lines go
-    first, as comments. Every field is written, so the file needs no preset."""
+    first, as comments. Every field is written, so the file needs no preset; `preset`, when
+    given, is written first all the same, since it names the runs trained from the file."""
     data = to_dict(config, hparams)
     env_kwargs = data.pop("env_kwargs")
     lines = [f"# {line}" for line in header.splitlines()]
+    if preset is not None:
+        lines += ["# the preset the runs are named after (every field below overrides it)"]
+        lines += [f"preset = {_toml_value(preset)}"]
     fields = {**CONFIG_FIELDS, **HPARAM_FIELDS}
     for name, value in data.items():
         lines += [f"# {fields[name].metadata['help']}", f"{name} = {_toml_value(value)}"]

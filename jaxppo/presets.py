@@ -60,20 +60,21 @@ PRESETS: dict[str, Preset] = {
     # brax's envs need the brax extra (pip install -e '.[brax]'). Tuned on a 2-core CPU from
     # the fast preset: separate actor and critic (the shared torso left one seed in three
     # drifting into the rail's end at ~550 steps), 2M steps, GAE lambda 0.9; every seed of
-    # 0-2 then keeps the pole up (deterministic return >= 986 of 1000).
+    # 0-2 then kept the pole up on an Intel Xeon; not every seed does on every CPU (results:
+    # benchmarks/results/brax-inverted-pendulum_preset.md).
     "brax-inverted-pendulum": Preset(
         _BRAX_CONFIG,
         _BRAX_HPARAMS,
-        "balance brax's inverted_pendulum for its 1000 steps (a mean return >= 950)",
+        "aims to balance brax's inverted_pendulum for its 1000 steps (spring pipeline)",
     ),
-    # The same recipe: ~9,340 of brax's inverted_double_pendulum's ~9,360 after 0.35M steps
-    # (brax's published PPO: about 9,300 after 20M); 1M steps is a margin.
+    # The same recipe, 1M steps (brax's published PPO: about 9,300 after 20M; results:
+    # benchmarks/results/brax-inverted-double-pendulum_preset.md).
     "brax-inverted-double-pendulum": Preset(
         dataclasses.replace(
             _BRAX_CONFIG, env="brax:inverted_double_pendulum", total_steps=1_000_000
         ),
         _BRAX_HPARAMS,
-        "balance brax's inverted_double_pendulum (about 9,340 of 9,360) in about a minute",
+        "aims to balance brax's inverted_double_pendulum (of about 9,360; spring pipeline)",
     ),
     # gymnasium's classic control (the presets' 5-seed results: benchmarks/results/
     # classic_control.md, written by benchmarks/classic_control.py).

@@ -315,6 +315,9 @@ def test_print_config_round_trips_through_config(tmp_path, monkeypatch, capsys):
     config, hparams = resolve(None, path, {})
     assert config.num_envs == 4 and config.env == "CartPole-v1" and hparams.ent_coef == 0.02
     assert dict(config.env_kwargs) == {"max_episode_steps": 300}
+    from jaxppo.presets import starting_preset
+
+    assert starting_preset(None, path) == "cartpole"  # runs from the file keep its name
     # Printed again from the printed file: the same fields.
     assert main(["train", "--config", str(path), "--print-config"]) == 0
     again = capsys.readouterr().out
@@ -372,7 +375,7 @@ def test_a_run_without_out_is_named_by_env_preset_and_seed(tmp_path, monkeypatch
 def test_check_help_says_what_the_code_does(tmp_path, monkeypatch):
     check = build_parser()._subparsers._group_actions[0].choices["check"]
     helps = {a.dest + a.option_strings[0]: a.help for a in check._actions if a.option_strings}
-    assert "about a minute" in helps["mode--quick"]  # 57 s here, not three minutes
+    assert "one to two minutes" in helps["mode--quick"]  # 44-112 s here, not three minutes
     assert helps["mode--full"].startswith("the default") and "article" in helps["mode--full"]
     modes = []
 

@@ -1,1 +1,1 @@
-"""What is made of finished runs: policies, evaluation, statistics, plots, comparisons."""
+"""What is made of finished runs: policies, evaluation, statistics, plots, sweep reports."""

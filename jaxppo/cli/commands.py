@@ -140,7 +140,9 @@ def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
 
         spec = RunFolder(args.resume).read_spec()
         config, hparams, source = spec.config, spec.hparams, f"the run {args.resume}"
+        preset = None
     else:
+        preset = starting_preset(args.preset, args.config)
         config, hparams = resolve(args.preset, args.config, overrides)
         config.validate()
         hparams.validate()
@@ -160,7 +162,7 @@ def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
         f"jaxppo train's resolved config ({source}).\n"
         "Train it with: jaxppo train --config FILE (seeds are flags: --seed, --num-seeds)."
     )
-    print(to_toml(config, hparams, header), end="")
+    print(to_toml(config, hparams, header, preset), end="")
     return 0
 
 

@@ -91,7 +91,8 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=JOIN_TIMEOUT_S,
         metavar="S",
-        help="seconds to wait for every process of a jax.distributed job to join",
+        help=f"seconds to wait for every process of a jax.distributed job to join (default "
+        f"{JOIN_TIMEOUT_S})",
     )
     group.add_argument(
         "--heartbeat-timeout",
@@ -99,7 +100,7 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
         default=HEARTBEAT_TIMEOUT_S,
         metavar="S",
         help="seconds a process of a running jax.distributed job may go silent (killed, its "
-        "host down) before the others stop, in one line",
+        f"host down) before the others stop, in one line (default {HEARTBEAT_TIMEOUT_S})",
     )
 
 
@@ -258,7 +259,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
     _add_size_flags(
         bench,
-        quick="small sizes, no peers, four to six minutes (default)",
+        quick="small sizes, no peers, about 7-8 minutes on 2 cores (default)",
         full="the article's 1M-step workload, with every installed peer",
     )
     bench.add_argument(
@@ -287,8 +288,8 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     _add_size_flags(
         check,
-        quick="smaller budgets (100k learning steps per seed, fewer cases and resets): about "
-        "a minute",
+        quick="smaller budgets (100k learning steps per seed, fewer cases and resets): one to "
+        "two minutes on 2 cores",
         full="the default: the presets' whole learning budgets, and for Pendulum-v1 the "
         "article reference when the torch peer venv exists (else reported as not run); about "
         "15 minutes, 40 with the article reference",

@@ -1,1 +1,1 @@
-"""PPO itself, as pure functions: networks, acting, normalisation, GAE, losses, rollout, update."""
+"""PPO as pure functions: distributions, networks, acting, GAE, losses, rollout, update, seeds."""

@@ -1,1 +1,1 @@
-"""What a run leaves on disk: the run folder, its spec, metrics, checkpoints, shards, logs."""
+"""What a run leaves on disk: run folder, spec, metrics, checkpoints, shards, logs, sweeps."""

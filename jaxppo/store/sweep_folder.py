@@ -19,8 +19,18 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from jaxppo.errors import RunFolderError
-from jaxppo.store.run_folder import LockedFolder, RunFolder, refuse_link, write_atomic
+from jaxppo.store.run_folder import (
+    LockedFolder,
+    RunFolder,
+    read_bounded,
+    refuse_link,
+    write_atomic,
+)
 from jaxppo.store.spec import RunSpec
+
+# sweep.json: every group's spec; far past what a sweep of the most agents a run allows needs,
+# checked before reading (a planted file could claim gigabytes).
+MAX_PLAN_BYTES = 64 << 20
 
 PLAN_FILE = "sweep.json"
 RUNS_DIR = "runs"
@@ -126,8 +136,8 @@ class SweepFolder(LockedFolder):
         if not self.plan_path.is_file():
             raise RunFolderError(f"{str(self.path)!r} is not a sweep folder (no {PLAN_FILE})")
         try:
-            data = json.loads(self.plan_path.read_text())
-        except (OSError, UnicodeDecodeError) as e:
+            data = json.loads(read_bounded(self.plan_path, MAX_PLAN_BYTES).decode())
+        except UnicodeDecodeError as e:
             raise RunFolderError(f"cannot read {where} ({e})") from None
         except json.JSONDecodeError as e:
             raise RunFolderError(f"{where} is not valid JSON ({e})") from None

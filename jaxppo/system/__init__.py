@@ -1,1 +1,1 @@
-"""Host utilities every layer may use: the compilation cache, machine facts, peer venvs."""
+"""Host utilities every layer may use: the compilation cache, machine facts, peer venvs, signals."""

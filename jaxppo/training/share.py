@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 
 from jaxppo.errors import RunFolderError, report_errors
-from jaxppo.store.run_folder import RunFolder
-from jaxppo.store.shards import shard_folder
+from jaxppo.store.run_folder import RunFolder, refuse_link
+from jaxppo.store.shards import SHARDS, shard_folder
 from jaxppo.store.spec import RunSpec
 from jaxppo.system import compile_cache, signals
 from jaxppo.training.clock import RunClock
@@ -38,6 +38,10 @@ def train_share(
     `wall_s` follows the run's `clock` when one is given, else its own."""
     share = spec.shard(index)
     shard = shard_folder(folder, index)
+    # Every process checks its own shard (a host of a jax.distributed job has no parent that
+    # checked it): a symlinked `shards` or shard would aim its writes elsewhere.
+    refuse_link(folder.path / SHARDS)
+    refuse_link(shard.path)
     with shard.lock():
         resume = shard.holds_run()
         if resume and shard.read_spec() != share:

@@ -85,9 +85,8 @@ def train(
         spec = dataclasses.replace(spec, processes=processes).validate()
     check_trainable(spec, resume)
     with folder.lock():
-        if resume:
-            check_shards(folder, spec)
-        else:
+        check_shards(folder, spec)  # a prepared folder too: no planted shard link is followed
+        if not resume:
             folder.create(spec)
         try:
             if spec.processes > 1:

@@ -115,3 +115,15 @@ def test_render_of_an_endless_episode_or_a_huge_frame_is_refused(endless, traine
     _quick_refusal("eval", trained, "--render", gif, "--render-size", "2048", word="render-size")
     _quick_refusal("eval", endless, "--render", gif, word="frames")
     assert not gif.exists()
+
+
+def test_a_prepared_folder_with_a_shard_link_is_refused_for_a_fresh_run(tmp_path):
+    # Before: only a resume checked the shards; a fresh multi-process run into a prepared
+    # folder followed a planted shards/<k> link and wrote its share wherever it pointed.
+    run, elsewhere = tmp_path / "prepared", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (run / "shards").mkdir(parents=True)
+    (run / "shards" / "1").symlink_to(elsewhere)
+    args = ("train", *TINY, "--num-seeds", "2", "--processes", "2", "--out", run)
+    _quick_refusal(*args, word="is a symlink")
+    assert not any(elsewhere.iterdir())
