@@ -32,8 +32,10 @@ _OWN_LINE = ("jaxppo:", "train:")  # lines of jaxppo's own: never part of a C++ 
 
 
 def is_child() -> bool:
-    """Whether this process is the watched child (the parent's pid in its environment)."""
-    return CHILD_ENV in os.environ
+    """Whether this process is the watched child: its parent's pid in its environment. A
+    value that is not this process's parent (a variable left set in a shell) is ignored, so
+    it can never make a user's run end itself."""
+    return os.environ.get(CHILD_ENV, "") == str(os.getppid())
 
 
 def parent_pid() -> int:

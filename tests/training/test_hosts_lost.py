@@ -168,3 +168,16 @@ def test_resume_with_cluster_flags_resumes_the_job_over_them(tmp_path):
     with (run / "metrics.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 * (153600 // 256)  # every update of both seeds, once
+
+
+def test_a_stale_host_guard_variable_is_ignored(monkeypatch):
+    # A variable left set in a shell must never make a run think it is a watched child
+    # (whose parent's death would end it).
+    import os
+
+    from jaxppo.training import host_guard
+
+    monkeypatch.setenv(host_guard.CHILD_ENV, "1")
+    assert host_guard.is_child() == (os.getppid() == 1)
+    monkeypatch.setenv(host_guard.CHILD_ENV, str(os.getppid()))
+    assert host_guard.is_child()
