@@ -87,7 +87,7 @@ def test_unreadable_config_file(tmp_path, capsys):
 def test_flags_override_file_override_preset(tmp_path, monkeypatch):
     captured = {}
 
-    def fake_train(config, hparams, seed, out_dir, progress, num_seeds, processes):
+    def fake_train(config, hparams, seed, out_dir, progress, num_seeds, processes, **kwargs):
         captured.update(config=config, hparams=hparams, seed=seed, num_seeds=num_seeds)
         raise SystemExit(0)
 
