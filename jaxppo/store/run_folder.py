@@ -145,6 +145,17 @@ def read_bounded(path: Path, limit: int) -> bytes:
         return f.read(limit + 1)[:limit]
 
 
+def read_json(path: Path, limit: int) -> Any:
+    """The JSON value in `path`, read as `read_bounded` reads; one line when it is not text
+    or not JSON."""
+    try:
+        return json.loads(read_bounded(path, limit).decode())
+    except UnicodeDecodeError as e:
+        raise RunFolderError(f"cannot read {str(path)!r} ({e})") from None
+    except json.JSONDecodeError as e:
+        raise RunFolderError(f"{str(path)!r} is not valid JSON ({e})") from None
+
+
 def metrics_limit(spec: RunSpec) -> int:
     """The most bytes metrics.csv of `spec` can hold: a header and one row per update and
     agent, each field at most `MAX_FIELD_BYTES`."""
@@ -319,12 +330,7 @@ class RunFolder(LockedFolder):
             raise RunFolderError(f"{str(self.path)!r} is not a run folder (no such folder)")
         if not self.config_path.is_file():
             raise RunFolderError(f"{str(self.path)!r} is not a run folder (no {CONFIG_FILE})")
-        try:
-            data = json.loads(read_bounded(self.config_path, MAX_JSON_BYTES).decode())
-        except UnicodeDecodeError as e:
-            raise RunFolderError(f"cannot read {str(self.config_path)!r} ({e})") from None
-        except json.JSONDecodeError as e:
-            raise RunFolderError(f"{str(self.config_path)!r} is not valid JSON ({e})") from None
+        data = read_json(self.config_path, MAX_JSON_BYTES)
         return RunSpec.from_json(data, repr(str(self.config_path)))
 
     def read_metrics(self, upto_update: int | None = None) -> tuple[list[dict], bool]:

@@ -22,7 +22,7 @@ from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import (
     LockedFolder,
     RunFolder,
-    read_bounded,
+    read_json,
     refuse_link,
     write_atomic,
 )
@@ -135,12 +135,7 @@ class SweepFolder(LockedFolder):
         refuse_link(self.plan_path)
         if not self.plan_path.is_file():
             raise RunFolderError(f"{str(self.path)!r} is not a sweep folder (no {PLAN_FILE})")
-        try:
-            data = json.loads(read_bounded(self.plan_path, MAX_PLAN_BYTES).decode())
-        except UnicodeDecodeError as e:
-            raise RunFolderError(f"cannot read {where} ({e})") from None
-        except json.JSONDecodeError as e:
-            raise RunFolderError(f"{where} is not valid JSON ({e})") from None
+        data = read_json(self.plan_path, MAX_PLAN_BYTES)
         if not isinstance(data, dict):
             raise RunFolderError(f"{where} must hold a JSON object")
         return SweepPlan.from_json(data, where)
