@@ -2,25 +2,16 @@
 shards' rows and `eval` evaluates each shard's latest checkpoint, read-only."""
 
 import json
-import os
 import signal
 import subprocess
-import sys
 import time
 
-from tests.training.test_seeds import FLAGS, SLOW, _jaxppo
-
-LONG = [*SLOW, "--total-steps", "1536000"]  # later flags win: minutes, stopped long before
+from tests.training.test_seeds import _jaxppo, _start_slow_two_process_run
 
 
 def _start_long_two_process_run(run) -> subprocess.Popen:
     """`jaxppo train` of 2 seeds over 2 processes, far from done when it is read."""
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
-    return subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *LONG, "--num-seeds", "2",
-         "--processes", "2", "--out", str(run)],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    return _start_slow_two_process_run(run, longer=["--total-steps", "1536000"])
 
 
 def _read(run, tmp_path, name):

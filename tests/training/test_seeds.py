@@ -167,11 +167,12 @@ def test_scale_flags_are_checked():
 SLOW = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
 
 
-def _start_slow_two_process_run(run) -> subprocess.Popen:
-    """`jaxppo train` of 2 seeds over 2 processes, long enough to be hit mid-run."""
+def _start_slow_two_process_run(run, longer=()) -> subprocess.Popen:
+    """`jaxppo train` of 2 seeds over 2 processes, long enough to be hit mid-run (`longer`:
+    flags after SLOW's, which win)."""
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
     return subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *SLOW, "--num-seeds", "2",
+        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *SLOW, *longer, "--num-seeds", "2",
          "--processes", "2", "--out", str(run)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
