@@ -46,8 +46,9 @@ class Config:
 
     env: str = _field(
         "Pendulum-v1",
-        "environment id (brax:<name>: brax's env <name>, needs the brax extra)",
-        choices=(*registered_ids(), f"{envs.BRAX_PREFIX}<name>"),
+        "environment id (brax:<name> and gymnax:<name>: that package's env <name>, needs its "
+        "extra)",
+        choices=(*registered_ids(), f"{envs.BRAX_PREFIX}<name>", f"{envs.GYMNAX_PREFIX}<name>"),
     )
     env_kwargs: EnvKwargs = _field(
         (),
@@ -87,7 +88,10 @@ class Config:
 
     def __post_init__(self):
         # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs.
-        object.__setattr__(self, "env_kwargs", normalize_env_kwargs(self.env_kwargs))
+        kwargs = normalize_env_kwargs(self.env_kwargs)
+        if isinstance(self.env, str) and isinstance(kwargs, tuple):
+            kwargs = envs.recorded_kwargs(self.env, kwargs)  # brax's pipeline, named
+        object.__setattr__(self, "env_kwargs", kwargs)
 
     def replace(self, **changes: Any) -> Config:
         """A copy with `changes` (field name -> value) applied, validated: an unknown name or
@@ -189,8 +193,9 @@ class Config:
         try:
             envs.make(self.env, **dict(kwargs))
         except ValueError as e:
-            # brax's messages name the env id themselves (a missing extra is not a kwarg's fault).
-            raise ConfigError(str(e) if envs.is_brax_id(self.env) else f"env_kwargs: {e}") from None
+            # These messages name the env id themselves (a missing extra is not a kwarg's fault).
+            named = envs.is_brax_id(self.env) or envs.is_gymnax_id(self.env)
+            raise ConfigError(str(e) if named else f"env_kwargs: {e}") from None
 
 
 @struct.dataclass

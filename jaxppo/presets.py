@@ -21,9 +21,12 @@ class Preset:
     summary: str
 
 
-# The recipe of the brax presets (see them below).
+# The recipe of the brax presets (see them below). They name brax's `spring` pipeline, the
+# fastest on a CPU (benchmarks/results/brax_pipelines.md), on which they were tuned; a name
+# alone (`--env brax:inverted_pendulum`) means brax's own default, `generalized`.
 _BRAX_CONFIG = Config(
     env="brax:inverted_pendulum",
+    env_kwargs={"backend": "spring"},
     total_steps=2_000_000,
     num_envs=64,
     num_steps=64,

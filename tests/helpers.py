@@ -3,6 +3,7 @@
 Imported as `from tests.helpers import TINY`; derive variants with `dataclasses.replace`.
 """
 
+import builtins
 import dataclasses
 import functools
 from typing import NamedTuple
@@ -75,3 +76,15 @@ SMALL_FLAGS = [
     "8,8",
     "--no-progress",
 ]
+
+
+def hide_package(monkeypatch, package: str) -> None:
+    """Makes `import package` (and its submodules) fail, as when its extra is not installed."""
+    real_import = builtins.__import__
+
+    def without(name, *args, **kwargs):
+        if name == package or name.startswith(package + "."):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without)

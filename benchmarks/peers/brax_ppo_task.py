@@ -1,7 +1,7 @@
 """brax's PPO trainer (`brax.training.agents.ppo.train`) on one of brax's own envs, as a peer.
 
 The counterpart of `jaxppo train --preset brax-inverted-pendulum --env brax:<name>`: the same
-env and physics pipeline (`--backend`, default jaxppo's choice for the env), the same
+env and physics pipeline (`--backend`: the jaxppo row's; brax's own default without it), the same
 1000-step episodes and env steps, and the preset's hyperparameters mapped onto brax's layout:
 64 envs step 64-step unrolls, so each update collects 4,096 steps (batch_size 8 unrolls x 8
 minibatches of 512 samples), 4 epochs (num_updates_per_batch), lr 1e-3, discount 0.99, GAE
@@ -34,17 +34,13 @@ with contextlib.redirect_stdout(io.StringIO()):  # mjx's "Failed to import warp"
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
 
-try:  # jaxppo's default pipeline per env (setup.sh installs jaxppo in the peer venv)
-    from jaxppo.envs.brax_env import FASTEST_BACKEND as DEFAULT_BACKEND
-except ImportError:  # brax's own default for every env
-    DEFAULT_BACKEND = {}
 NUM_ENVS, UNROLL, BATCH, MINIBATCHES = 64, 64, 8, 8  # 4,096 env steps per update
 
 
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--env", default="inverted_pendulum", help="brax env name")
-    parser.add_argument("--backend", default=None, help="physics pipeline (default: jaxppo's)")
+    parser.add_argument("--backend", default=None, help="physics pipeline (default: brax's)")
     parser.add_argument("--total-steps", type=int, default=2_000_000)
     parser.add_argument("--episode-length", type=int, default=1000)
     parser.add_argument("--evals", type=int, default=5, help="evaluations (epochs + 1), >= 3")
@@ -54,8 +50,7 @@ def main():
     if args.evals < 3:
         parser.error("--evals must be at least 3 (the first epoch compiles)")
 
-    backend = args.backend or DEFAULT_BACKEND.get(args.env)
-    kwargs = {"backend": backend} if backend else {}
+    kwargs = {"backend": args.backend} if args.backend else {}
     env = brax_envs.get_environment(args.env, **kwargs)
     reports_time_out = "time_out" in jax.eval_shape(env.reset, jax.random.PRNGKey(0)).info
     network = functools.partial(

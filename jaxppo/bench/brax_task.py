@@ -18,8 +18,7 @@ import time
 from pathlib import Path
 
 from jaxppo import envs
-from jaxppo.envs.kwargs import parse_env_kwargs
-from jaxppo.presets import get_preset
+from jaxppo.presets import get_preset, resolve
 
 PRESET = "brax-inverted-pendulum"  # its recipe also holds inverted_double_pendulum
 COLUMNS = (
@@ -59,9 +58,11 @@ def measure_brax_task(
     mean over `eval_episodes` episodes (`jaxppo eval RUN`, as the peer evaluates; 0: none).
     `env_kwargs` is `--env-kwargs` text, e.g. `"backend=generalized"`.
     """
-    # Refuses a bad id, kwarg or a missing brax extra before spawning anything.
-    env = envs.make(env_id, **dict(parse_env_kwargs(env_kwargs)))
-    backend = dict(getattr(env, "kwargs", ())).get("backend")
+    # Refuses a bad id, kwarg or a missing brax extra before spawning anything; the pipeline
+    # is the one the run records (the preset's unless `env_kwargs` names another).
+    overrides = {"env": env_id, **({"env_kwargs": env_kwargs} if env_kwargs else {})}
+    config = resolve(preset, None, overrides)[0].validate()
+    backend = dict(config.env_kwargs).get("backend")
     proc_env = {**os.environ, "JAXPPO_COMPILE_CACHE": cache_dir or "0"}
     args = ["--preset", preset, "--env", env_id, "--total-steps", str(total_steps)]
     args += ["--seed", str(seed), "--no-progress", "--json"]
@@ -122,7 +123,7 @@ def peer_brax_task(
     backend: str | None = None,
 ) -> dict:
     """brax's PPO trainer on the same task, in `peers_dir/.venvs/brax` (`setup.sh brax`);
-    `backend` as `measure_brax_task`'s (None: the same default).
+    `backend`: the pipeline of jaxppo's row (None: brax's own default).
 
     Returns its row (keys of `COLUMNS`; brax's trainer reports no training return, so its
     `final_return`, a deterministic evaluation, is the row's `eval_return`), or a row with

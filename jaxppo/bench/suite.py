@@ -297,7 +297,11 @@ def _brax_rows(plan: Plan) -> list[dict]:
         return []
     peers_dir = peers.find_peers_dir()
     if plan.run_peers and peers_dir is not None:
-        rows.append(brax_task.peer_brax_task(peers_dir, "brax:inverted_pendulum", plan.brax_steps))
+        rows.append(
+            brax_task.peer_brax_task(
+                peers_dir, "brax:inverted_pendulum", plan.brax_steps, backend=rows[0]["backend"]
+            )
+        )
     return rows
 
 

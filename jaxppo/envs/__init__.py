@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from jaxppo.envs.acrobot import Acrobot
 from jaxppo.envs.autoreset import AutoResetInfo, VecEnv
 from jaxppo.envs.brax_env import PREFIX as BRAX_PREFIX
 from jaxppo.envs.brax_env import is_brax_id
 from jaxppo.envs.cartpole import CartPole
 from jaxppo.envs.environment import Environment
+from jaxppo.envs.gymnax_env import PREFIX as GYMNAX_PREFIX
+from jaxppo.envs.gymnax_env import is_gymnax_id
 from jaxppo.envs.mountain_car import MountainCar, MountainCarContinuous
 from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState, angle_normalize
 from jaxppo.envs.spaces import Box, Discrete, Space
@@ -18,13 +22,15 @@ _REGISTRY: dict[str, type[Environment]] = {
 
 
 def registered_ids() -> tuple[str, ...]:
-    """The environment ids `make` knows (besides `brax:<name>`, any of brax's envs)."""
+    """The environment ids `make` knows (besides `brax:<name>` and `gymnax:<name>`, any env
+    of those packages' registries)."""
     return tuple(sorted(_REGISTRY))
 
 
 def is_env_id(env_id) -> bool:
-    """Whether `env_id` names a registered env or has the `brax:` prefix (checked by `make`)."""
-    return env_id in _REGISTRY or is_brax_id(env_id)
+    """Whether `env_id` names a registered env or has the `brax:` or `gymnax:` prefix (the
+    name after it is checked by `make`)."""
+    return env_id in _REGISTRY or is_brax_id(env_id) or is_gymnax_id(env_id)
 
 
 def make(env_id: str, **kwargs) -> Environment:
@@ -35,7 +41,8 @@ def make(env_id: str, **kwargs) -> Environment:
 
     `"brax:<name>"` adapts brax's env `name` (needs the `brax` extra; see `envs.brax_env`):
     `episode_length` (default 1000) and `backend` (brax's physics pipeline) are read here,
-    every other kwarg goes to `brax.envs.get_environment`.
+    every other kwarg goes to `brax.envs.get_environment`. `"gymnax:<name>"` adapts gymnax's
+    env `name` (needs the `gymnax` extra; see `envs.gymnax_env`): kwargs override its params.
 
     Raises:
       ValueError: for an unknown id, an unknown parameter (the message lists the known ones)
@@ -45,12 +52,26 @@ def make(env_id: str, **kwargs) -> Environment:
         from jaxppo.envs.brax_env import make_brax
 
         return make_brax(env_id, **kwargs)
+    if is_gymnax_id(env_id):
+        from jaxppo.envs.gymnax_env import make_gymnax
+
+        return make_gymnax(env_id, **kwargs)
     try:
         env_cls = _REGISTRY[env_id]
     except (KeyError, TypeError):
         known = ", ".join(registered_ids())
         raise ValueError(f"unknown env id {env_id!r}; known ids: {known}") from None
     return env_cls.from_kwargs(**kwargs)
+
+
+def recorded_kwargs(env_id: str, kwargs: tuple[tuple[str, Any], ...]):
+    """The kwargs a run records for `env_id`: `kwargs` (sorted pairs) with any default that
+    an env's maker resolves outside jaxppo named (brax's pipeline); unchanged otherwise."""
+    if is_brax_id(env_id):
+        from jaxppo.envs.brax_env import recorded_kwargs as brax_recorded
+
+        return brax_recorded(env_id, kwargs)
+    return kwargs
 
 
 def to_brax(env: Environment, params=None):
@@ -68,6 +89,7 @@ __all__ = [
     "CartPole",
     "Discrete",
     "Environment",
+    "GYMNAX_PREFIX",
     "MountainCar",
     "MountainCarContinuous",
     "Pendulum",
@@ -78,6 +100,8 @@ __all__ = [
     "angle_normalize",
     "is_brax_id",
     "is_env_id",
+    "is_gymnax_id",
+    "recorded_kwargs",
     "make",
     "registered_ids",
     "to_brax",

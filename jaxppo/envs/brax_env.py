@@ -43,11 +43,11 @@ PREFIX = "brax:"
 INSTALL_HINT = "pip install -e '.[brax]'"
 DEFAULT_EPISODE_LENGTH = 1000
 BACKENDS = ("generalized", "mjx", "positional", "spring")
-# The pipeline each env gets when `backend` is not given: the fastest env-only at 64
-# environments on one CPU core, as `python benchmarks/brax_pipelines.py` measures (its table,
-# with each pipeline's simulated time per env step, is benchmarks/results/brax_pipelines.md).
-# Other envs keep their brax default.
-FASTEST_BACKEND = {
+# The pipeline jaxppo gave these envs when `backend` was not named, before config.json
+# recorded it (format 2): `spring`, the fastest env-only on one CPU core
+# (benchmarks/results/brax_pipelines.md). A run folder of that format resolves to it still;
+# every newer run gets brax's own default and records it.
+FORMAT2_BACKEND = {
     "inverted_pendulum": "spring",
     "inverted_double_pendulum": "spring",
 }
@@ -144,6 +144,15 @@ def _build(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Built:
     return _Built(env, treedef, tuple(leaves), int(obs.shape[0]), int(env.action_size))
 
 
+def _backend_of(brax_env) -> str | None:
+    """The pipeline a built brax env steps with; None for an env without one (brax's test
+    env `fast` steps itself and never sets it)."""
+    try:
+        return brax_env.backend
+    except AttributeError:
+        return None
+
+
 def _checked_kwargs(env_id: str, kwargs: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
     for key, value in kwargs.items():
         try:
@@ -192,14 +201,18 @@ class BraxEnv(Environment[BraxEnvState, BraxParams]):
     def from_id(cls, env_id: str, **kwargs) -> BraxEnv:
         """`make("brax:<name>", episode_length=..., backend=..., **brax_kwargs)`.
 
-        Builds (and caches) brax's env, so bad kwargs fail here, in one line.
+        Builds (and caches) brax's env, so bad kwargs fail here, in one line. Without a
+        `backend`, the env gets brax's own default pipeline (what
+        `brax.envs.get_environment(name)` builds), named in its kwargs.
         """
         name = env_id[len(PREFIX) :]
         episode_length = kwargs.pop("episode_length", DEFAULT_EPISODE_LENGTH)
-        if "backend" not in kwargs and name in FASTEST_BACKEND:
-            kwargs["backend"] = FASTEST_BACKEND[name]
         env = cls(name, tuple(kwargs.items()), episode_length)
         env.built  # noqa: B018 -- build now: errors belong to make, not to the first trace
+        chosen = _backend_of(env.brax_env)
+        if "backend" not in kwargs and chosen is not None:  # named, so that a run records it
+            kwargs["backend"] = chosen
+            env = cls(name, tuple(kwargs.items()), episode_length)
         return env
 
     @property
@@ -302,12 +315,28 @@ def make_brax(env_id: str, **kwargs) -> BraxEnv:
     return BraxEnv.from_id(env_id, **kwargs)
 
 
+def recorded_kwargs(env_id: str, kwargs: tuple[tuple[str, Any], ...]):
+    """`kwargs` (sorted pairs) with the pipeline named: brax's default for the env when no
+    `backend` is given, so that config.json records what the run trained on. Unchanged when
+    the env cannot be built (validation says why)."""
+    given = dict(kwargs)
+    if "backend" in given or len(given) != len(kwargs):  # named, or a duplicate to refuse
+        return kwargs
+    try:
+        built = dict(make_brax(env_id, **given).kwargs)
+    except ValueError:
+        return kwargs
+    if "backend" not in built:
+        return kwargs
+    return tuple(sorted({**given, "backend": built["backend"]}.items()))
+
+
 __all__ = [
     "BACKENDS",
     "BraxEnv",
     "BraxEnvState",
     "BraxParams",
-    "FASTEST_BACKEND",
+    "FORMAT2_BACKEND",
     "is_brax_id",
     "make_brax",
 ]

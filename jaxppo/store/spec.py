@@ -15,7 +15,8 @@ from jaxppo.config import Config, HyperParams, from_dict, stack_hparams, to_dict
 from jaxppo.errors import ConfigError, RunFolderError
 from jaxppo.ppo.seeding import SEED_LIMIT, keys_from_seeds
 
-FORMAT = 2  # of config.json: 2 added seeds, sweeps and processes (1 held one seed)
+# Of config.json: 3 names brax's pipeline, 2 added seeds, sweeps and processes (1: one seed).
+FORMAT = 3
 MAX_SEED = SEED_LIMIT - 1  # every seed names its own PRNG stream (ppo.seeding)
 RUN_FIELDS = ("format", "seed", "num_seeds", "sweep", "processes")  # beside config's own
 # Agents (combinations x seeds) of one run: far past what trains in memory here, and a bound
@@ -119,6 +120,8 @@ class RunSpec:
         if "seed" not in data:
             raise RunFolderError(f"{where} has no seed")
         fields = {k: v for k, v in data.items() if k not in RUN_FIELDS}
+        if data.get("format", 1) in (1, 2):
+            fields = _format2_fields(fields)
         try:
             config, hparams = from_dict(fields)
             sweep = data.get("sweep", [])
@@ -179,3 +182,17 @@ def member_inputs(spec: RunSpec) -> tuple[jax.Array, HyperParams]:
     members = spec.members
     keys = keys_from_seeds([m.seed for m in members])
     return keys, stack_hparams([spec.member_hparams(m) for m in members])
+
+
+def _format2_fields(fields: dict[str, Any]) -> dict[str, Any]:
+    """A format-1/2 config.json's fields with the brax pipeline those versions gave an env
+    whose `backend` was not named (they did not record it)."""
+    from jaxppo.envs.brax_env import FORMAT2_BACKEND, PREFIX
+
+    env, kwargs = fields.get("env"), fields.get("env_kwargs", {})
+    if not (isinstance(env, str) and env.startswith(PREFIX) and isinstance(kwargs, dict)):
+        return fields
+    backend = FORMAT2_BACKEND.get(env[len(PREFIX) :])
+    if backend is None or "backend" in kwargs:
+        return fields
+    return {**fields, "env_kwargs": {**kwargs, "backend": backend}}

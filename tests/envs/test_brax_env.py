@@ -4,8 +4,8 @@ Most tests need the `brax` extra and skip without it; the refusals (a missing ex
 gymnasium twin) run everywhere.
 """
 
-import builtins
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +16,9 @@ from jaxppo import envs
 from jaxppo.config import Config, HyperParams
 from jaxppo.envs import brax_env
 from jaxppo.errors import ConfigError
+from jaxppo.presets import PRESETS
 from jaxppo.reference import gym_env
+from tests.helpers import hide_package
 
 NEEDS_BRAX = "needs the brax extra: pip install -e '.[brax]'"
 
@@ -44,14 +46,7 @@ def _scan_steps(vec, params, state, actions):
 
 
 def test_without_brax_a_brax_id_is_one_line(monkeypatch):
-    real_import = builtins.__import__
-
-    def no_brax(name, *args, **kwargs):
-        if name == "brax" or name.startswith("brax."):
-            raise ImportError(f"No module named {name!r}")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_brax)
+    hide_package(monkeypatch, "brax")
     expected = "brax:inverted_pendulum needs the brax extra: pip install -e '.[brax]'"
     with pytest.raises(ValueError) as info:
         envs.make("brax:inverted_pendulum")
@@ -221,13 +216,34 @@ def test_inverted_pendulum_terminates_when_the_pole_falls(brax_envs):
     assert not truncated.any()  # ...long before the 500-step limit
 
 
-def test_default_backend_is_the_fastest_measured(brax_envs):
+def test_a_name_alone_is_brax_own_pipeline_and_runs_record_it(brax_envs, tmp_path):
+    # What `brax.envs.get_environment(name)` builds is what a brax user means by the name.
     env = envs.make("brax:inverted_pendulum")
-    assert dict(env.kwargs)["backend"] == brax_env.FASTEST_BACKEND["inverted_pendulum"]
-    assert env.brax_env.backend == dict(env.kwargs)["backend"]
-    # The preset's id parses from the command line into the same env.
-    config = Config(env="brax:inverted_pendulum", env_kwargs="backend=generalized")
-    assert dict(config.validate().env_kwargs) == {"backend": "generalized"}
+    ours = brax_envs.get_environment("inverted_pendulum").backend
+    assert dict(env.kwargs)["backend"] == ours == env.brax_env.backend == "generalized"
+    config = Config(env="brax:inverted_pendulum")  # recorded in the config, so in config.json
+    assert dict(config.env_kwargs) == {"backend": "generalized"}
+    assert "backend" not in dict(envs.make("brax:fast").kwargs)  # brax's test env has none
+    config = Config(env="brax:inverted_pendulum", env_kwargs="backend=spring")
+    assert dict(config.validate().env_kwargs) == {"backend": "spring"}
+    # The presets name the pipeline they were tuned on.
+    for name in ("brax-inverted-pendulum", "brax-inverted-double-pendulum"):
+        assert dict(PRESETS[name].config.env_kwargs) == {"backend": "spring"}
+        assert "spring pipeline" in PRESETS[name].summary
+
+
+def test_a_run_folder_loads_its_recorded_pipeline(brax_envs):
+    from jaxppo.store.spec import RunSpec
+
+    spec = RunSpec(Config(env="brax:inverted_pendulum"), HyperParams()).validate()
+    data = json.loads(json.dumps(spec.to_json()))
+    assert data["format"] == 3 and data["env_kwargs"] == {"backend": "generalized"}
+    assert dict(RunSpec.from_json(data, "config.json").config.env_kwargs)["backend"] == (
+        "generalized"
+    )
+    # Before format 3 the pipeline was not recorded and these envs trained on spring.
+    old = {**data, "format": 2, "env_kwargs": {}}
+    assert dict(RunSpec.from_json(old, "config.json").config.env_kwargs) == {"backend": "spring"}
 
 
 @pytest.mark.slow

@@ -35,7 +35,7 @@ def test_spec_round_trip_and_seeds(folder):
     spec = folder.read_spec()
     assert spec == SPEC and spec.seeds == (7, 8)
     data = json.loads(folder.config_path.read_text())
-    assert data["seed"] == 7 and data["num_seeds"] == 2 and data["format"] == 2
+    assert data["seed"] == 7 and data["num_seeds"] == 2 and data["format"] == 3
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,229 @@
+"""gymnax's environments behind jaxppo's interface: `envs.make("gymnax:<name>", **kwargs)`.
+
+Any env of gymnax 1.x's registry (`gymnax.registered_envs`: MinAtar's `Breakout-MinAtar`,
+bsuite's `Catch-bsuite`, misc's `FourRooms-misc`, its classic-control ports, ...) becomes a
+jaxppo `Environment`, stepped inside the same jitted update as jaxppo's own envs. Needs the
+`gymnax` extra; without it a `gymnax:` id is refused by `make` in one line.
+
+What the adapter maps:
+
+* params: gymnax's `EnvParams` of the env are its jaxppo params; kwargs override its fields
+  by name (`max_steps_in_episode=500`; jaxppo's usual `max_episode_steps` names the same
+  field), an unknown name is refused in one line listing the known ones;
+* observations of any shape (MinAtar's 10x10xC grids) reach the policy flattened, as
+  float32 vectors; Discrete and Box action spaces become jaxppo's;
+* termination and truncation: gymnax's `step_env` reports the env's own end (`terminated`)
+  without the time limit, and `is_truncated` the time limit, so a learner bootstraps at
+  `max_steps_in_episode` and not at a natural end. The adapter calls `step_env`, never
+  gymnax's auto-resetting `step` (`VecEnv` resets, as for every env).
+
+The env object is a frozen, hashable value (`name` and sorted kwarg pairs); gymnax's env is
+built on first use and cached per (name, kwargs). gymnasium has no twin of these envs (even
+of gymnax's classic-control ports: they are float32 and not verified against gymnasium;
+jaxppo's own twins are), so `--backend gymnasium` and `jaxppo check --env` refuse them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import numbers
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxppo.envs.environment import Environment
+from jaxppo.envs.spaces import Box, Discrete
+
+PREFIX = "gymnax:"
+INSTALL_HINT = "pip install -e '.[gymnax]'"
+TIME_LIMIT_FIELD = "max_steps_in_episode"  # gymnax's name; `max_episode_steps` is jaxppo's
+
+
+def is_gymnax_id(env_id: Any) -> bool:
+    return isinstance(env_id, str) and env_id.startswith(PREFIX)
+
+
+def import_gymnax(env_id: str = f"{PREFIX}<name>"):
+    """`gymnax`; ValueError (one line naming the extra) when it is not installed."""
+    try:
+        import gymnax
+    except ImportError:
+        raise ValueError(f"{env_id} needs the gymnax extra: {INSTALL_HINT}") from None
+    return gymnax
+
+
+@struct.dataclass
+class GymnaxParams:
+    """gymnax's params of the env (`inner`, its own `EnvParams` pytree), with the time limit
+    under jaxppo's name."""
+
+    inner: Any
+
+    @property
+    def max_episode_steps(self) -> jax.Array | int:
+        return getattr(self.inner, TIME_LIMIT_FIELD)
+
+
+class _Built(NamedTuple):
+    env: Any  # gymnax.environments.environment.Environment
+    params: Any  # its default EnvParams, with the kwargs applied
+    obs_shape: tuple[int, ...]  # gymnax's, before flattening
+    action_space: Box | Discrete
+
+
+def _space(env_id: str, space) -> Box | Discrete:
+    kind = type(space).__name__
+    if kind == "Discrete":
+        return Discrete(int(space.n))
+    if kind == "Box":
+        shape = tuple(int(s) for s in np.shape(np.zeros(space.shape)))
+        low = np.broadcast_to(np.asarray(space.low, np.float32), shape)
+        high = np.broadcast_to(np.asarray(space.high, np.float32), shape)
+        return Box(low=low, high=high, dtype=np.float32)
+    raise ValueError(f"{env_id}: jaxppo takes Discrete and Box action spaces; got {kind}")
+
+
+def _override(env_id: str, params: Any, kwargs: dict[str, Any]) -> Any:
+    known = [f.name for f in dataclasses.fields(params)]
+    changes = {}
+    for name, value in kwargs.items():
+        field = TIME_LIMIT_FIELD if name == "max_episode_steps" else name
+        if field not in known:
+            raise ValueError(
+                f"{env_id}: unknown parameter {name!r}; known parameters: {', '.join(known)}"
+            )
+        if field in changes:
+            raise ValueError(f"{env_id}: max_episode_steps and {TIME_LIMIT_FIELD} name one field")
+        default = getattr(params, field)
+        changes[field] = _checked_value(env_id, name, value, default)
+    return params.replace(**changes)
+
+
+def _checked_value(env_id: str, name: str, value: Any, default: Any) -> Any:
+    """`value` of the default's kind: an integer for an integer field, a finite number for
+    a float one, a bool for a bool one (arrays and other kinds are not overridable)."""
+    if isinstance(default, bool | np.bool_):
+        if not isinstance(value, bool):
+            raise ValueError(f"{env_id}: {name} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, numbers.Integral | np.integer):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise ValueError(f"{env_id}: {name} must be an integer, got {value!r}")
+        if name in ("max_episode_steps", TIME_LIMIT_FIELD) and not 1 <= value <= 2**31 - 1:
+            raise ValueError(
+                f"{env_id}: {name} must be a positive integer below 2^31, got {value!r}"
+            )
+        return int(value)
+    if isinstance(default, numbers.Real | np.floating):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, numbers.Real)
+            or not math.isfinite(value)
+        ):
+            raise ValueError(f"{env_id}: {name} must be a finite number, got {value!r}")
+        return float(value)
+    raise ValueError(f"{env_id}: parameter {name} ({type(default).__name__}) cannot be set")
+
+
+@functools.cache
+def _build(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Built:
+    env_id = PREFIX + name
+    gymnax = import_gymnax(env_id)
+    if name not in gymnax.registered_envs:
+        raise ValueError(
+            f"unknown gymnax env {name!r}; gymnax's envs: {', '.join(gymnax.registered_envs)}"
+        )
+    env, params = gymnax.make(name)
+    params = _override(env_id, params, dict(kwargs))
+    obs = jax.eval_shape(env.reset_env, jax.random.key(0), params)[0]
+    if not isinstance(obs, jax.ShapeDtypeStruct):
+        raise ValueError(f"{env_id}: jaxppo needs one observation array; got {type(obs).__name__}")
+    return _Built(env, params, tuple(obs.shape), _space(env_id, env.action_space(params)))
+
+
+@dataclasses.dataclass(frozen=True)
+class GymnaxEnv(Environment[Any, GymnaxParams]):
+    """gymnax's env `name` as a jaxppo `Environment` (see the module docstring)."""
+
+    name: str
+    kwargs: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def from_id(cls, env_id: str, **kwargs) -> GymnaxEnv:
+        """`make("gymnax:<name>", **params)`; builds (and caches) gymnax's env now, so that a
+        bad name or parameter fails here, in one line."""
+        env = cls(env_id[len(PREFIX) :], tuple(sorted(kwargs.items())))
+        env.built  # noqa: B018 -- errors belong to make, not to the first trace
+        return env
+
+    @property
+    def id(self) -> str:  # type: ignore[override]
+        return PREFIX + self.name
+
+    @property
+    def built(self) -> _Built:
+        return _build(self.name, self.kwargs)
+
+    @property
+    def gymnax_env(self):
+        """The underlying gymnax `Environment`."""
+        return self.built.env
+
+    @property
+    def default_params(self) -> GymnaxParams:
+        return GymnaxParams(self.built.params)
+
+    @property
+    def observation_space(self) -> Box:
+        size = math.prod(self.built.obs_shape)
+        high = np.full((size,), np.inf, np.float32)
+        return Box(low=-high, high=high, dtype=np.float32)
+
+    @property
+    def action_space(self) -> Box | Discrete:
+        return self.built.action_space
+
+    def _flat(self, obs: jax.Array) -> jax.Array:
+        return jnp.reshape(jnp.asarray(obs, jnp.float32), (-1,))
+
+    def observe(self, state: Any, params: GymnaxParams) -> jax.Array:
+        """gymnax's observation of `state` (its `observe`, with a fixed key), flattened."""
+        return self._flat(self.gymnax_env.observe(jax.random.key(0), state, None, params.inner))
+
+    def reset(self, key: jax.Array, params: GymnaxParams) -> tuple[jax.Array, Any]:
+        obs, state = self.gymnax_env.reset_env(key, params.inner)
+        return self._flat(obs), state
+
+    def step(
+        self, key: jax.Array, state: Any, action: jax.Array, params: GymnaxParams
+    ) -> tuple[jax.Array, Any, jax.Array, jax.Array, jax.Array, dict]:
+        """One gymnax transition (`step_env`, no reset) and its time limit.
+
+        Returns:
+          `(obs [prod(obs_shape)] float32, state, reward [] float32, terminated [] bool,
+          truncated [] bool, {})`; gymnax's info (env-specific entries) is dropped.
+        """
+        env, inner = self.gymnax_env, params.inner
+        if isinstance(self.action_space, Box):
+            action = jnp.reshape(jnp.asarray(action, jnp.float32), self.action_space.shape)
+        obs, state, reward, terminated, _ = env.step_env(key, state, action, inner)
+        truncated = jnp.logical_and(env.is_truncated(state, inner), jnp.logical_not(terminated))
+        reward = jnp.asarray(reward, jnp.float32).reshape(())
+        flags = jnp.asarray(terminated, bool).reshape(()), jnp.asarray(truncated, bool).reshape(())
+        return self._flat(obs), state, reward, *flags, {}
+
+
+def make_gymnax(env_id: str, **kwargs) -> GymnaxEnv:
+    """`envs.make`'s branch for `gymnax:<name>` ids; ValueError (one line) if anything is
+    wrong."""
+    if env_id == PREFIX:
+        raise ValueError(
+            f"gymnax ids name a gymnax env after the prefix, e.g. {PREFIX}Catch-bsuite"
+        )
+    import_gymnax(env_id)  # the missing extra first
+    return GymnaxEnv.from_id(env_id, **kwargs)
