@@ -37,6 +37,7 @@ import numpy as np
 from flax import struct
 
 from jaxppo.envs.environment import Environment
+from jaxppo.envs.kwargs import BOOL, NUMBER, POSITIVE_INT, checked_value
 from jaxppo.envs.spaces import Box, Discrete
 
 PREFIX = "gymnax:"
@@ -100,33 +101,24 @@ def _override(env_id: str, params: Any, kwargs: dict[str, Any]) -> Any:
         if field in changes:
             raise ValueError(f"{env_id}: max_episode_steps and {TIME_LIMIT_FIELD} name one field")
         default = getattr(params, field)
-        changes[field] = _checked_value(env_id, name, value, default)
+        changes[field] = _checked_value(env_id, name, field, value, default)
     return params.replace(**changes)
 
 
-def _checked_value(env_id: str, name: str, value: Any, default: Any) -> Any:
-    """`value` of the default's kind: an integer for an integer field, a finite number for
-    a float one, a bool for a bool one (arrays and other kinds are not overridable)."""
+def _checked_value(env_id: str, name: str, field: str, value: Any, default: Any) -> Any:
+    """`value` of the default's kind, by the native envs' rules (`envs.kwargs`): a bool for a
+    bool field, a positive int32 for the time limit, an integer for another integer field, a
+    finite number for a float one (arrays and other kinds are not overridable)."""
     if isinstance(default, bool | np.bool_):
-        if not isinstance(value, bool):
-            raise ValueError(f"{env_id}: {name} must be true or false, got {value!r}")
-        return value
+        return checked_value(env_id, name, BOOL, value)
+    if field == TIME_LIMIT_FIELD:
+        return checked_value(env_id, name, POSITIVE_INT, value)
     if isinstance(default, numbers.Integral | np.integer):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise ValueError(f"{env_id}: {name} must be an integer, got {value!r}")
-        if name in ("max_episode_steps", TIME_LIMIT_FIELD) and not 1 <= value <= 2**31 - 1:
-            raise ValueError(
-                f"{env_id}: {name} must be a positive integer below 2^31, got {value!r}"
-            )
         return int(value)
     if isinstance(default, numbers.Real | np.floating):
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, numbers.Real)
-            or not math.isfinite(value)
-        ):
-            raise ValueError(f"{env_id}: {name} must be a finite number, got {value!r}")
-        return float(value)
+        return checked_value(env_id, name, NUMBER, value)
     raise ValueError(f"{env_id}: parameter {name} ({type(default).__name__}) cannot be set")
 
 

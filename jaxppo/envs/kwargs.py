@@ -26,7 +26,10 @@ POSITIVE = "> 0"  # and finite
 NON_NEGATIVE = ">= 0"  # and finite
 
 
-def _checked(env_id: str, name: str, rule: str, value: Any) -> Any:
+def checked_value(env_id: str, name: str, rule: str, value: Any) -> Any:
+    """`value` checked against `rule`, as that rule converts it; ValueError (one line naming
+    the env and the parameter) otherwise."""
+
     def bad(what: str = rule) -> ValueError:
         return ValueError(f"{env_id}: {name} must be {what}, got {value!r}")
 
@@ -68,7 +71,7 @@ def checked_overrides(
             raise ValueError(f"{env_id}: unknown parameter {name!r}; known parameters: {known}")
         if name in out:
             raise ValueError(f"{env_id}: parameter {name!r} is given twice")
-        out[name] = _checked(env_id, name, rules[name], value)
+        out[name] = checked_value(env_id, name, rules[name], value)
     return tuple(sorted((k, v) for k, v in out.items() if v != getattr(defaults, k)))
 
 
