@@ -315,6 +315,15 @@ def make_brax(env_id: str, **kwargs) -> BraxEnv:
     return BraxEnv.from_id(env_id, **kwargs)
 
 
+def format2_kwargs(env_id: Any, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env kwargs a format-1/2 config.json meant: with the pipeline those versions gave
+    an env of `FORMAT2_BACKEND` whose `backend` was not named (they did not record it)."""
+    if not is_brax_id(env_id) or "backend" in kwargs:
+        return kwargs
+    backend = FORMAT2_BACKEND.get(env_id[len(PREFIX) :])
+    return kwargs if backend is None else {**kwargs, "backend": backend}
+
+
 def recorded_kwargs(env_id: str, kwargs: tuple[tuple[str, Any], ...]):
     """`kwargs` (sorted pairs) with the pipeline named: brax's default for the env when no
     `backend` is given, so that config.json records what the run trained on. Unchanged when
@@ -337,6 +346,7 @@ __all__ = [
     "BraxEnvState",
     "BraxParams",
     "FORMAT2_BACKEND",
+    "format2_kwargs",
     "is_brax_id",
     "make_brax",
 ]

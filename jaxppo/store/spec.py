@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 import jax
 
 from jaxppo.config import Config, HyperParams, from_dict, stack_hparams, to_dict
+from jaxppo.envs.brax_env import format2_kwargs
 from jaxppo.errors import ConfigError, RunFolderError
 from jaxppo.ppo.seeding import SEED_LIMIT, keys_from_seeds
 
@@ -120,8 +121,8 @@ class RunSpec:
         if "seed" not in data:
             raise RunFolderError(f"{where} has no seed")
         fields = {k: v for k, v in data.items() if k not in RUN_FIELDS}
-        if data.get("format", 1) in (1, 2):
-            fields = _format2_fields(fields)
+        if data.get("format", 1) in (1, 2) and isinstance(fields.get("env_kwargs", {}), dict):
+            fields["env_kwargs"] = format2_kwargs(fields.get("env"), fields.get("env_kwargs", {}))
         try:
             config, hparams = from_dict(fields)
             sweep = data.get("sweep", [])
@@ -182,17 +183,3 @@ def member_inputs(spec: RunSpec) -> tuple[jax.Array, HyperParams]:
     members = spec.members
     keys = keys_from_seeds([m.seed for m in members])
     return keys, stack_hparams([spec.member_hparams(m) for m in members])
-
-
-def _format2_fields(fields: dict[str, Any]) -> dict[str, Any]:
-    """A format-1/2 config.json's fields with the brax pipeline those versions gave an env
-    whose `backend` was not named (they did not record it)."""
-    from jaxppo.envs.brax_env import FORMAT2_BACKEND, PREFIX
-
-    env, kwargs = fields.get("env"), fields.get("env_kwargs", {})
-    if not (isinstance(env, str) and env.startswith(PREFIX) and isinstance(kwargs, dict)):
-        return fields
-    backend = FORMAT2_BACKEND.get(env[len(PREFIX) :])
-    if backend is None or "backend" in kwargs:
-        return fields
-    return {**fields, "env_kwargs": {**kwargs, "backend": backend}}
