@@ -44,15 +44,18 @@ def iqm_interval(values, confidence: float = 0.95) -> tuple[float, float, float]
     """`(interquartile mean, low, high)`: the IQM and its percentile-bootstrap interval.
 
     NaN for no finite value; a zero-width interval for one value or identical ones. The
-    bootstrap is seeded, so a report is reproducible.
+    bootstrap is seeded, so a report is reproducible. scipy (a second's import) is imported
+    only for two or more values: one agent's run, the default, needs none of it.
     """
-    from scipy import stats
-
     values = _finite(values)
     if not values.size:
         return math.nan, math.nan, math.nan
+    if values.size == 1:
+        return float(values[0]), float(values[0]), float(values[0])
+    from scipy import stats
+
     iqm = float(stats.trim_mean(values, 0.25))
-    if values.size < 2 or np.all(values == values[0]):
+    if np.all(values == values[0]):
         return iqm, iqm, iqm
     boot = stats.bootstrap(
         (values,),
