@@ -27,6 +27,7 @@ from jaxppo.ppo.losses import Minibatch, ppo_loss
 from jaxppo.ppo.networks import Network, make_network
 from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
 from jaxppo.ppo.rollout import EnvCarry, Transition, rollout
+from jaxppo.system import compile_cache
 
 ADAM_EPS = 1e-5
 
@@ -354,6 +355,7 @@ def make_train(
         states, metrics = train(jax.random.split(jax.random.key(0), 8), HyperParams())
     """
     config.validate()
+    compile_cache.enable_unless_configured()  # a script's second process loads the program
     if config.env_backend != "jax":
         raise ConfigError(
             "make_train needs env_backend='jax'; gymnasium rollouts run from the host driver "

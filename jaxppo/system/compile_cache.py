@@ -1,8 +1,9 @@
-"""JAX's persistent compilation cache, on by default for the command line.
+"""JAX's persistent compilation cache, on by default for the command line and the Python API.
 
 A second run of the same config then loads the compiled update from disk instead of
 compiling it again. Set `JAXPPO_COMPILE_CACHE=0` to turn it off, or to a folder to move it
-(default `~/.cache/jaxppo/xla`).
+(default `~/.cache/jaxppo/xla`). From Python (`jaxppo.train`, `jaxppo.make_train`) a cache
+folder the caller gave JAX already (`jax_compilation_cache_dir`) is kept as it is.
 """
 
 from __future__ import annotations
@@ -33,3 +34,12 @@ def enable() -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def enable_unless_configured() -> Path | None:
+    """`enable()`, unless JAX already has a cache folder (the caller's own choice, or an
+    earlier call's): then that folder stays, and is returned."""
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return Path(current)
+    return enable()

@@ -28,37 +28,42 @@ from collections.abc import Iterator
 
 
 @contextlib.contextmanager
-def pinned_to_one_core() -> Iterator[None]:
-    """Runs the body on the lowest of this process's allowed cores, then gives every thread
-    of the process (those the body started included) all of them back. Start JAX's backend
-    inside (`jax.devices()`, or `jax.distributed.initialize` followed by `jax.devices()`)."""
+def pinned_to_one_core(core: int | None = None) -> Iterator[None]:
+    """Runs the body on `core` (default: the lowest of this process's allowed cores), then
+    gives every thread of the process (those the body started included) all the allowed
+    cores back. Start JAX's backend inside (`jax.devices()`, or `jax.distributed.initialize`
+    followed by `jax.devices()`)."""
     if not hasattr(os, "sched_setaffinity"):  # macOS: no affinity to read or set
         yield
         return
     allowed = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, {min(allowed)})
+    os.sched_setaffinity(0, {min(allowed) if core is None else core})
     try:
         yield
     finally:
         os.sched_setaffinity(0, allowed)
-        _unpin_every_thread(allowed)
+        pin_every_thread(allowed)
 
 
-def _unpin_every_thread(allowed: set[int]) -> None:
-    """Gives each of this process's threads the cores in `allowed` (Linux's per-thread
-    affinity, by thread id); a thread that ended meanwhile is skipped."""
+def pin_every_thread(cores: set[int]) -> None:
+    """Gives each of this process's threads the affinity `cores` (Linux's per-thread
+    affinity, by thread id; threads started later inherit their starter's); a thread that
+    ended meanwhile is skipped."""
+    if not hasattr(os, "sched_setaffinity"):
+        return
     try:
         thread_ids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:  # no /proc: the threads keep the core they started on
+    except OSError:  # no /proc: the threads keep the cores they had
         return
     for tid in thread_ids:
         with contextlib.suppress(OSError):  # ended since the listing, or not ours to set
-            os.sched_setaffinity(tid, allowed)
+            os.sched_setaffinity(tid, cores)
 
 
-def start_backend() -> None:
-    """Creates JAX's CPU backend with a one-thread compute pool (a no-op once it exists)."""
+def start_backend(core: int | None = None) -> None:
+    """Creates JAX's CPU backend with a one-thread compute pool, its thread started on
+    `core` (default: the lowest allowed); a no-op once the backend exists."""
     import jax
 
-    with pinned_to_one_core():
+    with pinned_to_one_core(core):
         jax.devices()

@@ -1,32 +1,83 @@
-"""The jax backend's program: init and one chunk of updates over the run's seeds, compiled."""
+"""The jax backend's program: init and one chunk of updates over the run's seeds, compiled.
+
+Compiled programs are kept in memory for the process's life, keyed by what they depend on
+(the static config, the number of agents, the chunk length, x64): a second `jaxppo.train`
+in a notebook, or a sweep group, whose static config equals an earlier one's (only traced
+hyperparameters or seeds differ) runs at once, with no compile.
+"""
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
 
+from jaxppo.config import Config
 from jaxppo.ppo.stacking import over_seeds
 from jaxppo.ppo.update import make_init, make_run_chunk
 from jaxppo.store.spec import RunSpec, member_inputs
 from jaxppo.training.program import Program
 
+KEPT_PROGRAMS = 8  # compiled (init, chunk) pairs kept in memory, least recently used dropped
 
-def compile_jax(spec: RunSpec, length: int) -> Program:
-    """Compiles init and one chunk of `length` updates, over the run's seeds.
+
+class CompiledPair(NamedTuple):
+    """A config's compiled programs over a stack of agents."""
+
+    init: Any  # jax.stages.Compiled: (keys [S], hparams [S]) -> TrainState [S]
+    chunk: Any  # jax.stages.Compiled: (TrainState [S], count []) -> (state, metrics [S, L])
+
+
+class ProgramKey(NamedTuple):
+    """What a compiled pair depends on: equal keys, equal programs."""
+
+    config: Config
+    agents: int
+    length: int
+    x64: bool
+
+
+_KEPT: OrderedDict[ProgramKey, CompiledPair] = OrderedDict()
+
+
+def program_functions(config: Config, length: int):
+    """`(init, run)`: the run's init over a stack of agents and its jitted chunk of `length`
+    updates (input state donated), before tracing; `compile_pair` compiles them."""
+    init = over_seeds(config, make_init(config), stacked=2)
+    chunk = make_run_chunk(config, length)
+    run = jax.jit(over_seeds(config, chunk, stacked=1, shared=1), donate_argnums=0)
+    return init, run
+
+
+def compile_pair(config: Config, keys: jax.Array, hparams, length: int) -> CompiledPair:
+    """Compiles init and one chunk of `length` updates over `keys`' agents (or returns the
+    pair an earlier call compiled for the same `ProgramKey`).
 
     The chunk is traced from the state's shapes alone, so that XLA compiles `init` on a
     second thread meanwhile.
     """
-    config = spec.config
-    keys, hparams = member_inputs(spec)
-    init = over_seeds(config, make_init(config), stacked=2)
-    chunk = make_run_chunk(config, length)
-    run = jax.jit(over_seeds(config, chunk, stacked=1, shared=1), donate_argnums=0)
+    key = ProgramKey(config, int(keys.shape[0]), length, bool(jax.config.jax_enable_x64))
+    if key in _KEPT:
+        _KEPT.move_to_end(key)
+        return _KEPT[key]
+    init, run = program_functions(config, length)
     with ThreadPoolExecutor(max_workers=1) as pool:
         init_compiled = pool.submit(lambda: jax.jit(init).lower(keys, hparams).compile())
         count = np.int32(length)
         run_compiled = run.lower(jax.eval_shape(init, keys, hparams), count).compile()
-        state = init_compiled.result()(keys, hparams)
-    return Program(state, lambda s, n: run_compiled(s, np.int32(n)), lambda: None)
+        pair = CompiledPair(init_compiled.result(), run_compiled)
+    _KEPT[key] = pair
+    while len(_KEPT) > KEPT_PROGRAMS:
+        _KEPT.popitem(last=False)
+    return pair
+
+
+def compile_jax(spec: RunSpec, length: int) -> Program:
+    """The run's program: its agents' initial state and the compiled chunk."""
+    keys, hparams = member_inputs(spec)
+    pair = compile_pair(spec.config, keys, hparams, length)
+    state = pair.init(keys, hparams)
+    return Program(state, lambda s, n: pair.chunk(s, np.int32(n)), lambda: None)

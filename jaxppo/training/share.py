@@ -9,7 +9,6 @@ local launcher (`processes.py`) starts; `train_share` also serves each host of a
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import time
@@ -19,7 +18,7 @@ from jaxppo.errors import RunFolderError, report_errors
 from jaxppo.store.run_folder import RunFolder, refuse_link
 from jaxppo.store.shards import SHARDS, shard_folder
 from jaxppo.store.spec import RunSpec
-from jaxppo.system import compile_cache, signals
+from jaxppo.system import compile_cache, signals, threads
 from jaxppo.training.clock import RunClock
 from jaxppo.training.local import train_locked
 from jaxppo.training.result import TrainResult
@@ -61,13 +60,18 @@ def train_share(
 
 
 def run_local_share(folder: RunFolder, index: int, core: int, clock: RunClock) -> None:
-    """One process of `train_local_processes`: pinned to `core`, trains its share; process 0
-    prints `COMPILED` once its program is compiled (and cached) for the others."""
-    os.sched_setaffinity(0, {core})
+    """One process of `train_local_processes`: trains its share on `core`; process 0 prints
+    `COMPILED` once its program is compiled (and cached) for the others.
 
+    The backend starts on `core` (a one-thread compute pool, as every process has), the
+    compile runs on every core the launcher allowed (the others have not started yet), and
+    then every thread moves to `core`, so that the shares compute side by side, one a core.
+    """
+    threads.start_backend(core)
     compile_cache.enable()
 
     def announce() -> None:
+        threads.pin_every_thread({core})
         if index == 0:
             print(COMPILED, flush=True)
 

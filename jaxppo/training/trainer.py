@@ -18,6 +18,7 @@ from jaxppo.presets import preset_of
 from jaxppo.store.run_folder import RunFolder, default_run_path
 from jaxppo.store.shards import check_shards
 from jaxppo.store.spec import Combo, RunSpec
+from jaxppo.system import compile_cache
 from jaxppo.training.local import train_locked
 from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
 from jaxppo.training.result import TrainResult
@@ -64,6 +65,7 @@ def train(
       TrainingInterrupted: Ctrl-C or SIGTERM (the last checkpoint is kept).
     """
     start = time.perf_counter()
+    compile_cache.enable_unless_configured()  # the command line's cache, for scripts too
     if resume:
         if out_dir is None:
             raise ConfigError("resume needs out_dir, the run folder to continue")
