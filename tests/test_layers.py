@@ -140,6 +140,9 @@ def test_no_test_hooks_in_the_package():
     assert not hooks, hooks
 
 
+OPTIONAL_PACKAGES = {"brax", "gymnax", "mujoco", "pygame", "imageio"}
+
+
 def test_public_names_are_not_shadowed_by_subpackages():
     # Importing a sub-package binds its name on `jaxppo`: none may share a public name
     # (a package `jaxppo/train/` once turned `jaxppo.train(...)` into a module).
@@ -147,6 +150,10 @@ def test_public_names_are_not_shadowed_by_subpackages():
 
     for path in sorted(ROOT.rglob("*.py")):
         if path.stem != "__main__":  # running it is the command itself
-            importlib.import_module(_module_name(path))
+            try:
+                importlib.import_module(_module_name(path))
+            except ModuleNotFoundError as e:  # an extra's module (brax, gymnax) not installed
+                if e.name not in OPTIONAL_PACKAGES:
+                    raise
     shadowed = [n for n in jaxppo._EXPORTS if isinstance(getattr(jaxppo, n), type(jaxppo))]
     assert not shadowed, shadowed

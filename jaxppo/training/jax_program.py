@@ -9,6 +9,7 @@ hyperparameters or seeds differ) runs at once, with no compile.
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
@@ -52,12 +53,20 @@ def program_functions(config: Config, length: int):
     return init, run
 
 
-def compile_pair(config: Config, keys: jax.Array, hparams, length: int) -> CompiledPair:
+def compile_pair(
+    config: Config,
+    keys: jax.Array,
+    hparams,
+    length: int,
+    before_compile: Callable[[], None] | None = None,
+) -> CompiledPair:
     """Compiles init and one chunk of `length` updates over `keys`' agents (or returns the
     pair an earlier call compiled for the same `ProgramKey`).
 
-    The chunk is traced from the state's shapes alone, so that XLA compiles `init` on a
-    second thread meanwhile.
+    XLA compiles `init` on a second thread while the chunk is traced from the state's shapes
+    alone. `before_compile()`, when given, is called once both are lowered and before either
+    compiles: a share of a multi-process run waits there until process 0 has put the program
+    into the persistent cache, so that it loads it rather than compiling it too.
     """
     key = ProgramKey(config, int(keys.shape[0]), length, bool(jax.config.jax_enable_x64))
     if key in _KEPT:
@@ -65,9 +74,14 @@ def compile_pair(config: Config, keys: jax.Array, hparams, length: int) -> Compi
         return _KEPT[key]
     init, run = program_functions(config, length)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        init_compiled = pool.submit(lambda: jax.jit(init).lower(keys, hparams).compile())
-        count = np.int32(length)
-        run_compiled = run.lower(jax.eval_shape(init, keys, hparams), count).compile()
+        init_lowered = jax.jit(init).lower(keys, hparams)
+        if before_compile is None:
+            init_compiled = pool.submit(init_lowered.compile)
+        run_lowered = run.lower(jax.eval_shape(init, keys, hparams), np.int32(length))
+        if before_compile is not None:
+            before_compile()
+            init_compiled = pool.submit(init_lowered.compile)
+        run_compiled = run_lowered.compile()
         pair = CompiledPair(init_compiled.result(), run_compiled)
     _KEPT[key] = pair
     while len(_KEPT) > KEPT_PROGRAMS:
@@ -75,9 +89,11 @@ def compile_pair(config: Config, keys: jax.Array, hparams, length: int) -> Compi
     return pair
 
 
-def compile_jax(spec: RunSpec, length: int) -> Program:
+def compile_jax(
+    spec: RunSpec, length: int, before_compile: Callable[[], None] | None = None
+) -> Program:
     """The run's program: its agents' initial state and the compiled chunk."""
     keys, hparams = member_inputs(spec)
-    pair = compile_pair(spec.config, keys, hparams, length)
+    pair = compile_pair(spec.config, keys, hparams, length, before_compile)
     state = pair.init(keys, hparams)
     return Program(state, lambda s, n: pair.chunk(s, np.int32(n)), lambda: None)

@@ -30,12 +30,16 @@ from jaxppo.training.progress import Progress, UpdateLog
 from jaxppo.training.result import TrainResult, final_returns, write_outputs
 
 
-def compile_program(spec: RunSpec, length: int) -> Program:
-    """The run's program for its backend, chunks of at most `length` updates."""
+def compile_program(
+    spec: RunSpec, length: int, before_compile: Callable[[], None] | None = None
+) -> Program:
+    """The run's program for its backend, chunks of at most `length` updates
+    (`before_compile`: see `jax_program.compile_pair`; the gymnasium backend trains no
+    shares and compiles at once)."""
     if spec.config.env_backend == "jax":
         from jaxppo.training.jax_program import compile_jax
 
-        return compile_jax(spec, length)
+        return compile_jax(spec, length, before_compile)
     from jaxppo.training.gymnasium_program import compile_gymnasium  # gymnasium only when asked
 
     return compile_gymnasium(spec, length)
@@ -72,24 +76,26 @@ def train_locked(
     progress: bool,
     stop_after: int | None = None,
     on_compiled: Callable[[], None] | None = None,
+    before_compile: Callable[[], None] | None = None,
     shard: bool = False,
     clock: RunClock | None = None,
     log_every: int | None = None,
 ) -> TrainResult:
     """Trains `spec` in this process into `folder`, whose lock the caller holds.
 
-    `on_compiled()` is called once the program is compiled (the multi-process driver uses it
-    to let one process compile for all); `shard` says the folder is one share of a
-    multi-process run (its TensorBoard series name their agents) and `clock` the run's
-    clock its `wall_s` follows (else this call's seconds after the last row's `wall_s`);
-    `log_every` prints one line every that many updates (`progress.UpdateLog`).
+    `on_compiled()` is called once the program is compiled and `before_compile()` once it is
+    lowered (the multi-process driver uses them to let one process compile for all); `shard`
+    says the folder is one share of a multi-process run (its TensorBoard series name their
+    agents) and `clock` the run's clock its `wall_s` follows (else this call's seconds after
+    the last row's `wall_s`); `log_every` prints one line every that many updates
+    (`progress.UpdateLog`).
     """
     config, members = spec.config, spec.members
     flat_config = spec.to_json()
     num_updates = config.num_updates
     length = chunk_length(num_updates)
     _import_meanwhile()
-    program = compile_program(spec, length)
+    program = compile_program(spec, length, before_compile)
     if on_compiled is not None:
         on_compiled()
     state = program.state

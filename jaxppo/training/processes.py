@@ -2,13 +2,14 @@
 
 The agents (combinations x seeds) split into `processes` equal shares (`RunSpec.shard`);
 process `k`, pinned to its own core, trains share `k` into `shards/<k>/` (`share.py`), and
-this parent merges the finished shares into the run folder. Process 0 compiles first and
-the others load its program from the persistent compilation cache, so spreading a run over
-the cores does not multiply its compile time.
+this parent merges the finished shares into the run folder. Process 0 compiles (on every
+core) while the others start and trace, and they then load its program from the persistent
+compilation cache, so spreading a run over the cores does not multiply its compile time.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -29,11 +30,12 @@ from jaxppo.training.progress import Progress
 from jaxppo.training.result import TrainResult, write_merged
 from jaxppo.training.share import COMPILED
 
-# A second process costs its own start-up and its wait for the first one's compile (seconds
-# on a CPU), so it pays only for work that takes one core twice that: each process gets at
-# least this many env steps (all its agents together). `jaxppo bench`'s seeds table
-# (whole commands) shows where two processes start to pay.
-MIN_STEPS_PER_PROCESS = 1_000_000
+# A second process costs its own start-up, a slower compile for process 0 (the second one
+# traces meanwhile), the load of the cached program and the merge (seconds on a CPU), so it
+# pays only for work that takes one core several times that: each process gets at least
+# this many env steps (all its agents together). `jaxppo bench`'s seeds table (whole
+# commands) shows where two processes start to pay.
+MIN_STEPS_PER_PROCESS = 2_000_000
 
 
 def _work(spec: RunSpec) -> int:
@@ -71,8 +73,9 @@ def train_local_processes(
     """Trains `spec` in `spec.processes` pinned processes on this machine (the caller holds
     the run folder's lock), merges their shares and returns the merged `TrainResult`.
 
-    Process 0 starts first and says when it has compiled; the others start then and load
-    the same program from the persistent compilation cache instead of compiling it again.
+    All processes start at once; process 0 compiles and says when it has, and the others,
+    having traced theirs meanwhile, then load the same program from the persistent
+    compilation cache instead of compiling it again.
     """
 
     cores = available_cores()
@@ -96,7 +99,14 @@ def train_local_processes(
         cmd += ["--share", str(k), "--core", str(cores[k % len(cores)])]
         cmd += ["--parent", str(os.getpid())]  # a child dies with this process
         cmd += clock.to_args()
-        child = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True)
+        child = subprocess.Popen(
+            cmd,
+            env=env,
+            stdin=subprocess.PIPE if k else subprocess.DEVNULL,  # the go to load the program
+            stdout=subprocess.PIPE,
+            stderr=log,
+            text=True,
+        )
         children.append(child)
         return child
 
@@ -125,14 +135,18 @@ def train_local_processes(
     failed: int | None = None  # the first process seen to fail (the others are then stopped)
     try:
         first = launch(0)
+        for k in range(1, spec.processes):
+            launch(k)  # they trace while process 0 compiles, then wait for its program
         compiled = False
         for line in first.stdout:  # until process 0 has compiled (or ended)
             if line.strip() == COMPILED:
                 compiled = True
                 break
-        if compiled:  # else process 0 failed: no point starting the others
-            for k in range(1, spec.processes):
-                launch(k)
+        for child in children[1:]:  # the go (a line), or, if process 0 failed, an end
+            with contextlib.suppress(OSError):  # a child that has already ended
+                if compiled:
+                    child.stdin.write("go\n")
+                child.stdin.close()
         while any(c.poll() is None for c in children):
             failed = next((k for k, c in enumerate(children) if c.poll() not in (None, 0)), None)
             if failed is not None:

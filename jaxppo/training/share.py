@@ -32,6 +32,7 @@ def train_share(
     index: int,
     on_compiled=None,
     clock: RunClock | None = None,
+    before_compile=None,
 ) -> TrainResult:
     """Trains share `index` of `spec` into `shards/<index>` (resuming what it holds); its
     `wall_s` follows the run's `clock` when one is given, else its own."""
@@ -54,28 +55,44 @@ def train_share(
             resume,
             False,
             on_compiled=on_compiled,
+            before_compile=before_compile,
             shard=True,
             clock=clock,
         )
 
 
 def run_local_share(folder: RunFolder, index: int, core: int, clock: RunClock) -> None:
-    """One process of `train_local_processes`: trains its share on `core`; process 0 prints
-    `COMPILED` once its program is compiled (and cached) for the others.
+    """One process of `train_local_processes`: trains its share on `core`.
+
+    Every process starts at once. Process 0 compiles and prints `COMPILED` once its program
+    is in the persistent cache; the others trace and lower theirs meanwhile, then wait for a
+    line on stdin (the launcher's go, once process 0 has compiled) and load the program from
+    the cache. An end of stdin instead (process 0 failed) ends them at once, quietly.
 
     The backend starts on `core` (a one-thread compute pool, as every process has), the
-    compile runs on every core the launcher allowed (the others have not started yet), and
-    then every thread moves to `core`, so that the shares compute side by side, one a core.
+    compile runs on every core the launcher allowed, and then every thread moves to `core`,
+    so that the shares compute side by side, one a core.
     """
     threads.start_backend(core)
     compile_cache.enable()
+
+    def wait_for_process_0() -> None:
+        if not sys.stdin.readline():
+            raise SystemExit(1)  # process 0 failed: the launcher reports it
 
     def announce() -> None:
         threads.pin_every_thread({core})
         if index == 0:
             print(COMPILED, flush=True)
 
-    train_share(folder, folder.read_spec(), index, on_compiled=announce, clock=clock)
+    train_share(
+        folder,
+        folder.read_spec(),
+        index,
+        on_compiled=announce,
+        clock=clock,
+        before_compile=wait_for_process_0 if index else None,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

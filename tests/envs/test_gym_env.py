@@ -4,6 +4,7 @@ The envs are the test's own (`tests/envs/toy_gym.py`, registered on import as a 
 package would), gymnasium's CartPole and, with the box2d extra, LunarLander-v3.
 """
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -98,10 +99,11 @@ def test_train_eval_render_and_plot_a_registered_gym_env(tmp_path):
     assert report["per_seed"][0]["mean_return"] > 0.9, report
     line = _one_line(_jaxppo("eval", run, "--backend", "jax"))
     assert "stepped by gymnasium in Python" in line and "--backend gymnasium" in line
-    proc = _jaxppo("eval", run, "--render", tmp_path / "corridor.gif", "--json")
-    assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "corridor.gif").read_bytes()[:3] == b"GIF"
-    assert json.loads(proc.stdout)["frames"] in (2, 3, 4)  # straight to the right end
+    if importlib.util.find_spec("pygame") is not None:  # the render extra draws the frames
+        proc = _jaxppo("eval", run, "--render", tmp_path / "corridor.gif", "--json")
+        assert proc.returncode == 0, proc.stderr
+        assert (tmp_path / "corridor.gif").read_bytes()[:3] == b"GIF"
+        assert json.loads(proc.stdout)["frames"] in (2, 3, 4)  # straight to the right end
     proc = _jaxppo("plot", run, "--out", tmp_path / "curve.png")
     assert proc.returncode == 0, proc.stderr
     from jaxppo.analysis.policy import load_policy

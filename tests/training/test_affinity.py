@@ -87,3 +87,17 @@ def test_resume_under_other_cores_is_the_uninterrupted_run(tmp_path, every_core)
     proc = _jaxppo("train", "--resume", run)  # every core now
     assert proc.returncode == 0, proc.stderr
     _same_seed(run, every_core)
+
+
+def test_every_thread_has_the_process_cores_once_the_backend_started():
+    """The backend starts pinned (a one-thread compute pool), then every thread, those of
+    XLA's compiler among them, gets all the cores back: compiling uses them all."""
+    code = (
+        "import os, jax; from jaxppo.system import threads; threads.start_backend(); "
+        "jax.jit(lambda x: x + 1)(1); "
+        "print(sorted({tuple(sorted(os.sched_getaffinity(int(t)))) "
+        "for t in os.listdir('/proc/self/task')}))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == str([tuple(CORES)])

@@ -249,7 +249,7 @@ def test_shard_tail_follows_a_growing_file(tmp_path):
 
 
 def test_default_processes_follow_the_work(monkeypatch):
-    """A second process only where the work repays its start-up (1M steps per process)."""
+    """A second process only where the work repays its start-up (2M steps per process)."""
     from jaxppo.presets import PRESETS
     from jaxppo.store.spec import RunSpec
     from jaxppo.training import processes

@@ -1,0 +1,67 @@
+"""Compiles are reused in one process: a second `train` whose static config equals an
+earlier one's (only traced hyperparameters or the seed differ) compiles nothing, and one
+whose static config differs gets a program of its own."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from jaxppo.config import HyperParams
+from jaxppo.training import jax_program
+from jaxppo.training.trainer import train
+from tests.helpers import TINY
+
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+@pytest.fixture
+def count_compiles():
+    """A list that gets one entry per XLA compile while the test runs."""
+    compiles = []
+
+    def listener(event, duration, **kwargs):
+        if event == COMPILE_EVENT:
+            compiles.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    yield compiles
+    jax.monitoring.unregister_event_duration_listener(listener)
+
+
+def test_a_second_train_of_an_equal_static_config_compiles_nothing(tmp_path, count_compiles):
+    first = train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
+    assert count_compiles, "the first train compiled nothing: the test measures nothing"
+    count_compiles.clear()
+    second = train(
+        TINY, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "b", progress=False
+    )
+    assert count_compiles == []
+    assert second.compile_s < first.compile_s
+    # The reused program ran the second run's own seed and hyperparameters.
+    assert not np.array_equal(first.state.params, second.state.params)
+    alone = train(
+        TINY, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "c", progress=False
+    )
+    np.testing.assert_array_equal(second.state.params, alone.state.params)
+
+
+def test_another_static_config_gets_its_own_program(tmp_path, count_compiles):
+    train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
+    count_compiles.clear()
+    wider = dataclasses.replace(TINY, hidden_sizes=(8, 8))
+    result = train(wider, HyperParams(), seed=0, out_dir=tmp_path / "b", progress=False)
+    assert count_compiles, "a config of other shapes reused a program"
+    assert result.state.params.shape != train(
+        TINY, HyperParams(), seed=0, out_dir=tmp_path / "c", progress=False
+    ).state.params.shape
+
+
+def test_the_kept_programs_are_bounded(tmp_path, monkeypatch):
+    monkeypatch.setattr(jax_program, "KEPT_PROGRAMS", 2)
+    monkeypatch.setattr(jax_program, "_KEPT", type(jax_program._KEPT)())
+    for i, width in enumerate((4, 5, 6)):
+        config = dataclasses.replace(TINY, hidden_sizes=(width,))
+        train(config, HyperParams(), seed=0, out_dir=tmp_path / str(i), progress=False)
+    assert [key.config.hidden_sizes for key in jax_program._KEPT] == [(5,), (6,)]
