@@ -53,9 +53,12 @@ def test_another_static_config_gets_its_own_program(tmp_path, count_compiles):
     wider = dataclasses.replace(TINY, hidden_sizes=(8, 8))
     result = train(wider, HyperParams(), seed=0, out_dir=tmp_path / "b", progress=False)
     assert count_compiles, "a config of other shapes reused a program"
-    assert result.state.params.shape != train(
-        TINY, HyperParams(), seed=0, out_dir=tmp_path / "c", progress=False
-    ).state.params.shape
+    assert (
+        result.state.params.shape
+        != train(
+            TINY, HyperParams(), seed=0, out_dir=tmp_path / "c", progress=False
+        ).state.params.shape
+    )
 
 
 def test_the_kept_programs_are_bounded(tmp_path, monkeypatch):
