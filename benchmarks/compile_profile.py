@@ -4,7 +4,8 @@ emission and LLVM codegen for init and for the chunk, the program's size, and st
     python benchmarks/compile_profile.py --preset fast [--out benchmarks/results]
 
 Runs in this process as a `jaxppo` command does (the backend started with one compute
-thread, compile cache off), with the trainer's own functions (`training.jax_program`). Init
+thread, compile cache off), with the trainer's own functions and compiler options
+(`training.jax_program`). Init
 and the chunk are compiled one after the other here, so that each phase is measured alone
 (the trainer overlaps them). The XLA phases are read from JAX's profiler trace of each
 compile: `hlo_passes_s` is the compile less its backend, `emit_s` the thunk and kernel
@@ -57,6 +58,12 @@ except ImportError:  # a checkout from before it existed (profiling the code bef
         return init, run
 
 
+try:
+    from jaxppo.training.jax_program import INIT_COMPILER_OPTIONS
+except ImportError:  # a checkout from before jaxppo chose its own options
+    INIT_COMPILER_OPTIONS = {}
+
+
 from jaxppo.training.program import chunk_length  # noqa: E402
 
 STARTUP_S = time.perf_counter() - START  # interpreter, imports and the backend
@@ -82,7 +89,7 @@ def _xla_phases(trace_dir: str) -> dict[str, float]:
     }
 
 
-def _profile(jitted, *args) -> tuple[dict, object]:
+def _profile(jitted, *args, options=None) -> tuple[dict, object]:
     """Trace, lower and compile `jitted(*args)`, each timed; then the XLA phases of a second,
     profiled compile of the same program (the profiler slows what it records, so the first
     compile's time is the one reported)."""
@@ -91,15 +98,15 @@ def _profile(jitted, *args) -> tuple[dict, object]:
     t1 = time.perf_counter()
     lowered = traced.lower()
     t2 = time.perf_counter()
-    compiled = lowered.compile()
+    compiled = lowered.compile(options)
     t3 = time.perf_counter()
-    options = jax.profiler.ProfileOptions()
-    options.python_tracer_level = 0  # XLA's own events only
+    profiler_options = jax.profiler.ProfileOptions()
+    profiler_options.python_tracer_level = 0  # XLA's own events only
     with tempfile.TemporaryDirectory() as trace_dir:
         jax.clear_caches()  # so that the second compile compiles
         again = jitted.trace(*args).lower()
-        jax.profiler.start_trace(trace_dir, profiler_options=options)
-        again.compile()
+        jax.profiler.start_trace(trace_dir, profiler_options=profiler_options)
+        again.compile(options)
         jax.profiler.stop_trace()
         phases = _xla_phases(trace_dir)
     text = compiled.as_text()
@@ -136,7 +143,7 @@ def profile(preset: str, prng: str) -> dict:
     keys, hparams = member_inputs(spec)
     length = chunk_length(config.num_updates)
     init, run = program_functions(config, length)
-    init_row, init_compiled = _profile(jax.jit(init), keys, hparams)
+    init_row, init_compiled = _profile(jax.jit(init), keys, hparams, options=INIT_COMPILER_OPTIONS)
     chunk_row, chunk_compiled = _profile(run, jax.eval_shape(init, keys, hparams), np.int32(length))
     state = init_compiled(keys, hparams)
     state, _ = chunk_compiled(state, np.int32(length))  # the first chunk: warms the program

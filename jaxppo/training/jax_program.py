@@ -24,6 +24,13 @@ from jaxppo.training.program import Program
 
 KEPT_PROGRAMS = 8  # compiled (init, chunk) pairs kept in memory, least recently used dropped
 
+# Init runs once, so its machine code need not be fast: LLVM's -O1 instead of XLA's default
+# -O3 spends much less of its compile. Its bits are the same (random draws, a QR, env resets:
+# no reduction whose order the level could change; tests/training/test_program_reuse.py
+# compares every native env's). The chunk keeps XLA's defaults: at -O1 its reductions round
+# differently for some shapes.
+INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
+
 
 class CompiledPair(NamedTuple):
     """A config's compiled programs over a stack of agents."""
@@ -76,11 +83,11 @@ def compile_pair(
     with ThreadPoolExecutor(max_workers=1) as pool:
         init_lowered = jax.jit(init).lower(keys, hparams)
         if before_compile is None:
-            init_compiled = pool.submit(init_lowered.compile)
+            init_compiled = pool.submit(init_lowered.compile, INIT_COMPILER_OPTIONS)
         run_lowered = run.lower(jax.eval_shape(init, keys, hparams), np.int32(length))
         if before_compile is not None:
             before_compile()
-            init_compiled = pool.submit(init_lowered.compile)
+            init_compiled = pool.submit(init_lowered.compile, INIT_COMPILER_OPTIONS)
         run_compiled = run_lowered.compile()
         pair = CompiledPair(init_compiled.result(), run_compiled)
     _KEPT[key] = pair

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxppo import envs
 from jaxppo.config import HyperParams
 from jaxppo.training import jax_program
 from jaxppo.training.trainer import train
@@ -68,3 +69,32 @@ def test_the_kept_programs_are_bounded(tmp_path, monkeypatch):
         config = dataclasses.replace(TINY, hidden_sizes=(width,))
         train(config, HyperParams(), seed=0, out_dir=tmp_path / str(i), progress=False)
     assert [key.config.hidden_sizes for key in jax_program._KEPT] == [(5,), (6,)]
+
+
+def _host_bits(tree) -> list[np.ndarray]:
+    """Every leaf as a numpy array (typed keys as their data), copied off the device."""
+    leaves = []
+    for leaf in jax.tree_util.tree_leaves(tree):
+        if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            leaf = jax.random.key_data(leaf)
+        leaves.append(np.array(leaf))
+    return leaves
+
+
+@pytest.mark.parametrize("env_id", envs.registered_ids())
+def test_init_compiled_with_jaxppos_options_has_the_bits_of_xlas_defaults(env_id):
+    """Init is compiled with options of jaxppo's own (less of LLVM's time); its state is bit
+    for bit the one XLA's defaults compile, for every native env."""
+    from jaxppo.store.spec import RunSpec, member_inputs
+
+    config = dataclasses.replace(TINY, env=env_id, hidden_sizes=(64, 64))
+    spec = RunSpec(config, HyperParams(), 0, 2, ()).validate()
+    keys, hparams = member_inputs(spec)
+    init, _ = jax_program.program_functions(config, 2)
+    assert jax_program.INIT_COMPILER_OPTIONS, "no options of jaxppo's own: nothing compared"
+    states = [
+        _host_bits(jax.jit(init).lower(keys, hparams).compile(options)(keys, hparams))
+        for options in ({}, jax_program.INIT_COMPILER_OPTIONS)
+    ]
+    for ours, xlas in zip(*states, strict=True):
+        np.testing.assert_array_equal(ours, xlas)
