@@ -10,7 +10,9 @@ and the chunk are compiled one after the other here, so that each phase is measu
 (the trainer overlaps them). The XLA phases are read from JAX's profiler trace of each
 compile: `hlo_passes_s` is the compile less its backend, `emit_s` the thunk and kernel
 emission, `codegen_s` LLVM's machine-code generation (spread over the compiler's threads;
-wall time here), from a second, profiled compile of the same program.
+wall time here), from a second, profiled compile of the same program. Last, two
+`jaxppo.train` calls of the preset: the second, of an equal static config, reuses the
+first one's program (its seconds before the first update are reported).
 
 `--prng IMPL` profiles the same run with another of JAX's PRNG implementations (`rbg`,
 `unsafe_rbg`; seeds become `jax.random.key(seed, impl=IMPL)`): what a change of jaxppo's
@@ -134,6 +136,28 @@ def _use_prng(impl: str) -> None:
     )
 
 
+def _second_train(chosen) -> dict:
+    """Two `jaxppo.train` calls in this process with equal static configs (the second with
+    another seed and entropy coefficient, as a notebook's next cell): the second's seconds
+    before its first update (`compile_s`) and whole call."""
+    from jaxppo.training.trainer import train
+
+    with tempfile.TemporaryDirectory() as out:
+        train(chosen.config, chosen.hparams, 0, Path(out) / "first", progress=False)
+        start = time.perf_counter()
+        second = train(
+            chosen.config,
+            chosen.hparams.replace(ent_coef=chosen.hparams.ent_coef + 0.01),
+            1,
+            Path(out) / "second",
+            progress=False,
+        )
+        return {
+            "second_train_compile_s": second.compile_s,
+            "second_train_total_s": time.perf_counter() - start,
+        }
+
+
 def profile(preset: str, prng: str) -> dict:
     if prng != "threefry2x32":
         _use_prng(prng)
@@ -155,6 +179,7 @@ def profile(preset: str, prng: str) -> dict:
     jax.block_until_ready(state)
     steady_s = time.perf_counter() - steady_start
     return {
+        **_second_train(chosen),
         "preset": preset,
         "prng": prng,
         "machine": machine_info(),
@@ -194,6 +219,10 @@ def report(result: dict) -> list[str]:
         f"Start-up (interpreter, imports, backend): {result['startup_s']:.2f} s; steady SPS "
         f"after compiling: {result['steady_sps']:,.0f} over {result['steady_env_steps']:,} "
         "env steps.",
+        "",
+        "A second `jaxppo.train` in the same process, of an equal static config (another "
+        f"seed and ent_coef): {result['second_train_compile_s']:.2f} s before its first update, "
+        f"{result['second_train_total_s']:.2f} s in all.",
         "",
         "| phase | init | chunk |",
         "| --- | --- | --- |",
