@@ -1,6 +1,6 @@
 """`jaxppo bench`: the whole benchmark, as tables on stdout and files in a results folder.
 
-`--quick` (four to six minutes on a 2-core machine) measures small sizes and skips the peers;
+`--quick` measures small sizes and skips the peers;
 `--full` runs the article's workload (1,048,576 steps) for jaxppo and for every peer whose venv
 exists, and CartPole-v1 at the `cartpole` preset's total steps for jaxppo, rejax, SB3 and SBX.
 Env-only rows cover every registered env (gymnasium's classic control), against gymnax and

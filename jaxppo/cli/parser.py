@@ -265,7 +265,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
     _add_size_flags(
         bench,
-        quick="small sizes, no peers, about 7-8 minutes on 2 cores (default)",
+        quick="small sizes, no peers (default)",
         full="the article's 1M-step workload, with every installed peer",
     )
     bench.add_argument(
