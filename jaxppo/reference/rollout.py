@@ -31,6 +31,12 @@ def _sample_for_env(network: Network, params, stats, obs, noise):
     return sample.action, network.distribution.to_env(sample.action), *sample[1:]
 
 
+def make_act(network: Network):
+    """The jitted draw a rollout acts with: `(params, stats, obs [B, O], noise [B, ...]) ->
+    (action, env action, log_prob [B], value [B])`."""
+    return jax.jit(functools.partial(_sample_for_env, network))
+
+
 class GymnasiumRollout:
     """`num_envs` gymnasium environments and a jitted policy, collecting `[T, B]` batches."""
 
@@ -42,6 +48,7 @@ class GymnasiumRollout:
         seed: int,
         env_kwargs=(),
         mode: str = "sync",
+        act=None,
     ):
         # `env_kwargs` (a mapping or (name, value) pairs, as `Config.env_kwargs`): the
         # parameters of jaxppo's env, given to gymnasium's twin (ConfigError if it has none),
@@ -55,10 +62,20 @@ class GymnasiumRollout:
         self.num_envs = num_envs
         self.distribution = network.distribution
         # The jax rollout's own draw, (action [B, ...], log_prob [B], value [B]), and the
-        # conversion to what the env takes (the same `to_env` as the jax rollout's).
-        self._act = jax.jit(functools.partial(_sample_for_env, network))
+        # conversion to what the env takes (the same `to_env` as the jax rollout's); `act`, a
+        # `make_act(network)` compiled before, saves its compile.
+        self._act = act if act is not None else make_act(network)
         obs, _ = self.env.reset(seed=seed)
         self._first_obs = obs.astype(np.float32)
+
+    @staticmethod
+    def carry_shape(num_envs: int, obs_shape: tuple[int, ...]) -> EnvCarry:
+        """The shapes and dtypes of `initial_carry()`'s leaves."""
+        return EnvCarry(
+            env_state=(),
+            obs=jax.ShapeDtypeStruct((num_envs, *obs_shape), jnp.float32),
+            episode_return=jax.ShapeDtypeStruct((num_envs,), jnp.float32),
+        )
 
     def initial_carry(self) -> EnvCarry:
         """The carry to start training from: the first reset's observations."""

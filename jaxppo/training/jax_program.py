@@ -8,7 +8,6 @@ hyperparameters or seeds differ) runs at once, with no compile.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
@@ -20,9 +19,7 @@ from jaxppo.config import Config
 from jaxppo.ppo.stacking import over_seeds
 from jaxppo.ppo.update import make_init, make_run_chunk
 from jaxppo.store.spec import RunSpec, member_inputs
-from jaxppo.training.program import Program
-
-KEPT_PROGRAMS = 8  # compiled (init, chunk) pairs kept in memory, least recently used dropped
+from jaxppo.training.program import KeptPrograms, Program
 
 # Init runs once, so its machine code need not be fast: LLVM's -O1 instead of XLA's default
 # -O3 spends much less of its compile. Its bits are the same (random draws, a QR, env resets:
@@ -48,7 +45,7 @@ class ProgramKey(NamedTuple):
     x64: bool
 
 
-_KEPT: OrderedDict[ProgramKey, CompiledPair] = OrderedDict()
+KEPT = KeptPrograms()
 
 
 def program_functions(config: Config, length: int):
@@ -76,9 +73,10 @@ def compile_pair(
     into the persistent cache, so that it loads it rather than compiling it too.
     """
     key = ProgramKey(config, int(keys.shape[0]), length, bool(jax.config.jax_enable_x64))
-    if key in _KEPT:
-        _KEPT.move_to_end(key)
-        return _KEPT[key]
+    return KEPT.get(key, lambda: _compile(config, keys, hparams, length, before_compile))
+
+
+def _compile(config, keys, hparams, length, before_compile) -> CompiledPair:
     init, run = program_functions(config, length)
     with ThreadPoolExecutor(max_workers=1) as pool:
         init_lowered = jax.jit(init).lower(keys, hparams)
@@ -89,11 +87,7 @@ def compile_pair(
             before_compile()
             init_compiled = pool.submit(init_lowered.compile, INIT_COMPILER_OPTIONS)
         run_compiled = run_lowered.compile()
-        pair = CompiledPair(init_compiled.result(), run_compiled)
-    _KEPT[key] = pair
-    while len(_KEPT) > KEPT_PROGRAMS:
-        _KEPT.popitem(last=False)
-    return pair
+        return CompiledPair(init_compiled.result(), run_compiled)
 
 
 def compile_jax(

@@ -3,11 +3,13 @@ updates, a close), built by `jax_program` or `gymnasium_program` for the run's b
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import NamedTuple
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+from typing import Any, NamedTuple
 
 from jaxppo.ppo.update import TrainState, UpdateMetrics
 
+KEPT_PROGRAMS = 8  # compiled programs a backend keeps in memory, least recently used dropped
 TARGET_CHUNKS = 25  # progress/checkpoint granularity: about this many chunks per run
 
 
@@ -26,3 +28,26 @@ def chunk_length(num_updates: int, target_chunks: int = TARGET_CHUNKS) -> int:
     argument), so any number of updates works, primes included.
     """
     return max(1, -(-num_updates // target_chunks))
+
+
+class KeptPrograms:
+    """Compiled programs kept for the process's life, keyed by what they depend on (the
+    static config, shapes, x64), at most `limit` of them, the least recently used dropped."""
+
+    def __init__(self, limit: int = KEPT_PROGRAMS):
+        self.limit = limit
+        self._kept: OrderedDict[Hashable, Any] = OrderedDict()
+
+    def keys(self) -> list[Hashable]:
+        return list(self._kept)
+
+    def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
+        """The program kept under `key`, or `build()`'s, kept from now on."""
+        if key in self._kept:
+            self._kept.move_to_end(key)
+            return self._kept[key]
+        program = build()
+        self._kept[key] = program
+        while len(self._kept) > self.limit:
+            self._kept.popitem(last=False)
+        return program

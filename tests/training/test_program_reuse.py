@@ -10,7 +10,8 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.config import HyperParams
-from jaxppo.training import jax_program
+from jaxppo.training import gymnasium_program, jax_program
+from jaxppo.training.program import KeptPrograms
 from jaxppo.training.trainer import train
 from tests.helpers import TINY
 
@@ -62,13 +63,24 @@ def test_another_static_config_gets_its_own_program(tmp_path, count_compiles):
     )
 
 
+def test_the_gymnasium_backend_reuses_its_compiled_pieces(tmp_path, count_compiles):
+    config = dataclasses.replace(TINY, env_backend="gymnasium")
+    first = train(config, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
+    assert (config, False) in gymnasium_program.KEPT.keys()
+    count_compiles.clear()
+    again = train(config, HyperParams(), seed=0, out_dir=tmp_path / "b", progress=False)
+    assert count_compiles == [], "a second gymnasium-backend run compiled again"
+    np.testing.assert_array_equal(first.state.params, again.state.params)
+    other = train(config, HyperParams(), seed=1, out_dir=tmp_path / "c", progress=False)
+    assert not np.array_equal(first.state.params, other.state.params)
+
+
 def test_the_kept_programs_are_bounded(tmp_path, monkeypatch):
-    monkeypatch.setattr(jax_program, "KEPT_PROGRAMS", 2)
-    monkeypatch.setattr(jax_program, "_KEPT", type(jax_program._KEPT)())
+    monkeypatch.setattr(jax_program, "KEPT", KeptPrograms(limit=2))
     for i, width in enumerate((4, 5, 6)):
         config = dataclasses.replace(TINY, hidden_sizes=(width,))
         train(config, HyperParams(), seed=0, out_dir=tmp_path / str(i), progress=False)
-    assert [key.config.hidden_sizes for key in jax_program._KEPT] == [(5,), (6,)]
+    assert [key.config.hidden_sizes for key in jax_program.KEPT.keys()] == [(5,), (6,)]
 
 
 def _host_bits(tree) -> list[np.ndarray]:
