@@ -14,7 +14,7 @@ variables, running the same `jaxppo` command line with the compile cache off.
 
 Prints one row per pair (wall and CPU seconds of each side, ratio B/A) and the median ratio
 with its min-max; writes `benchmarks/results/paired_<name>.json` with the machine's record.
-Every run gets a fresh `--out` folder (in a temporary directory) when the command trains
+Every run gets a fresh `--out` folder (in a temporary directory) when the command trains, checks
 or benchmarks. For `bench`, each run's own figures of jaxppo (steady SPS, process, compile
 and wall seconds of every jaxppo row of its JSON) are kept too, and their median B/A is
 printed per figure: `-- bench --quick` compares two checkouts' whole benchmark, pair by pair.
@@ -113,7 +113,7 @@ def parse_env(pairs: list[str]) -> dict[str, str]:
 def run_once(side: Side, command: list[str], out_dir: Path) -> Timing:
     launch = LAUNCH if (side.checkout / "jaxppo" / "__main__.py").exists() else LAUNCH_OLD
     argv = list(command)
-    if argv and argv[0] in ("train", "sweep", "bench") and "--out" not in argv:
+    if argv and argv[0] in ("train", "sweep", "bench", "check") and "--out" not in argv:
         argv += ["--out", str(out_dir)]
     argv = [sys.executable, "-c", launch, str(side.checkout), *argv]
     if side.command is not None:

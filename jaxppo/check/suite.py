@@ -57,9 +57,11 @@ PLANS = {
 }
 
 
-def _x64_sections(
+def _start_x64_sections(
     run_dir: Path | None, quick: bool, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID
-) -> list[Section]:
+) -> subprocess.Popen:
+    """Starts the x64 sections in a process of their own (x64 is process-wide), which runs
+    beside this one's float32 sections; `_x64_sections` collects them."""
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
     cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
     cmd += ["--env", env_id]
@@ -67,11 +69,17 @@ def _x64_sections(
         cmd.append("--quick")
     if env_kwargs:
         cmd += ["--env-kwargs", ",".join(f"{k}={v}" for k, v in env_kwargs)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _x64_sections(proc: subprocess.Popen) -> list[Section]:
+    """The started x64 process's sections, once it has finished (one failed section if it
+    failed, with its last line of stderr)."""
+    stdout, stderr = proc.communicate()
     if proc.returncode != 0:
-        tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
+        tail = stderr.strip().splitlines()[-1:] or ["no output"]
         return [Section("x64 parity", False, {"error": tail[0]})]
-    return [Section(**d) for d in json.loads(proc.stdout.strip().splitlines()[-1])]
+    return [Section(**d) for d in json.loads(stdout.strip().splitlines()[-1])]
 
 
 def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
@@ -271,17 +279,20 @@ def run(
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
     policy = parity.policy_functions(str(run_dir))
     on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
-    sections = [parity.dynamics(plan.num_cases, plan.num_episodes, **on_env)]
-    x64 = _x64_sections(run_dir, quick=mode == "quick", **on_env)
-    sections.append(x64[0])
-    sections.append(parity.reset_distribution(plan.num_resets, **on_env))
-    evaluation = parity.evaluation_parity(
-        policy, plan.injected_starts, plan.eval_episodes, **on_env
-    )
-    sections.append(evaluation)
-    sections += x64[1:]
-    learning, curves = learning_parity(plan, out, **on_env)
-    sections.append(learning)
+    x64_process = _start_x64_sections(run_dir, quick=mode == "quick", **on_env)
+    try:
+        dynamics = parity.dynamics(plan.num_cases, plan.num_episodes, **on_env)
+        resets = parity.reset_distribution(plan.num_resets, **on_env)
+        evaluation = parity.evaluation_parity(
+            policy, plan.injected_starts, plan.eval_episodes, **on_env
+        )
+        learning, curves = learning_parity(plan, out, **on_env)
+        x64 = _x64_sections(x64_process)
+    finally:
+        if x64_process.poll() is None:  # this process failed: the x64 one is not wanted
+            x64_process.kill()
+            x64_process.wait()
+    sections = [dynamics, x64[0], resets, evaluation, *x64[1:], learning]
     if plan.article is not None and env_id == parity.DEFAULT_ENV_ID:  # the article's env
         sections += article.sections(plan.article, out, env_kwargs=env_kwargs)
     solved = envs.make(env_id, **dict(env_kwargs)).solved_return

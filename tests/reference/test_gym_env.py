@@ -129,7 +129,8 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
 def test_x64_subprocess_of_the_check_gets_the_kwargs():
     from jaxppo.check import suite
 
-    sections = suite._x64_sections(None, quick=True, env_kwargs=(("g", 12.0),))
+    process = suite._start_x64_sections(None, quick=True, env_kwargs=(("g", 12.0),))
+    sections = suite._x64_sections(process)
     assert [s.title for s in sections] == ["Dynamics (x64)"], sections
     assert sections[0].passed, sections[0].figures
     assert sections[0].figures["env parameters"] == "g=12.0"
