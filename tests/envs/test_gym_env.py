@@ -31,7 +31,7 @@ def _jaxppo(*args, timeout=600):
         text=True,
         timeout=timeout,
         cwd=ROOT,  # where `tests.envs.toy_gym` imports from, as a user's package would
-        env={**os.environ, "JAXPPO_COMPILE_CACHE": "0"},
+        env=dict(os.environ),
     )
 
 

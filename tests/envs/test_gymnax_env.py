@@ -113,7 +113,7 @@ def _jaxppo(*args):
         capture_output=True,
         text=True,
         timeout=600,
-        env={**os.environ, "JAXPPO_COMPILE_CACHE": "0"},
+        env=dict(os.environ),
     )
 
 

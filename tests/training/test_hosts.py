@@ -14,7 +14,7 @@ TINY = ["--total-steps", "4096", "--num-envs", "4", "--num-steps", "64", "--mini
 
 
 def jaxppo(*args, timeout=120):
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     for name in ("SLURM_JOB_ID", "SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"):  # no cluster here
         env.pop(name, None)
     return subprocess.run(
@@ -63,7 +63,7 @@ def test_processes_started_with_different_flags_all_refuse(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     procs = [
         subprocess.Popen(
             [

@@ -24,7 +24,7 @@ def free_port() -> int:
 
 
 def start(out, port, index, *extra) -> subprocess.Popen:
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     for name in ("SLURM_JOB_ID", "SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"):
         env.pop(name, None)
     return subprocess.Popen(
@@ -133,7 +133,7 @@ def test_resume_with_cluster_flags_resumes_the_job_over_them(tmp_path):
     finally:
         stop(*job)  # both killed mid-run: only the shards' checkpoints are kept
     assert not (run / "checkpoint.msgpack").exists()
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     port = free_port()
     resumed = [
         subprocess.Popen(

@@ -19,7 +19,7 @@ COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
 
 @pytest.fixture
-def count_compiles():
+def count_compiles(fresh_compiles):
     """A list that gets one entry per XLA compile while the test runs."""
     compiles = []
 

@@ -8,11 +8,10 @@ import time
 
 import pytest
 
-from tests.training.test_reliability import (  # noqa: F401 -- the module's compile cache
+from tests.training.test_reliability import (
     TINY,
     jaxppo,
     one_line_error,
-    shared_compile_cache,
     train_tiny,
 )
 

@@ -36,22 +36,9 @@ UPDATES = 40
 SLOW = ["--total-steps", "1536000", "--hidden-sizes", "64,64", "--num-epochs", "8"]
 
 
-_CACHE = {}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def shared_compile_cache(tmp_path_factory):
-    # These processes test the run folder, not compilation: one cache for the module lets
-    # each of them load the few programs it needs instead of compiling them again.
-    _CACHE["dir"] = str(tmp_path_factory.mktemp("xla-cache"))
-    yield
-    _CACHE.clear()
-
-
 def _env(**extra):
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": _CACHE.get("dir", "0")}
-    env.update(extra)
-    return env
+    """The subprocesses' environment (the run's shared compile cache included), plus `extra`."""
+    return {**os.environ, **extra}
 
 
 KILL_AT = Path(__file__).parents[1] / "kill_at.py"

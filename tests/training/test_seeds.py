@@ -83,7 +83,7 @@ def test_multi_seed_resume_equals_uninterrupted(tmp_path, sixteen):
 
 
 def _jaxppo(*args, cwd=None):
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     return subprocess.run(
         [sys.executable, "-m", "jaxppo", *map(str, args)],
         capture_output=True, text=True, timeout=600, env=env, cwd=cwd,
@@ -119,7 +119,7 @@ def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "job"
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     procs = [
         subprocess.Popen(
             [
@@ -170,7 +170,7 @@ SLOW = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8
 def _start_slow_two_process_run(run, longer=()) -> subprocess.Popen:
     """`jaxppo train` of 2 seeds over 2 processes, long enough to be hit mid-run (`longer`:
     flags after SLOW's, which win)."""
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     return subprocess.Popen(
         [sys.executable, "-m", "jaxppo", "train", *FLAGS, *SLOW, *longer, "--num-seeds", "2",
          "--processes", "2", "--out", str(run)],
@@ -311,7 +311,7 @@ def test_editing_processes_in_config_json_is_refused_not_retrained(tmp_path):
     import json
 
     run = tmp_path / "edited"
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": "0"}
+    env = dict(os.environ)
     args = [*FLAGS, "--num-seeds", "2", "--processes", "2", "--out", str(run)]
     assert _jaxppo("train", *args).returncode == 0
     before = (run / "metrics.csv").read_text()

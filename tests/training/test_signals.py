@@ -9,13 +9,12 @@ import time
 
 import pytest
 
-from tests.training.test_reliability import (  # noqa: F401 -- the module's compile cache
+from tests.training.test_reliability import (
     SLOW,
     TINY,
     _env,
     metric_updates,
     one_line_error,
-    shared_compile_cache,
 )
 from tests.training.test_seeds import _share_pid
 
