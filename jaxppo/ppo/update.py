@@ -307,13 +307,12 @@ def split_update_key(key: jax.Array) -> UpdateKeys:
     return UpdateKeys(next_key, rollout_key, epochs_key)
 
 
-def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, UpdateMetrics]]:
-    """Returns the pure `update(state) -> (state, UpdateMetrics)` for this config: a rollout of
-    `num_steps` in every environment, then `learn` on it."""
+def make_collect(config: Config) -> Callable[[TrainState], tuple[UpdateKeys, EnvCarry, Transition]]:
+    """Returns the pure `collect(state) -> (the update's keys, env carry after, Transition
+    [T, B, ...])`: an update's key split and its rollout of `num_steps` in every environment."""
     parts = make_components(config)
-    learn = make_learn(config)
 
-    def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+    def collect(state: TrainState) -> tuple[UpdateKeys, EnvCarry, Transition]:
         keys = split_update_key(state.key)
         env_carry, traj = rollout(
             keys.rollout,
@@ -326,6 +325,19 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
             num_steps=config.num_steps,
             unroll=config.scan_unroll,
         )
+        return keys, env_carry, traj
+
+    return collect
+
+
+def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, UpdateMetrics]]:
+    """Returns the pure `update(state) -> (state, UpdateMetrics)` for this config: a rollout of
+    `num_steps` in every environment, then `learn` on it."""
+    collect = make_collect(config)
+    learn = make_learn(config)
+
+    def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+        keys, env_carry, traj = collect(state)
         return learn(state.replace(key=keys.next), traj, env_carry, keys.epochs)
 
     return update

@@ -40,6 +40,7 @@ class GymnasiumFunctions(NamedTuple):
     init: Any  # jax.stages.Compiled: (key, hparams) -> TrainState (jax env state unused)
     learn: Any  # jax.stages.Compiled: (state, traj, carry, epochs key) -> (state, metrics)
     act: Any  # jitted (params, stats, obs [B, O], noise [B, ...]) -> the rollout's draw
+    network: Any  # the config's Network, which `act` applies
 
 
 def _compile(config: Config, key: jax.Array, hparams) -> GymnasiumFunctions:
@@ -57,7 +58,7 @@ def _compile(config: Config, key: jax.Array, hparams) -> GymnasiumFunctions:
     keys = jax.eval_shape(split_update_key, state.key)
     learn = jax.jit(make_learn(config), donate_argnums=0)
     learn = learn.lower(state, example, carry, keys.epochs).compile()
-    return GymnasiumFunctions(lowered.compile(), learn, make_act(parts.network))
+    return GymnasiumFunctions(lowered.compile(), learn, make_act(parts.network), parts.network)
 
 
 def _stack(tree: Any) -> Any:
@@ -85,7 +86,7 @@ def compile_gymnasium(spec: RunSpec, length: int) -> Program:
     gym = GymnasiumRollout(
         config.env,
         config.num_envs,
-        make_components(config).network,
+        fns.network,
         spec.seed,
         env_kwargs=config.env_kwargs,
         mode=config.gym_vector,

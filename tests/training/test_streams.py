@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 from jaxppo.config import HyperParams
-from jaxppo.ppo.rollout import rollout
 from jaxppo.ppo.seeding import keys_from_seeds
-from jaxppo.ppo.update import acting_stats, make_components, make_init, split_update_key
+from jaxppo.ppo.update import make_collect, make_init
 from jaxppo.store.spec import stack_hparams
 from tests.helpers import TINY
 
@@ -35,22 +34,10 @@ SEED_SETS = {
 def first_actions_of(seed_sets: dict[str, list[int]]) -> dict[str, np.ndarray]:
     """Each set's `[S, T * B]` float actions in every agent's first rollout, drawn exactly as
     training draws them (init, then the first update's rollout key); all sets in one call."""
-    parts = make_components(CONFIG)
-    init = make_init(CONFIG)
+    init, collect = make_init(CONFIG), make_collect(CONFIG)
 
     def one(key, hparams):
-        state = init(key, hparams)
-        keys = split_update_key(state.key)
-        _, traj = rollout(
-            keys.rollout,
-            state.env,
-            state.params,
-            acting_stats(CONFIG, state),
-            vec_env=parts.vec_env,
-            env_params=parts.env_params,
-            network=parts.network,
-            num_steps=CONFIG.num_steps,
-        )
+        _, _, traj = collect(init(key, hparams))
         return traj.action.reshape(-1)
 
     seeds = [seed for values in seed_sets.values() for seed in values]
