@@ -8,13 +8,23 @@ would otherwise raise inside the clean-up, lose its message, and reach Python's 
 handler, which exits by SIGINT (status -2 instead of 130). So after the first, both are only
 noted.
 
+The exception is never raised inside Python's import machinery, a garbage-collection
+callback or a `__del__`: there it would either leave the import lock held (so a thread
+importing beside the main one waits for it forever, and so does the interpreter's exit) or
+be printed as "Exception ignored" and lost while the run went on. A signal that arrives
+there is sent again a moment later, until the main thread is out of them.
+
 A signal that the process inherited as ignored (`nohup`, a background job of a
 non-interactive shell) stays ignored: whoever started the process asked for that.
 """
 
 from __future__ import annotations
 
+import gc
+import os
 import signal
+import threading
+from types import FrameType
 
 STOPPING = (signal.SIGINT, signal.SIGTERM)
 
@@ -32,12 +42,40 @@ def stop_on_first_signal(ignored: frozenset[int] = frozenset()) -> None:
     def handler(signum, frame):
         if stopping[0]:
             return  # the clean-up of the first one is under way
+        if unsafe_to_interrupt(frame):
+            _send_again(signum)
+            return
         stopping[0] = True
         raise KeyboardInterrupt
 
     for sig in STOPPING:
         if sig not in ignored:
             signal.signal(sig, handler)
+
+
+RETRY_S = 0.01  # how soon a signal that arrived in unsafe code is sent again
+
+
+def unsafe_to_interrupt(frame: FrameType | None) -> bool:
+    """Whether raising in `frame` (a signal handler's frame argument) could leave the
+    interpreter stuck or lose the exception: any frame of the stack inside the import
+    machinery, a `__del__`, or one of `gc.callbacks`."""
+    callbacks = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+    while frame is not None:
+        code = frame.f_code
+        if code.co_filename.startswith("<frozen importlib") or code.co_name == "__del__":
+            return True
+        if code in callbacks:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _send_again(signum: int) -> None:
+    # A thread, not an alarm: SIGALRM may be someone else's (a test runner's timeout).
+    timer = threading.Timer(RETRY_S, os.kill, (os.getpid(), signum))
+    timer.daemon = True
+    timer.start()
 
 
 def note_signals(ignored: frozenset[int]) -> tuple[list[int], dict]:

@@ -134,3 +134,47 @@ def test_children_die_with_a_killed_parent(tmp_path):
         time.sleep(0.1)
     assert not any(_share_pid(run, k) for k in (0, 1)), "a child outlived its parent"
     assert all(map(_lock_is_free, locks)), "a shard is still locked"
+
+
+# The two places a stopping signal used to land badly, made to happen every time: each
+# script installs jaxppo's handler and sends itself SIGTERM from inside the place, then
+# waits in plain code, where the KeyboardInterrupt must arrive (exit 130, not "ignored").
+_UNSAFE_PLACES = {
+    "a garbage-collection callback": (
+        "import gc\n"
+        "def callback(phase, info):\n"
+        "    if phase == 'start': os.kill(os.getpid(), signal.SIGTERM); sum(range(10**5))\n"
+        "gc.callbacks.append(callback); gc.collect(); gc.callbacks.remove(callback)\n"
+    ),
+    "an import": (
+        "sys.path.insert(0, sys.argv[1])\n"
+        "open(os.path.join(sys.argv[1], 'planted.py'), 'w').write(\n"
+        "    'import os, signal\\nos.kill(os.getpid(), signal.SIGTERM)\\n'\n"
+        "    'sum(range(10**5))\\nFINISHED = True\\n')\n"
+        "import planted\n"
+        "assert planted.FINISHED\n"
+    ),
+}
+
+
+@pytest.mark.parametrize("place", sorted(_UNSAFE_PLACES))
+def test_a_signal_in_unsafe_code_is_delivered_once_out_of_it(tmp_path, place):
+    # Before: inside a gc callback the KeyboardInterrupt was printed as "Exception ignored"
+    # and the run trained on to exit 0; inside an import it could leave the import lock
+    # held, and the process hung at exit waiting for a thread that imported beside it.
+    code = (
+        "import os, signal, sys, time\n"
+        "from jaxppo.system import signals\n"
+        "signals.stop_on_first_signal()\n" + _UNSAFE_PLACES[place] + "try:\n"
+        "    time.sleep(30)\n"
+        "except KeyboardInterrupt:\n"
+        "    sys.exit(130)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 130, (proc.returncode, proc.stderr)
+    assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
