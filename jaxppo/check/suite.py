@@ -171,6 +171,10 @@ def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = No
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     for name, runs in curves.items():
+        # A seed that finished no episode (a budget shorter than one) has no curve to draw.
+        runs = [(steps, returns) for steps, returns in runs if np.isfinite(returns).any()]
+        if not runs:
+            continue
         grid = np.asarray(runs[0][0], float)
         ys = []
         for steps, returns in runs:

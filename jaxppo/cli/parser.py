@@ -294,11 +294,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     _add_size_flags(
         check,
-        quick="smaller budgets (100k learning steps per seed, fewer cases and resets): one to "
-        "two minutes on 2 cores",
+        quick="smaller budgets (100k learning steps per seed, fewer cases and resets)",
         full="the default: the presets' whole learning budgets, and for Pendulum-v1 the "
-        "article reference when the torch peer venv exists (else reported as not run); about "
-        "15 minutes, 40 with the article reference",
+        "article reference when the torch peer venv exists (else reported as not run)",
     )
     check.add_argument(
         "--run",
