@@ -1,6 +1,10 @@
-"""Test options and the run's shared compile cache.
+"""Test tiers and the run's shared compile cache.
 
-`--runslow` runs the `slow` tests; `x64` tests run only under JAX_ENABLE_X64=1.
+Tiers, by marker: the default suite is every test not marked; `--runintegration` adds the
+`integration` tests (real processes signalled, killed, run over processes or a
+`jax.distributed` job, received folders), `--runslow` the `slow` ones (learning to a
+threshold, the check, the bench rows); `x64` tests run only under JAX_ENABLE_X64=1. A tier
+named in `-m` (`pytest -m integration`) runs too. A test left out says which flag runs it.
 
 One persistent compile cache serves the whole pytest run (every xdist worker and every
 subprocess a test starts inherit it): a program one test compiled loads from disk in the
@@ -37,17 +41,32 @@ def pytest_unconfigure(config):
         shutil.rmtree(_CREATED_CACHE, ignore_errors=True)
 
 
+TIERS = ("integration", "slow")  # marker = option --run<marker>
+
+
 def pytest_addoption(parser):
-    parser.addoption("--runslow", action="store_true", default=False, help="run slow tests")
+    for tier in TIERS:
+        parser.addoption(
+            f"--run{tier}", action="store_true", default=False, help=f"run the {tier} tests"
+        )
+
+
+def _tier_asked(config, tier: str) -> bool:
+    return config.getoption(f"--run{tier}") or tier in (config.getoption("-m") or "")
 
 
 def pytest_collection_modifyitems(config, items):
     x64 = bool(jax.config.jax_enable_x64)
-    skip_slow = pytest.mark.skip(reason="slow: run with --runslow")
     skip_x64 = pytest.mark.skip(reason="x64: run with JAX_ENABLE_X64=1")
+    skips = {
+        tier: pytest.mark.skip(reason=f"{tier}: run with --run{tier}")
+        for tier in TIERS
+        if not _tier_asked(config, tier)
+    }
     for item in items:
-        if "slow" in item.keywords and not config.getoption("--runslow"):
-            item.add_marker(skip_slow)
+        for tier, skip in skips.items():
+            if tier in item.keywords:
+                item.add_marker(skip)
         if "x64" in item.keywords and not x64:
             item.add_marker(skip_x64)
 
@@ -70,3 +89,62 @@ def fresh_compiles(monkeypatch):
     yield
     jax.config.update("jax_enable_compilation_cache", enabled)
     compilation_cache.reset_cache()
+
+
+# --- finished runs, built once per test process and shared ---------------------------------
+# Read-only: a test that damages one works on `helpers.copy_run(...)` of it. Each is trained by the
+# command itself; the multi-process one in a real process, as only a process starts shares.
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """`jaxppo train` of `TINY_RUN`, one seed, to its end."""
+    from jaxppo.cli import main
+    from tests.helpers import TINY_RUN_FLAGS
+
+    run = tmp_path_factory.mktemp("finished") / "run"
+    assert main(["train", *TINY_RUN_FLAGS, "--out", str(run)]) == 0
+    return run
+
+
+@pytest.fixture(scope="session")
+def multi_seed_run(tmp_path_factory):
+    """`jaxppo train` of `TINY_RUN`, seeds 0 and 1 in one process."""
+    from jaxppo.cli import main
+    from tests.helpers import TINY_RUN_FLAGS
+
+    run = tmp_path_factory.mktemp("seeds") / "run"
+    argv = ["train", *TINY_RUN_FLAGS, "--num-seeds", "2", "--processes", "1", "--out", str(run)]
+    assert main(argv) == 0
+    return run
+
+
+@pytest.fixture(scope="session")
+def multi_process_run(tmp_path_factory):
+    """`jaxppo train` of `TINY_RUN`, seeds 0 and 1 over two processes (merged at its end)."""
+    from tests.helpers import TINY_RUN_FLAGS
+    from tests.launch import jaxppo
+
+    run = tmp_path_factory.mktemp("processes") / "run"
+    proc = jaxppo("train", *TINY_RUN_FLAGS, "--num-seeds", "2", "--processes", "2", "--out", run)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return run
+
+
+@pytest.fixture(scope="session")
+def finished_sweep(tmp_path_factory):
+    """`jaxppo sweep` of lr x ent_coef (2 x 2) with 2 seeds in one process:
+    `(folder, what it printed on stdout)`."""
+    import contextlib
+    import io
+
+    from jaxppo.cli import main
+    from tests.helpers import SWEEP_FLAGS
+
+    out = tmp_path_factory.mktemp("sweep") / "grid"
+    argv = ["sweep", *SWEEP_FLAGS, "--lr", "1e-4,1e-3", "--ent-coef", "0,0.01",
+            "--num-seeds", "2", "--processes", "1", "--out", str(out)]  # fmt: skip
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        assert main(argv) == 0
+    return out, stdout.getvalue()

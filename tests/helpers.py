@@ -4,8 +4,12 @@ Imported as `from tests.helpers import TINY`; derive variants with `dataclasses.
 """
 
 import builtins
+import csv
 import dataclasses
 import functools
+import os
+import shutil
+from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -60,22 +64,102 @@ class Steps(NamedTuple):
     truncated: np.ndarray
 
 
+_SIZES = ("total_steps", "num_envs", "num_steps", "minibatch_size", "num_epochs", "hidden_sizes")
+
+
+def flags_of(config: Config) -> list[str]:
+    """The `jaxppo train` flags of `config` and `--no-progress`: what a subprocess test
+    passes to train exactly what an in-process test builds from the same `Config`. The sizes
+    are always given (a preset on the same line must not change them); other fields when
+    they differ from the default."""
+    flags = []
+    for field in dataclasses.fields(Config):
+        value = getattr(config, field.name)
+        if value == field.default and field.name not in _SIZES:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | str | tuple):
+            raise TypeError(f"flags_of: no flag form for {field.name}={value!r}")
+        text = ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+        flags += ["--" + field.name.replace("_", "-"), text]
+    return [*flags, "--no-progress"]
+
+
+# The run the process-level tests start, kill, resume and attack: 40 updates of 512 steps,
+# trained in 20 chunks of 2 (a checkpoint after each), that compiles and trains in seconds.
+TINY_RUN = Config(
+    total_steps=40 * 512,
+    num_envs=4,
+    num_steps=128,
+    minibatch_size=128,
+    num_epochs=1,
+    hidden_sizes=(8,),
+)
+TINY_RUN_FLAGS = flags_of(TINY_RUN)
+TINY_RUN_UPDATES = TINY_RUN.num_updates
+
 # `jaxppo train` flags of a run that compiles and trains in seconds (add --env, --out, ...).
-SMALL_FLAGS = [
-    "--total-steps",
-    "2048",
-    "--num-envs",
-    "4",
-    "--num-steps",
-    "64",
-    "--minibatch-size",
-    "64",
-    "--num-epochs",
-    "1",
-    "--hidden-sizes",
-    "8,8",
-    "--no-progress",
-]
+SMALL_FLAGS = flags_of(
+    Config(
+        total_steps=2048,
+        num_envs=4,
+        num_steps=64,
+        minibatch_size=64,
+        num_epochs=1,
+        hidden_sizes=(8, 8),
+    )
+)
+
+
+# `jaxppo train` flags of the multi-seed tests (add --num-seeds, --processes, --out), and
+# what makes that run last long enough to be signalled or read while it trains.
+SEEDS_FLAGS = [
+    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
+    "--minibatch-size", "64", "--num-epochs", "2", "--hidden-sizes", "16,16", "--no-progress",
+]  # fmt: skip
+SLOW_SEEDS_FLAGS = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+
+# `jaxppo sweep` flags of combinations that train in seconds (add the swept values).
+SWEEP_FLAGS = [
+    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
+    "--minibatch-size", "64", "--num-epochs", "1", "--hidden-sizes", "8", "--no-progress",
+]  # fmt: skip
+
+
+def copy_run(run: Path, dst: Path) -> Path:
+    """A copy of the run folder `run` at `dst`, links kept as links (for a test that damages
+    or extends a shared run)."""
+    shutil.copytree(run, dst, symlinks=True)
+    return dst
+
+
+def metric_updates(run: Path) -> list[int]:
+    """The `update` column of `run`'s metrics.csv."""
+    with (run / "metrics.csv").open() as f:
+        return [int(r["update"]) for r in csv.DictReader(f)]
+
+
+def checkpoint_update(run: Path) -> int:
+    """The update `run`'s checkpoint holds."""
+    from jaxppo.analysis.policy import load_run
+
+    return load_run(run).update
+
+
+def share_pid(run: Path, share: int) -> int | None:
+    """The pid of the process training `share` of the multi-process run `run` (read from
+    /proc), or None."""
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"jaxppo.training.share" in argv and str(run).encode() in argv:
+            if argv[argv.index(b"--share") + 1] == str(share).encode():
+                return int(entry)
+    return None
 
 
 def hide_package(monkeypatch, package: str) -> None:

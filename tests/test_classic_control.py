@@ -4,8 +4,6 @@ the same action noise."""
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import gymnasium
 import jax
@@ -21,6 +19,7 @@ from jaxppo.ppo.update import make_components, make_init
 from jaxppo.reference.rollout import GymnasiumRollout
 from jaxppo.training.trainer import train
 from tests import helpers
+from tests.launch import in_process, jaxppo
 
 NEW_ENVS = ("CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0")
 TINY = dataclasses.replace(helpers.TINY, total_steps=2 * 256, num_steps=64, minibatch_size=64)
@@ -83,25 +82,19 @@ def test_gymnasium_backend_trains_a_discrete_env(tmp_path):
     assert result.metrics["episodes"].sum() > 0
 
 
-def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxppo.cli", *args], capture_output=True, text=True, timeout=600
-    )
-
-
 SMALL_FLAGS = ["--env", "CartPole-v1", *helpers.SMALL_FLAGS]
 
 
 def test_cartpole_from_the_command_line_seeds_sweep_eval_plot(tmp_path):
     run, sweep = tmp_path / "seeds", tmp_path / "sweep"
-    done = _cli("train", *SMALL_FLAGS, "--num-seeds", "2", "--processes", "1", "--out", str(run))
+    done = jaxppo("train", *SMALL_FLAGS, "--num-seeds", "2", "--processes", "1", "--out", str(run))
     assert done.returncode == 0, done.stderr
-    done = _cli("eval", str(run), "--backend", "gymnasium", "--episodes", "3", "--json")
+    done = jaxppo("eval", str(run), "--backend", "gymnasium", "--episodes", "3", "--json")
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert [r["seed"] for r in report["per_seed"]] == [0, 1]
     assert all(r["episodes"] == 3 for r in report["per_seed"])
-    done = _cli(
+    done = jaxppo(
         "sweep",
         *SMALL_FLAGS,
         "--lr",
@@ -116,17 +109,17 @@ def test_cartpole_from_the_command_line_seeds_sweep_eval_plot(tmp_path):
     assert done.returncode == 0, done.stderr
     assert (sweep / "sweep.md").is_file() and (sweep / "best.toml").is_file()
     (sweep_run,) = (sweep / "runs").iterdir()  # one static group
-    done = _cli("plot", str(run), str(sweep_run), "--out", str(tmp_path / "curves.png"))
+    done = jaxppo("plot", str(run), str(sweep_run), "--out", str(tmp_path / "curves.png"))
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "curves.png").is_file()
 
 
-def test_cartpole_renders_with_gymnasiums_renderer(tmp_path):
+def test_cartpole_renders_with_gymnasiums_renderer(tmp_path, capsys):
     pytest.importorskip("pygame")
     run = tmp_path / "run"
-    assert _cli("train", *SMALL_FLAGS, "--out", str(run)).returncode == 0
+    assert in_process(capsys, "train", *SMALL_FLAGS, "--out", run).returncode == 0
     gif = tmp_path / "episode.gif"
-    done = _cli("eval", str(run), "--render", str(gif), "--render-size", "120")
+    done = in_process(capsys, "eval", run, "--render", gif, "--render-size", "120")
     assert done.returncode == 0, done.stderr
     from PIL import Image
 

@@ -1,24 +1,13 @@
 """The command line: help, version, errors as one line with exit 2, train -> eval round trip."""
 
 import json
-import os
-import subprocess
-import sys
+import re
 
 import pytest
 
 from jaxppo.cli import build_parser, main
 from tests.helpers import SMALL_FLAGS
-
-
-def _run(*args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxppo.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
-    )
+from tests.launch import in_process_error, jaxppo
 
 
 def test_help_lists_every_required_flag():
@@ -105,15 +94,14 @@ def test_flags_override_file_override_preset(tmp_path, monkeypatch):
     assert captured["seed"] == 4
 
 
-def test_train_then_eval_subprocess(tmp_path):
+def test_train_then_eval(tmp_path, capsys):
+    # In this process: the command's own process is smoke-tested in test_classic_control.py.
     out = tmp_path / "run"
-    proc = _run("train", *SMALL_FLAGS, "--out", str(out))
-    assert proc.returncode == 0, proc.stderr
-    summary = proc.stdout.strip().splitlines()[-1]
+    assert main(["train", *SMALL_FLAGS, "--out", str(out)]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
     assert "steps" in summary and "compile" in summary and "SPS" in summary and "return" in summary
-    proc = _run("eval", str(out), "--episodes", "3", "--json")
-    assert proc.returncode == 0, proc.stderr
-    result = json.loads(proc.stdout)  # one seed: the multi-seed schema with N = 1
+    assert main(["eval", str(out), "--episodes", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)  # one seed: the multi-seed schema with N = 1
     assert set(result) == {"env", "backend", "stochastic", "episodes", "per_seed", "across_seeds"}
     (only,) = result["per_seed"]
     assert set(only) == {"seed", "mean_return", "std_return", "episodes", "backend", "returns"}
@@ -124,20 +112,20 @@ def test_train_then_eval_subprocess(tmp_path):
         "ci95": None,
         "seeds": 1,
     }
-    proc = _run("eval", str(out), "--episodes", "2", "--backend", "gymnasium", "--stochastic")
-    assert proc.returncode == 0 and "gymnasium" in proc.stdout
+    argv = ["eval", str(out), "--episodes", "2", "--backend", "gymnasium", "--stochastic"]
+    assert main(argv) == 0 and "gymnasium" in capsys.readouterr().out
     # The same folder again without --resume is refused rather than overwritten.
-    proc = _run("train", *SMALL_FLAGS, "--out", str(out))
-    assert proc.returncode == 2 and "--resume" in proc.stderr
+    assert "--resume" in in_process_error(capsys, "train", *SMALL_FLAGS, "--out", out)
 
 
+@pytest.mark.integration  # a persistent cache is read by a later process
 def test_compile_cache_is_written_and_reused(tmp_path):
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(tmp_path / "cache")}
-    first = _run("train", *SMALL_FLAGS, "--out", str(tmp_path / "a"), env=env)
+    env = {"JAXPPO_COMPILE_CACHE": str(tmp_path / "cache")}
+    first = jaxppo("train", *SMALL_FLAGS, "--out", tmp_path / "a", env=env)
     assert first.returncode == 0, first.stderr
     entries = sorted(p.name for p in (tmp_path / "cache").iterdir())
     assert entries  # compiled programs were stored
-    second = _run("train", *SMALL_FLAGS, "--out", str(tmp_path / "b"), env=env)
+    second = jaxppo("train", *SMALL_FLAGS, "--out", tmp_path / "b", env=env)
     assert second.returncode == 0, second.stderr
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == entries  # all hits
 
@@ -375,7 +363,9 @@ def test_a_run_without_out_is_named_by_env_preset_and_seed(tmp_path, monkeypatch
 def test_check_help_says_what_the_code_does(tmp_path, monkeypatch):
     check = build_parser()._subparsers._group_actions[0].choices["check"]
     helps = {a.dest + a.option_strings[0]: a.help for a in check._actions if a.option_strings}
-    assert "one to two minutes" in helps["mode--quick"]  # 44-112 s here, not three minutes
+    assert "100k learning steps" in helps["mode--quick"]
+    for text in helps.values():  # timings belong to benchmarks/results, not to --help
+        assert not re.search(r"\bminutes?\b|\bseconds?\b|\bcores\b", text or ""), text
     assert helps["mode--full"].startswith("the default") and "article" in helps["mode--full"]
     modes = []
 

@@ -50,6 +50,7 @@ def test_missing_peer_venv_is_reported_not_raised(tmp_path):
     assert "no venv" in row["error"]
 
 
+@pytest.mark.slow  # every bench row at a tiny size: one compile per row
 def test_suite_renders_tables_and_plots(tmp_path, monkeypatch):
     tiny = suite.Plan(2048, 1, (1, 2), (1, 2), (1, 4), 8, 2, False, 2048, 4096, 2048)
     monkeypatch.setitem(suite.PLANS, "quick", tiny)
@@ -151,23 +152,6 @@ def test_table_formats_numbers():
         [{"a": 12345.6, "b": 1.234, "c": None}], [("a", "A"), ("b", "B"), ("c", "C")]
     )
     assert "12,346" in text and "1.2" in text and "—" in text
-
-
-def test_classic_part_alone_writes_its_own_files(tmp_path, monkeypatch):
-    tiny = suite.Plan(2048, 1, (1,), (1,), (1, 4), 8, 2, False, 2048, 4096, 2048)
-    monkeypatch.setitem(suite.PLANS, "quick", tiny)
-    monkeypatch.setattr(suite, "run", None)  # the whole suite must not run
-    out = tmp_path / "out"
-    text = suite.run_classic("quick", out, progress=False)
-    assert text.startswith("# jaxppo bench --quick --classic")
-    assert "## CartPole-v1: jaxppo and its peers" in text and "## Training" not in text
-    for env_id in envs.registered_ids():
-        assert f"## Env only: {env_id}" in text
-    for name in ("classic_quick.md", "classic_quick.json", "classic_cartpole_quick.png"):
-        assert (out / name).is_file(), name
-    assert not (out / "bench_quick.md").exists()
-    saved = json.loads((out / "classic_quick.json").read_text())
-    assert saved["cartpole"][0]["system"] == "jaxppo" and saved["machine"]["cores"]
 
 
 def test_bench_writes_outside_the_committed_results_by_default(monkeypatch, tmp_path, capsys):

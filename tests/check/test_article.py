@@ -102,6 +102,7 @@ def _check_tiny_sections(sections, out):
     assert (out / article.PLOT).is_file()
 
 
+@pytest.mark.slow  # the check's article sections, jaxppo's side trained for real
 def test_the_sections_with_a_stand_in_torch_peer(tmp_path):
     """The whole orchestration in CI: a shell script stands in for the torch venv's Python
     (it prints the JSON row the real trainer prints); jaxppo's side trains for real."""
@@ -122,6 +123,7 @@ def test_the_sections_with_a_stand_in_torch_peer(tmp_path):
     assert sections[0].data["returns"][article.TORCH_LABEL].tolist() == [-1250.5, -1251.5]
 
 
+@pytest.mark.slow
 def test_the_sections_at_a_tiny_budget_against_the_real_torch_trainer(tmp_path):
     peers_dir = peers.find_peers_dir()
     if peers_dir is None or not peers.peer_python(peers_dir, "torch").is_file():

@@ -46,15 +46,9 @@ def test_reset_section_detects_wrong_bounds():
 
 @pytest.mark.slow
 def test_jaxppo_check_quick_passes(tmp_path):
-    import subprocess
-    import sys
+    from tests.launch import jaxppo
 
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxppo.cli", "check", "--quick", "--out", str(tmp_path / "check")],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    proc = jaxppo("check", "--quick", "--out", tmp_path / "check", timeout=900)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert (tmp_path / "check" / "report.md").is_file()
     assert (tmp_path / "check" / "learning_parity.png").is_file()

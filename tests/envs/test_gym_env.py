@@ -6,8 +6,6 @@ package would), gymnasium's CartPole and, with the box2d extra, LunarLander-v3.
 
 import importlib.util
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -18,6 +16,7 @@ from jaxppo import envs
 from jaxppo.config import Config, HyperParams
 from jaxppo.envs.spaces import Box, Discrete
 from jaxppo.errors import ConfigError
+from tests.launch import in_process, jaxppo, one_line_error
 
 ROOT = Path(__file__).resolve().parents[2]
 CORRIDOR = "gym:tests.envs.toy_gym:jaxppo-test/Corridor-v0"
@@ -25,22 +24,12 @@ DRIFT = "gym:tests.envs.toy_gym:jaxppo-test/Drift-v0"
 
 
 def _jaxppo(*args, timeout=600):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxppo", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,  # where `tests.envs.toy_gym` imports from, as a user's package would
-        env=dict(os.environ),
-    )
+    # From the repository root: where `tests.envs.toy_gym` imports from, as a user's package.
+    return jaxppo(*args, timeout=timeout, cwd=ROOT)
 
 
 def _one_line(proc) -> str:
-    assert proc.returncode == 2, (proc.returncode, proc.stderr)
-    assert "Traceback" not in proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    return lines[0]
+    return one_line_error(proc, 2)
 
 
 def test_a_gym_env_carries_gymnasium_s_spaces_limit_and_threshold():
@@ -81,7 +70,10 @@ def test_bad_gym_ids_and_kwargs_are_one_line():
         envs.make("gym:tests.envs.toy_gym:TwoButtons")  # a MultiBinary action
 
 
-def test_train_eval_render_and_plot_a_registered_gym_env(tmp_path):
+def test_train_eval_render_and_plot_a_registered_gym_env(tmp_path, capsys):
+    def _jaxppo(*args):  # in this process (tests.envs.toy_gym imports from here)
+        return in_process(capsys, *args)
+
     run = tmp_path / "corridor"
     flags = ["--env", CORRIDOR, "--total-steps", "4096", "--num-envs", "4", "--num-steps", "64"]
     flags += ["--minibatch-size", "64", "--num-epochs", "4", "--lr", "3e-3"]
@@ -115,6 +107,7 @@ def test_train_eval_render_and_plot_a_registered_gym_env(tmp_path):
     assert int(policy(obs)) == 1  # walks right
 
 
+@pytest.mark.integration  # async: one gymnasium process per env
 def test_an_entry_point_trains_async_and_what_cannot_be_is_refused(tmp_path):
     run = tmp_path / "drift"
     flags = ["--total-steps", "2048", "--num-envs", "2", "--num-steps", "64"]

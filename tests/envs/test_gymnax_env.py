@@ -1,9 +1,6 @@
 """gymnax's envs behind jaxppo's interface (`envs.make("gymnax:<name>")`)."""
 
 import json
-import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +12,7 @@ from jaxppo.config import Config, HyperParams
 from jaxppo.envs.spaces import Box, Discrete
 from jaxppo.errors import ConfigError
 from tests.helpers import hide_package
+from tests.launch import in_process
 
 
 @pytest.fixture(scope="module")
@@ -107,35 +105,28 @@ def test_gymnasium_has_no_twin_of_a_gymnax_env(gymnax):
         gym_env.check_twin("gymnax:CartPole-v1")
 
 
-def _jaxppo(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxppo", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=dict(os.environ),
-    )
+def test_train_eval_and_plot_a_gymnax_env_from_the_command_line(gymnax, tmp_path, capsys):
+    def jaxppo(*args):  # the command in this process: its process is smoke-tested elsewhere
+        return in_process(capsys, *args)
 
-
-def test_train_eval_and_plot_a_gymnax_env_from_the_command_line(gymnax, tmp_path):
     run = tmp_path / "catch"
     flags = ["--env", "gymnax:Catch-bsuite", "--total-steps", "8192", "--num-envs", "16"]
     flags += ["--num-steps", "64", "--minibatch-size", "256", "--hidden-sizes", "32,32"]
-    proc = _jaxppo("train", "--preset", "cartpole", *flags, "--no-progress", "--out", run)
+    proc = jaxppo("train", "--preset", "cartpole", *flags, "--no-progress", "--out", run)
     assert proc.returncode == 0, proc.stderr
     config = json.loads((run / "config.json").read_text())
     assert config["env"] == "gymnax:Catch-bsuite"
-    proc = _jaxppo("eval", run, "--episodes", "5", "--json")
+    proc = jaxppo("eval", run, "--episodes", "5", "--json")
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["backend"] == "jax" and len(report["per_seed"][0]["returns"]) == 5
-    proc = _jaxppo("eval", run, "--backend", "gymnasium")
+    proc = jaxppo("eval", run, "--backend", "gymnasium")
     assert proc.returncode != 0 and "no twin of gymnax:Catch-bsuite" in proc.stderr
     assert "Traceback" not in proc.stderr
-    proc = _jaxppo("train", *flags, "--env-backend", "gymnasium", "--out", tmp_path / "gym")
+    proc = jaxppo("train", *flags, "--env-backend", "gymnasium", "--out", tmp_path / "gym")
     assert proc.returncode == 2 and "no twin of gymnax:Catch-bsuite" in proc.stderr
     assert "Traceback" not in proc.stderr and not (tmp_path / "gym").exists()
-    proc = _jaxppo("plot", run, "--out", tmp_path / "catch.png")
+    proc = jaxppo("plot", run, "--out", tmp_path / "catch.png")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "catch.png").read_bytes()[:4] == b"\x89PNG"
 

@@ -9,36 +9,29 @@ Every run is a real `jaxppo` process (the pinning happens in the command line).
 import csv
 import os
 import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from jaxppo.analysis.policy import load_run
+from tests.launch import NO_CACHE, jaxppo
 
 CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-pytestmark = pytest.mark.skipif(len(CORES) < 2, reason="needs a process allowed 2+ cores")
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(len(CORES) < 2, reason="needs a process allowed 2+ cores"),
+]
 
 WIDE = [
     "--preset", "fast", "--num-envs", "64", "--num-steps", "64", "--minibatch-size", "4096",
     "--hidden-sizes", "64,64", "--num-epochs", "1", "--total-steps", "16384", "--no-progress",
 ]  # fmt: skip
-KILL_AT = Path(__file__).parents[1] / "kill_at.py"
 
 
 def _jaxppo(*args, cores=None, kill_at=None):
-    """`jaxppo ARGS` as a subprocess allowed `cores` (default: every core of this one)."""
-    launcher = ["-m", "jaxppo"] if kill_at is None else [str(KILL_AT), kill_at]
-    return subprocess.run(
-        [sys.executable, *launcher, *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "JAXPPO_COMPILE_CACHE": "0"},
-        preexec_fn=None if cores is None else (lambda: os.sched_setaffinity(0, cores)),
-    )
+    """`jaxppo ARGS` allowed `cores` (default: every core of this one), compiled afresh: a
+    program cached by another process would not show this process's numerics."""
+    return jaxppo(*args, cores=cores, kill_at=kill_at, env=NO_CACHE)
 
 
 def _rows(run, seed=0):
@@ -98,6 +91,6 @@ def test_every_thread_has_the_process_cores_once_the_backend_started():
         "print(sorted({tuple(sorted(os.sched_getaffinity(int(t)))) "
         "for t in os.listdir('/proc/self/task')}))"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    proc = jaxppo(code=code)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == str([tuple(CORES)])

@@ -2,14 +2,16 @@
 a port in use, a process killed, a process started again. Each ends in one bounded line,
 never JAX's C++ stack (`training.host_guard`)."""
 
-import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 
-from tests.training.test_hosts import one_line
+import pytest
+
+from tests.launch import one_line_error, start
+
+pytestmark = pytest.mark.integration
 
 # Long enough to be mid-run when a process is killed (2 seeds, one per process).
 FLAGS = ["--preset", "article", "--total-steps", "153600", "--num-envs", "8", "--num-steps",
@@ -23,15 +25,10 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start(out, port, index, *extra) -> subprocess.Popen:
-    env = dict(os.environ)
-    for name in ("SLURM_JOB_ID", "SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"):
-        env.pop(name, None)
-    return subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *FLAGS, "--out", str(out), "--coordinator",
-         f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(index), *extra],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+def join(out, port, index, *extra) -> subprocess.Popen:
+    """Starts process `index` of a 2-process job on the coordinator at `port`."""
+    return start("train", *FLAGS, "--out", out, "--coordinator", f"127.0.0.1:{port}",
+                 "--num-processes", "2", "--process-id", index, *extra)  # fmt: skip
 
 
 def wait_joined(out, procs, limit_s=180) -> None:
@@ -57,24 +54,24 @@ def stop(*procs) -> None:
             p.communicate()
 
 
-def test_a_port_in_use_is_refused_in_one_line(tmp_path):
+def test_a_port_in_use_is_refused_in_one_line_error(tmp_path):
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        p0 = finish(start(tmp_path / "run", port, 0, "--join-timeout", "30"))
-    line = one_line(p0, 1)
+        p0 = finish(join(tmp_path / "run", port, 0, "--join-timeout", "30"))
+    line = one_line_error(p0, 1)
     assert f"port {port}" in line and "in use" in line, line
     assert not (tmp_path / "run").exists()
 
 
 def test_a_second_job_on_a_running_jobs_port_leaves_it_running(tmp_path):
     port = free_port()
-    first = [start(tmp_path / "a", port, k, "--join-timeout", "120") for k in (0, 1)]
+    first = [join(tmp_path / "a", port, k, "--join-timeout", "120") for k in (0, 1)]
     try:
         wait_joined(tmp_path / "a", first)
-        second = finish(start(tmp_path / "b", port, 0, "--join-timeout", "30"))
-        assert f"port {port}" in one_line(second, 1)
+        second = finish(join(tmp_path / "b", port, 0, "--join-timeout", "30"))
+        assert f"port {port}" in one_line_error(second, 1)
         time.sleep(2)
         assert all(p.poll() is None for p in first)  # the first job trains on
     finally:
@@ -83,7 +80,7 @@ def test_a_second_job_on_a_running_jobs_port_leaves_it_running(tmp_path):
 
 def test_a_killed_process_ends_the_job_in_one_bounded_line(tmp_path):
     port = free_port()
-    job = [start(tmp_path / "run", port, k, "--heartbeat-timeout", "3") for k in (0, 1)]
+    job = [join(tmp_path / "run", port, k, "--heartbeat-timeout", "3") for k in (0, 1)]
     try:
         wait_joined(tmp_path / "run", job)
         job[1].send_signal(signal.SIGKILL)  # its training child dies with it
@@ -92,28 +89,28 @@ def test_a_killed_process_ends_the_job_in_one_bounded_line(tmp_path):
         waited = time.monotonic() - killed
     finally:
         stop(*job)
-    line = one_line(first, 1)  # one line: no C++ stack
+    line = one_line_error(first, 1)  # one line: no C++ stack
     assert line.startswith("jaxppo: error: process 0 of 2"), line
     assert "lost process 1" in line and "no heartbeat for 3 s" in line, line
     assert waited < 40, waited  # JAX's default: 100 s, then a C++ abort
 
 
-def test_a_restarted_process_ends_the_job_in_one_line(tmp_path):
+def test_a_restarted_process_ends_the_job_in_one_line_error(tmp_path):
     port = free_port()
     flags = ("--join-timeout", "20", "--heartbeat-timeout", "120")  # the restart comes first
-    job = [start(tmp_path / "run", port, k, *flags) for k in (0, 1)]
+    job = [join(tmp_path / "run", port, k, *flags) for k in (0, 1)]
     again = None
     try:
         wait_joined(tmp_path / "run", job)
         job[1].send_signal(signal.SIGKILL)
         job[1].communicate()
-        again = start(tmp_path / "run", port, 1, *flags)
+        again = join(tmp_path / "run", port, 1, *flags)
         first, restarted = finish(job[0]), finish(again)
     finally:
         stop(*job, *([again] if again else []))
-    line = one_line(first, 1)
+    line = one_line_error(first, 1)
     assert "process 1 connected again while the job ran" in line, line
-    line = one_line(restarted, 1)  # its coordinator is gone: a join that cannot complete
+    line = one_line_error(restarted, 1)  # its coordinator is gone: a join that cannot complete
     assert "could not join" in line or "lost process 0" in line, line
 
 
@@ -123,7 +120,7 @@ def test_resume_with_cluster_flags_resumes_the_job_over_them(tmp_path):
     import csv
 
     run, port = tmp_path / "run", free_port()
-    job = [start(run, port, k) for k in (0, 1)]
+    job = [join(run, port, k) for k in (0, 1)]
     try:
         deadline = time.monotonic() + 240
         saved = [run / "shards" / str(k) / "checkpoint.msgpack" for k in (0, 1)]
@@ -133,29 +130,19 @@ def test_resume_with_cluster_flags_resumes_the_job_over_them(tmp_path):
     finally:
         stop(*job)  # both killed mid-run: only the shards' checkpoints are kept
     assert not (run / "checkpoint.msgpack").exists()
-    env = dict(os.environ)
     port = free_port()
     resumed = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "jaxppo",
-                "train",
-                "--resume",
-                str(run),
-                "--no-progress",
-                "--coordinator",
-                f"127.0.0.1:{port}",
-                "--num-processes",
-                "2",
-                "--process-id",
-                str(k),
-            ],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
+        start(
+            "train",
+            "--resume",
+            run,
+            "--no-progress",
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            "2",
+            "--process-id",
+            k,
         )  # fmt: skip
         for k in (0, 1)
     ]
@@ -168,16 +155,3 @@ def test_resume_with_cluster_flags_resumes_the_job_over_them(tmp_path):
     with (run / "metrics.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 * (153600 // 256)  # every update of both seeds, once
-
-
-def test_a_stale_host_guard_variable_is_ignored(monkeypatch):
-    # A variable left set in a shell must never make a run think it is a watched child
-    # (whose parent's death would end it).
-    import os
-
-    from jaxppo.training import host_guard
-
-    monkeypatch.setenv(host_guard.CHILD_ENV, "1")
-    assert host_guard.is_child() == (os.getppid() == 1)
-    monkeypatch.setenv(host_guard.CHILD_ENV, str(os.getppid()))
-    assert host_guard.is_child()

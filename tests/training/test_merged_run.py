@@ -10,7 +10,8 @@ import pytest
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import shard_folder
 from jaxppo.training.clock import RunClock
-from tests.training.test_seeds import FLAGS, _jaxppo
+from tests.helpers import copy_run
+from tests.launch import jaxppo
 
 RETURN_TAG = "charts/episodic_return"
 
@@ -27,17 +28,13 @@ def _layout(run):
     return sorted(str(p.relative_to(run / "tb")) for p in (run / "tb").rglob("*") if p.is_dir())
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("merged")
-    for name, processes in (("one", "1"), ("two", "2")):
-        proc = _jaxppo(
-            "train", *FLAGS, "--num-seeds", "2", "--processes", processes, "--out", root / name
-        )
-        assert proc.returncode == 0, proc.stderr
-    return root / "one", root / "two"
+@pytest.fixture
+def runs(multi_seed_run, multi_process_run):
+    """The same two seeds trained in one process and over two."""
+    return multi_seed_run, multi_process_run
 
 
+@pytest.mark.integration
 def test_merged_run_has_one_tensorboard_series_per_seed(runs):
     one, two = runs
     assert _layout(two) == _layout(one) == ["seed-0", "seed-1"]
@@ -50,10 +47,11 @@ def test_merged_run_has_one_tensorboard_series_per_seed(runs):
                 assert mine[tag] == theirs[tag], tag
 
 
-def test_merging_again_after_a_resume_does_not_duplicate_events(runs):
-    _, two = runs
+@pytest.mark.integration
+def test_merging_again_after_a_resume_does_not_duplicate_events(runs, tmp_path):
+    two = copy_run(runs[1], tmp_path / "two")
     before = _scalars(two / "tb" / "seed-1")
-    proc = _jaxppo("train", "--resume", two, "--no-progress")  # nothing left: merges again
+    proc = jaxppo("train", "--resume", two, "--no-progress")  # nothing left: merges again
     assert proc.returncode == 0, proc.stderr
     after = _scalars(two / "tb" / "seed-1")
     assert {t: [s for s, _ in v] for t, v in after.items()} == {
@@ -62,6 +60,7 @@ def test_merging_again_after_a_resume_does_not_duplicate_events(runs):
     assert len([p for p in (two / "tb" / "seed-1").iterdir() if "tfevents" in p.name]) == 1
 
 
+@pytest.mark.integration
 def test_shards_share_the_run_clock(runs):
     """Process 1 starts only once process 0 has compiled: on the run's clock its first rows
     come after process 0's compile, and no row is later than the run's whole time."""

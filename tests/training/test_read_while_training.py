@@ -6,21 +6,28 @@ import signal
 import subprocess
 import time
 
-from tests.training.test_seeds import _jaxppo, _start_slow_two_process_run
+import pytest
+
+from tests.helpers import SEEDS_FLAGS, SLOW_SEEDS_FLAGS
+from tests.launch import jaxppo, start
+
+pytestmark = pytest.mark.integration
 
 
 def _start_long_two_process_run(run) -> subprocess.Popen:
     """`jaxppo train` of 2 seeds over 2 processes, far from done when it is read."""
-    return _start_slow_two_process_run(run, longer=["--total-steps", "1536000"])
+    longer = ["--total-steps", "1536000"]
+    flags = [*SEEDS_FLAGS, *SLOW_SEEDS_FLAGS, *longer, "--num-seeds", "2", "--processes", "2"]
+    return start("train", *flags, "--out", run)
 
 
 def _read(run, tmp_path, name):
     """`plot` and `eval --episodes 2` of `run`; both must succeed without writing into it."""
     before = {p.name: p.stat().st_mtime_ns for p in run.iterdir() if p.is_file()}
-    plot = _jaxppo("plot", run, "--out", tmp_path / f"{name}.png")
+    plot = jaxppo("plot", run, "--out", tmp_path / f"{name}.png")
     assert plot.returncode == 0, plot.stderr[-2000:]
     assert (tmp_path / f"{name}.csv").read_text().count("\n") > 1  # a header and some rows
-    proc = _jaxppo("eval", run, "--episodes", "2", "--json")
+    proc = jaxppo("eval", run, "--episodes", "2", "--json")
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = json.loads(proc.stdout)
     assert [s["seed"] for s in report["per_seed"]] == [0, 1]
@@ -52,5 +59,5 @@ def test_plot_and_eval_read_a_run_over_processes_while_it_trains(tmp_path):
     report = _read(run, tmp_path, "stopped")
     if "updates" in report:  # the shares stopped at different updates: eval says which
         assert len(report["updates"]) == 2
-    text = _jaxppo("eval", run, "--episodes", "2")
+    text = jaxppo("eval", run, "--episodes", "2")
     assert text.returncode == 0 and "seed 1" in text.stdout, text.stderr[-2000:]

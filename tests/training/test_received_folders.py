@@ -3,29 +3,23 @@ size-checked before it is read and every count before anything is allocated, so 
 ends in one line within seconds instead of gigabytes of memory."""
 
 import json
-import shutil
 import time
 
 import pytest
 
-from tests.training.test_reliability import (
-    TINY,
-    jaxppo,
-    one_line_error,
-    train_tiny,
-)
+from tests.helpers import TINY_RUN_FLAGS as TINY
+from tests.helpers import copy_run
+from tests.launch import jaxppo, one_line_error
+
+# Received folders are read by real processes: the memory a claim could cost is a process's.
+pytestmark = pytest.mark.integration
 
 GB = 10**9
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    return train_tiny(tmp_path_factory, "received")
-
-
-def _copy(trained, dst):
-    shutil.copytree(trained, dst)
-    return dst
+@pytest.fixture
+def trained(finished_run):
+    return finished_run
 
 
 def _quick_refusal(*args, word):
@@ -38,7 +32,7 @@ def _quick_refusal(*args, word):
 
 def test_a_huge_metrics_csv_is_refused_before_reading(tmp_path, trained):
     # Before: plot and resume of a 1 GB metrics.csv of short lines went past 6 GB of memory.
-    run = _copy(trained, tmp_path / "big-metrics")
+    run = copy_run(trained, tmp_path / "big-metrics")
     with (run / "metrics.csv").open("r+b") as f:
         f.truncate(GB)  # sparse: a gigabyte on paper, nothing on the disk
     for args in (("plot", run, "--out", tmp_path / "p.png"), ("train", "--resume", run)):
@@ -48,7 +42,7 @@ def test_a_huge_metrics_csv_is_refused_before_reading(tmp_path, trained):
 @pytest.mark.parametrize("name", ["checkpoint.msgpack", "config.json"])
 def test_a_huge_checkpoint_or_config_is_refused_before_reading(tmp_path, trained, name):
     # Before: a 20 GB sparse checkpoint or config.json took eval past 6 GB.
-    run = _copy(trained, tmp_path / "big")
+    run = copy_run(trained, tmp_path / "big")
     with (run / name).open("r+b") as f:
         f.truncate(20 * GB)
     _quick_refusal("eval", run, "--episodes", "2", word="refused before reading")
@@ -63,7 +57,7 @@ def test_a_huge_checkpoint_or_config_is_refused_before_reading(tmp_path, trained
 )
 def test_counts_in_a_received_config_are_checked_before_allocating(tmp_path, trained, change, word):
     # Before: num_seeds 10**8 or a sweep list of 10^6 entries took eval and plot past 4-6 GB.
-    run = _copy(trained, tmp_path / "counts")
+    run = copy_run(trained, tmp_path / "counts")
     config = json.loads((run / "config.json").read_text())
     config.update(change)
     (run / "config.json").write_text(json.dumps(config))
@@ -72,7 +66,7 @@ def test_counts_in_a_received_config_are_checked_before_allocating(tmp_path, tra
 
 
 def test_a_planted_symlink_is_not_read(tmp_path, trained):
-    run = _copy(trained, tmp_path / "linked")
+    run = copy_run(trained, tmp_path / "linked")
     (run / "metrics.csv").rename(tmp_path / "elsewhere.csv")
     (run / "metrics.csv").symlink_to("/dev/zero")
     _quick_refusal("plot", run, "--out", tmp_path / "p.png", word="is a symlink")

@@ -4,8 +4,8 @@ import csv
 import dataclasses
 import json
 import os
-import subprocess
-import sys
+import signal
+import time
 
 import numpy as np
 import pytest
@@ -13,13 +13,12 @@ import pytest
 from jaxppo.analysis.policy import load_policy, load_run
 from jaxppo.config import HyperParams
 from jaxppo.training.trainer import train
-from tests.helpers import SMALL
+from tests.helpers import SEEDS_FLAGS as FLAGS
+from tests.helpers import SLOW_SEEDS_FLAGS as SLOW
+from tests.helpers import SMALL, copy_run, share_pid
+from tests.launch import in_process_error, jaxppo, start
 
 TINY = dataclasses.replace(SMALL, total_steps=8 * 256)  # 8 updates of 256 steps
-FLAGS = [
-    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
-    "--minibatch-size", "64", "--num-epochs", "2", "--hidden-sizes", "16,16", "--no-progress",
-]  # fmt: skip
 
 
 def _rows(run, seed):
@@ -82,16 +81,9 @@ def test_multi_seed_resume_equals_uninterrupted(tmp_path, sixteen):
     np.testing.assert_array_equal(resumed.state.params, sixteen.state.params)
 
 
-def _jaxppo(*args, cwd=None):
-    env = dict(os.environ)
-    return subprocess.run(
-        [sys.executable, "-m", "jaxppo", *map(str, args)],
-        capture_output=True, text=True, timeout=600, env=env, cwd=cwd,
-    )  # fmt: skip
-
-
+@pytest.mark.integration
 def test_seeds_over_two_processes_equal_one_process(tmp_path, sixteen):
-    proc = _jaxppo("train", *FLAGS, "--num-seeds", "4", "--processes", "2", "--out", tmp_path / "p")
+    proc = jaxppo("train", *FLAGS, "--num-seeds", "4", "--processes", "2", "--out", tmp_path / "p")
     assert proc.returncode == 0, proc.stderr
     assert "4 agents" in proc.stdout
     run = tmp_path / "p"
@@ -101,17 +93,18 @@ def test_seeds_over_two_processes_equal_one_process(tmp_path, sixteen):
     for seed in range(4):
         assert _rows(run, seed) == _rows(sixteen.run_dir, seed)
     # eval of a multi-seed run: every seed, then the spread across seeds.
-    proc = _jaxppo("eval", run, "--episodes", "3", "--json")
+    proc = jaxppo("eval", run, "--episodes", "3", "--json")
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert [s["seed"] for s in report["per_seed"]] == [0, 1, 2, 3]
     spread = report["across_seeds"]
     assert spread["seeds"] == 4 and spread["ci95"][0] <= spread["iqm"] <= spread["ci95"][1]
-    text = _jaxppo("eval", run, "--episodes", "3").stdout
+    text = jaxppo("eval", run, "--episodes", "3").stdout
     assert "IQM" in text and "[95% bootstrap CI " in text and "over 4 seeds" in text
     assert "seed 3" in text
 
 
+@pytest.mark.integration
 def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
     import socket
 
@@ -119,30 +112,20 @@ def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "job"
-    env = dict(os.environ)
     procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "jaxppo",
-                "train",
-                *FLAGS,
-                "--num-seeds",
-                "4",
-                "--out",
-                str(out),
-                "--coordinator",
-                f"127.0.0.1:{port}",
-                "--num-processes",
-                "2",
-                "--process-id",
-                str(i),
-            ],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
+        start(
+            "train",
+            *FLAGS,
+            "--num-seeds",
+            "4",
+            "--out",
+            out,
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            "2",
+            "--process-id",
+            i,
         )  # fmt: skip
         for i in (1, 0)
     ]
@@ -155,34 +138,23 @@ def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
         assert _rows(out, seed) == _rows(sixteen.run_dir, seed)
 
 
-def test_scale_flags_are_checked():
-    proc = _jaxppo("train", *FLAGS, "--coordinator", "127.0.0.1:1")
-    assert proc.returncode == 2 and "go together" in proc.stderr
-    proc = _jaxppo("train", *FLAGS, "--num-seeds", "3", "--processes", "2", "--out", "x")
-    assert proc.returncode == 2 and "must divide" in proc.stderr
-    proc = _jaxppo("train", *FLAGS, "--num-seeds", "0")
-    assert proc.returncode == 2 and "num_seeds" in proc.stderr
+def test_scale_flags_are_checked(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    line = in_process_error(capsys, "train", *FLAGS, "--coordinator", "127.0.0.1:1")
+    assert "go together" in line
+    line = in_process_error(capsys, "train", *FLAGS, "--num-seeds", "3", "--processes", "2")
+    assert "must divide" in line
+    assert "num_seeds" in in_process_error(capsys, "train", *FLAGS, "--num-seeds", "0")
+    assert not any(tmp_path.iterdir())
 
 
-SLOW = ["--total-steps", "153600", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+def _start_slow_two_process_run(run):
+    return start("train", *FLAGS, *SLOW, "--num-seeds", "2", "--processes", "2", "--out", run)
 
 
-def _start_slow_two_process_run(run, longer=()) -> subprocess.Popen:
-    """`jaxppo train` of 2 seeds over 2 processes, long enough to be hit mid-run (`longer`:
-    flags after SLOW's, which win)."""
-    env = dict(os.environ)
-    return subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *FLAGS, *SLOW, *longer, "--num-seeds", "2",
-         "--processes", "2", "--out", str(run)],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-
-
+@pytest.mark.integration
 @pytest.mark.slow  # about 50 s: two runs of two processes each
 def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
-    import signal
-    import time
-
     run = tmp_path / "term"
     parent = _start_slow_two_process_run(run)
     deadline = time.time() + 120
@@ -192,7 +164,7 @@ def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
     parent.send_signal(signal.SIGTERM)
     _, err = parent.communicate(timeout=120)
     assert parent.returncode == 130 and "--resume" in err and "Traceback" not in err
-    proc = _jaxppo("train", "--resume", run)
+    proc = jaxppo("train", "--resume", run)
     assert proc.returncode == 0, proc.stderr
     with (run / "metrics.csv").open() as f:
         rows = list(csv.DictReader(f))
@@ -202,11 +174,12 @@ def test_sigterm_stops_every_process_and_resume_finishes(tmp_path):
     assert [int(r["update"]) for r in rows[::2]] == list(range(1, updates + 1))
 
 
+@pytest.mark.integration
 def test_progress_of_processes_shows_the_running_return(tmp_path):
     """The parent of a multi-process run follows its shards' rows: its progress line shows
     their running return, not `nan` (it used to, the whole run)."""
     flags = [f for f in FLAGS if f != "--no-progress"]
-    proc = _jaxppo("train", *flags, "--num-seeds", "2", "--processes", "2", "--out", tmp_path / "p")
+    proc = jaxppo("train", *flags, "--num-seeds", "2", "--processes", "2", "--out", tmp_path / "p")
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.startswith("train:")]
     assert lines and "(100%)" in lines[-1], proc.stderr
@@ -271,33 +244,15 @@ def test_default_processes_follow_the_work(monkeypatch):
     assert processes.default_processes(spec(3, 2_000_000)) == 1  # 3 seeds do not split in 2
 
 
-def _share_pid(run, share: int) -> int | None:
-    """The pid of the process training `share` of `run` (from /proc), or None."""
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
-        except OSError:
-            continue
-        if b"jaxppo.training.share" in argv and str(run).encode() in argv:
-            if argv[argv.index(b"--share") + 1] == str(share).encode():
-                return int(entry)
-    return None
-
-
+@pytest.mark.integration
 def test_a_killed_process_is_named_and_is_exit_1(tmp_path):
-    import signal
-    import time
-
     run = tmp_path / "killed"
     parent = _start_slow_two_process_run(run)
     deadline = time.time() + 120
     checkpoint = run / "shards" / "1" / "checkpoint.msgpack"
     while not checkpoint.exists() and time.time() < deadline:
         time.sleep(0.2)
-    pid = _share_pid(run, 1)
+    pid = share_pid(run, 1)
     assert pid is not None
     os.kill(pid, signal.SIGKILL)
     _, err = parent.communicate(timeout=120)
@@ -307,32 +262,24 @@ def test_a_killed_process_is_named_and_is_exit_1(tmp_path):
     assert lines[-1] == "jaxppo: error: process 1 of 2 failed: killed by SIGKILL", lines
 
 
-def test_editing_processes_in_config_json_is_refused_not_retrained(tmp_path):
-    import json
-
-    run = tmp_path / "edited"
-    env = dict(os.environ)
-    args = [*FLAGS, "--num-seeds", "2", "--processes", "2", "--out", str(run)]
-    assert _jaxppo("train", *args).returncode == 0
+@pytest.mark.integration
+def test_editing_processes_in_config_json_is_refused_not_retrained(tmp_path, multi_process_run):
+    run = copy_run(multi_process_run, tmp_path / "edited")
     before = (run / "metrics.csv").read_text()
     config = json.loads((run / "config.json").read_text())
     config["processes"] = 1
     (run / "config.json").write_text(json.dumps(config))
-    proc = subprocess.run(
-        [sys.executable, "-m", "jaxppo", "train", "--resume", str(run)],
-        capture_output=True, text=True, env=env, timeout=300,
-    )  # fmt: skip
+    proc = jaxppo("train", "--resume", run)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert "holds 2 shards but its config.json says processes 1" in proc.stderr
     assert (run / "metrics.csv").read_text() == before  # nothing retrained
 
 
-def test_a_symlinked_shard_is_refused_on_resume(tmp_path):
-    run = tmp_path / "linked"
-    proc = _jaxppo("train", *FLAGS, "--num-seeds", "2", "--processes", "2", "--out", run)
-    assert proc.returncode == 0, proc.stderr
+@pytest.mark.integration
+def test_a_symlinked_shard_is_refused_on_resume(tmp_path, multi_process_run):
+    run = copy_run(multi_process_run, tmp_path / "linked")
     elsewhere = tmp_path / "elsewhere"
     (run / "shards" / "1").rename(elsewhere)
     (run / "shards" / "1").symlink_to(elsewhere)
-    proc = _jaxppo("train", "--resume", run)
+    proc = jaxppo("train", "--resume", run)
     assert proc.returncode == 2 and "is a symlink" in proc.stderr, proc.stderr

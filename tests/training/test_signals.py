@@ -3,31 +3,21 @@ and a parent killed under its children. Each case is a real `jaxppo train` subpr
 
 import fcntl
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
-from tests.training.test_reliability import (
-    SLOW,
-    TINY,
-    _env,
-    metric_updates,
-    one_line_error,
-)
-from tests.training.test_seeds import _share_pid
+from tests.helpers import TINY_RUN_FLAGS as TINY
+from tests.helpers import metric_updates, share_pid
+from tests.launch import NO_CACHE, jaxppo, one_line_error, start
+
+# A run that trains for several seconds (so that a signal meets it mid-run).
+SLOW = ["--total-steps", "1536000", "--hidden-sizes", "64,64", "--num-epochs", "8"]
+pytestmark = pytest.mark.integration
 
 
 def _start(args, **popen):
-    return subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *map(str, args)],
-        env=_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **popen,
-    )
+    return start("train", *args, **popen)
 
 
 def _wait_for(path, timeout=120):
@@ -53,9 +43,7 @@ def test_a_second_ctrl_c_waits_for_the_first_ones_clean_up(tmp_path):
         "from jaxppo.cli import main\n"
         f"sys.exit(main(['train', *{[*TINY, *SLOW]!r}, '--out', {str(run)!r}]))\n"
     )
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code], env=_env(), stderr=subprocess.PIPE, text=True
-    )
+    proc = start(code=code, stdout=False)
     _wait_for(run / "checkpoint.msgpack")
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
@@ -85,14 +73,7 @@ def test_sigterm_during_compile_ends_cleanly(tmp_path, delay):
     # Before: a daemon thread still importing pyplot at exit could crash the interpreter's
     # shutdown (a segmentation fault, exit 139, after the one line).
     run = tmp_path / "compiling"
-    env = {**_env(), "JAXPPO_COMPILE_CACHE": "0"}  # a real compile to be interrupted
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "jaxppo", "train", *TINY, "--out", str(run)],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start("train", *TINY, "--out", run, env=NO_CACHE)  # a real compile to interrupt
     _wait_for(run / "config.json")  # the folder is made just before compiling
     time.sleep(delay)
     proc.send_signal(signal.SIGTERM)
@@ -122,17 +103,17 @@ def test_children_die_with_a_killed_parent(tmp_path):
     run = tmp_path / "orphans"
     parent = _start([*TINY, *SLOW, "--num-seeds", "2", "--processes", "2", "--out", run])
     _wait_for(run / "shards" / "1" / "checkpoint.msgpack")
-    children = [_share_pid(run, k) for k in (0, 1)]
+    children = [share_pid(run, k) for k in (0, 1)]
     assert None not in children
     parent.kill()
     parent.communicate(timeout=60)
     locks = [run / "shards" / str(k) / ".lock" for k in (0, 1)]
     deadline = time.time() + 20  # a chunk may have to end first
     while time.time() < deadline:
-        if not any(_share_pid(run, k) for k in (0, 1)) and all(map(_lock_is_free, locks)):
+        if not any(share_pid(run, k) for k in (0, 1)) and all(map(_lock_is_free, locks)):
             break
         time.sleep(0.1)
-    assert not any(_share_pid(run, k) for k in (0, 1)), "a child outlived its parent"
+    assert not any(share_pid(run, k) for k in (0, 1)), "a child outlived its parent"
     assert all(map(_lock_is_free, locks)), "a shard is still locked"
 
 
@@ -170,11 +151,6 @@ def test_a_signal_in_unsafe_code_is_delivered_once_out_of_it(tmp_path, place):
         "except KeyboardInterrupt:\n"
         "    sys.exit(130)\n"
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", code, str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    proc = jaxppo(tmp_path, code=code, timeout=60)
     assert proc.returncode == 130, (proc.returncode, proc.stderr)
     assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

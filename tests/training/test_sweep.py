@@ -3,8 +3,6 @@
 import csv
 import json
 import signal
-import subprocess
-import sys
 import time
 import tomllib
 
@@ -17,19 +15,13 @@ from jaxppo.config import load_toml
 from jaxppo.errors import ConfigError
 from jaxppo.presets import PRESETS
 from jaxppo.training import sweep
-
-TINY = [
-    "--preset", "article", "--total-steps", "2048", "--num-envs", "8", "--num-steps", "32",
-    "--minibatch-size", "64", "--num-epochs", "1", "--hidden-sizes", "8", "--no-progress",
-]  # fmt: skip
+from tests.helpers import SWEEP_FLAGS as TINY
+from tests.launch import jaxppo, start
 
 
-def test_grid_sweep_writes_ranked_reports(tmp_path, capsys):
-    out = tmp_path / "grid"
-    code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--ent-coef", "0,0.01", "--num-seeds", "2",
-                 "--processes", "1", "--out", str(out)])  # fmt: skip
-    assert code == 0, capsys.readouterr().err
-    assert "swept 4 combinations x 2 seeds; best:" in capsys.readouterr().out
+def test_grid_sweep_writes_ranked_reports(finished_sweep):
+    out, printed = finished_sweep
+    assert "swept 4 combinations x 2 seeds; best:" in printed
     with (out / "sweep.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 and [int(r["rank"]) for r in rows] == [1, 2, 3, 4]
@@ -196,19 +188,14 @@ def test_plan_validates_every_combination():
         sweep.plan(preset.config, preset.hparams, {"gamma": [0.9, 1.5]}, {})
 
 
+@pytest.mark.integration
 def test_combinations_split_over_processes_merge_in_the_runs_numbering(tmp_path):
     # Two combinations x one seed over two processes: each process trains one combination,
     # numbered 0 in its own shard; the merged run must number them 0 and 1 and keep each
     # combination's own results (this crashed after training, then broke eval and resume).
-    import subprocess
-    import sys
-
     out = tmp_path / "split"
-    argv = ["sweep", *TINY, "--lr", "1e-4,3e-4", "--num-seeds", "1", "--processes", "2",
-            "--out", str(out)]  # fmt: skip
-    done = subprocess.run(
-        [sys.executable, "-m", "jaxppo.cli", *argv], capture_output=True, text=True, timeout=600
-    )
+    done = jaxppo("sweep", *TINY, "--lr", "1e-4,3e-4", "--num-seeds", "1", "--processes", "2",
+                  "--out", out)  # fmt: skip
     assert done.returncode == 0, done.stderr
     folder = out / "runs" / "all"
     with (folder / "metrics.csv").open() as f:
@@ -221,12 +208,7 @@ def test_combinations_split_over_processes_merge_in_the_runs_numbering(tmp_path)
     run = load_run(folder)
     assert [m.combo for m in run.spec.members] == [0, 1]
     assert run.state.params.shape[0] == 2
-    evaluated = subprocess.run(
-        [sys.executable, "-m", "jaxppo.cli", "eval", str(folder), "--episodes", "2"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    evaluated = jaxppo("eval", folder, "--episodes", "2")
     assert evaluated.returncode == 0, evaluated.stderr
 
 
@@ -241,30 +223,21 @@ RESUMABLE = [
 ]  # fmt: skip
 
 
-def _jaxppo(args, env):
-    return subprocess.run([sys.executable, "-m", "jaxppo", *map(str, args)], capture_output=True,
-                          text=True, timeout=600, env=env)  # fmt: skip
-
-
 def _ranked(out):
     """sweep.csv without the wall times (which no two runs share)."""
     with (out / "sweep.csv").open() as f:
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
 
-@pytest.mark.parametrize("how", [signal.SIGINT])
-def test_an_interrupted_sweep_resumes_to_the_uninterrupted_ranking(tmp_path, how):
-    import os
-
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(tmp_path / "xla")}
+@pytest.mark.integration
+def test_an_interrupted_sweep_resumes_to_the_uninterrupted_ranking(tmp_path):
     out = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "jaxppo", "sweep", *RESUMABLE, "--out", out],
-                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    proc = start("sweep", *RESUMABLE, "--out", out, stdout=False)
     checkpoint = out / "runs" / "num_envs=4" / "checkpoint.msgpack"
     deadline = time.time() + 300
     while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
-    proc.send_signal(how)
+    proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     lines = [line for line in err.splitlines() if line.strip()]
@@ -272,16 +245,16 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_ranking(tmp_path, how
     assert f"jaxppo sweep --resume {out}" in lines[0] and "sweep interrupted in group" in lines[0]
     assert (out / "sweep.json").is_file() and not (out / "sweep.md").exists()
 
-    again = _jaxppo(["sweep", *RESUMABLE, "--out", out], env)  # the same command: refused
+    again = jaxppo("sweep", *RESUMABLE, "--out", out)  # the same command: refused
     assert again.returncode == 2 and f"jaxppo sweep --resume {out}" in again.stderr
-    resumed = _jaxppo(["sweep", "--resume", out, "--no-progress"], env)
+    resumed = jaxppo("sweep", "--resume", out, "--no-progress")
     assert resumed.returncode == 0, resumed.stderr
     assert "best: " in resumed.stdout and "resuming its run" in resumed.stdout
     for name in ("sweep.md", "sweep.csv", "sweep.png", "curves.png", "best.toml"):
         assert (out / name).is_file(), name
 
     straight = tmp_path / "straight"
-    done = _jaxppo(["sweep", *RESUMABLE, "--out", straight], env)
+    done = jaxppo("sweep", *RESUMABLE, "--out", straight)
     assert done.returncode == 0, done.stderr
     assert _ranked(out) == _ranked(straight) and len(_ranked(out)) == 4
     assert (out / "best.toml").read_text() == (straight / "best.toml").read_text()

@@ -1,0 +1,79 @@
+"""Learning, asserted in seconds: PPO on the probe environments (`tests/probes.py`) learns
+the value or policy each one's answer is known for, within a tolerance."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxppo.config import Config, HyperParams
+from jaxppo.ppo.update import make_components, make_train
+from tests import probes
+
+# 8 envs x 16 steps = 128-sample updates, 60 of them (each probe settles in about 40).
+PROBE = Config(
+    total_steps=60 * 128,
+    num_envs=8,
+    num_steps=16,
+    minibatch_size=64,
+    num_epochs=4,
+    hidden_sizes=(16,),
+)
+HPARAMS = HyperParams(lr=3e-3, gamma=0.9)
+
+
+@pytest.fixture(autouse=True)
+def _probes_registered(monkeypatch):
+    probes.registered(monkeypatch)
+
+
+def _train(env_id: str, **config) -> tuple:
+    """`(value(obs), P(action 1 | obs))` of the trained network, as functions of one float."""
+    config = dataclasses.replace(PROBE, env=env_id, **config)
+    state, _ = jax.jit(make_train(config))(jax.random.key(0), HPARAMS)
+    network = make_components(config).network
+
+    def out(obs: float):
+        result = network.apply(state.params, jnp.full((1, 1), obs, jnp.float32))
+        p_one = jax.nn.softmax(result.dist.head[0])[1]
+        return float(result.value[0]), float(p_one)
+
+    return out
+
+
+def test_a_constant_reward_is_the_value():
+    value, _ = _train(probes.ConstantReward.id)(0.0)
+    assert value == pytest.approx(1.0, abs=0.05)
+
+
+def test_the_value_follows_the_observation():
+    out = _train(probes.ObservedReward.id)
+    assert out(-1.0)[0] == pytest.approx(-1.0, abs=0.1)
+    assert out(1.0)[0] == pytest.approx(1.0, abs=0.1)
+
+
+def test_the_policy_picks_the_rewarded_action():
+    value, p_one = _train(probes.ActionReward.id)(0.0)
+    assert p_one > 0.95
+    assert value == pytest.approx(1.0, abs=0.15)
+
+
+def test_credit_reaches_the_step_before_the_reward():
+    out = _train(probes.DelayedReward.id)
+    value_first, p_one = out(0.0)
+    assert p_one > 0.9  # step 0's choice, rewarded only one step later
+    assert value_first == pytest.approx(HPARAMS.gamma * 1.0, abs=0.15)
+    assert out(1.0)[0] == pytest.approx(1.0, abs=0.15)
+
+
+def test_a_time_limit_is_bootstrapped_not_terminated():
+    infinite = 1.0 / (1.0 - HPARAMS.gamma)  # 10: what the value is when bootstrapped
+    bootstrapped, _ = _train(probes.TimeLimit.id)(0.0)
+    assert bootstrapped == pytest.approx(infinite, rel=0.1)
+    # The control: treating the limit as a termination learns the mean of the partial sums.
+    limit = probes.TimeLimit.LIMIT
+    partial = np.mean([(1 - HPARAMS.gamma**k) / (1 - HPARAMS.gamma) for k in range(1, limit + 1)])
+    terminated, _ = _train(probes.TimeLimit.id, bootstrap_truncation=False)(0.0)
+    assert terminated == pytest.approx(partial, rel=0.15)

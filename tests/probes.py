@@ -1,0 +1,158 @@
+"""Probe environments: tasks so small that what PPO must learn on them is known exactly.
+
+Each isolates one thing a trainer can get wrong, so a failure points at it: the value
+target (a constant reward), value regression on the observation, the policy gradient (a
+reward that depends on the action), credit carried back one step by GAE, and bootstrapping
+at a time limit (truncated, not terminated). Observations are `[1]` float32; episodes are
+one or two steps unless said otherwise.
+
+`registered(monkeypatch)` puts them in jaxppo's env registry under their ids for one test,
+so `Config(env=...)` trains on them like any native env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxppo.envs.environment import Environment
+from jaxppo.envs.spaces import Box, Discrete
+
+
+@struct.dataclass
+class ProbeState:
+    time: jax.Array  # [] int32, steps taken in this episode
+    obs: jax.Array  # [1] float32, what the agent sees
+    first_action: jax.Array  # [] int32, the action taken at step 0 (two-step credit)
+
+
+@struct.dataclass
+class ProbeParams:
+    pass
+
+
+def _state(time, obs, first_action=0) -> ProbeState:
+    return ProbeState(
+        time=jnp.asarray(time, jnp.int32),
+        obs=jnp.asarray(obs, jnp.float32).reshape(1),
+        first_action=jnp.asarray(first_action, jnp.int32),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Probe(Environment[ProbeState, ProbeParams]):
+    id: str = "probe"
+
+    @property
+    def default_params(self) -> ProbeParams:
+        return ProbeParams()
+
+    @property
+    def observation_space(self) -> Box:
+        return Box(low=np.full(1, -1.0, np.float32), high=np.full(1, 1.0, np.float32))
+
+    @property
+    def action_space(self) -> Discrete:
+        return Discrete(2)
+
+    def observe(self, state: ProbeState, params: ProbeParams) -> jax.Array:
+        return state.obs
+
+    def reset(self, key, params):
+        state = _state(0, 0.0)
+        return state.obs, state
+
+    def _end(self, state, reward, terminated, truncated=False):
+        zero = jnp.zeros((), bool)
+        return (
+            state.obs,
+            state,
+            jnp.asarray(reward, jnp.float32),
+            zero | terminated,
+            zero | truncated,
+            {},
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantReward(_Probe):
+    """One step, reward 1 whatever is done: the value of the start converges to 1."""
+
+    id: str = "probe/ConstantReward"
+
+    def step(self, key, state, action, params):
+        return self._end(state, 1.0, True)
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservedReward(_Probe):
+    """One step from an observation of -1 or +1 (a coin flip), rewarded with that
+    observation: the value must follow the observation (V(-1) = -1, V(+1) = +1)."""
+
+    id: str = "probe/ObservedReward"
+
+    def reset(self, key, params):
+        state = _state(0, jnp.where(jax.random.bernoulli(key), 1.0, -1.0))
+        return state.obs, state
+
+    def step(self, key, state, action, params):
+        return self._end(state, state.obs[0], True)
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionReward(_Probe):
+    """One step, reward +1 for action 1 and -1 for action 0: the policy must come to pick
+    action 1 (and the value to approach 1)."""
+
+    id: str = "probe/ActionReward"
+
+    def step(self, key, state, action, params):
+        return self._end(state, jnp.where(action == 1, 1.0, -1.0), True)
+
+
+@dataclasses.dataclass(frozen=True)
+class DelayedReward(_Probe):
+    """Two steps: step 0 (observation 0) picks an action and earns nothing; step 1
+    (observation 1, whatever was picked) earns +1 if step 0's action was 1, else -1. Step 0's
+    own TD error is the same for both actions (step 1 looks the same after either), so only
+    step 1's TD error, carried back by GAE (lambda > 0), teaches step 0's choice."""
+
+    id: str = "probe/DelayedReward"
+
+    def step(self, key, state, action, params):
+        first = state.time == 0
+        reward = jnp.where(first, 0.0, jnp.where(state.first_action == 1, 1.0, -1.0))
+        after = _state(
+            state.time + 1, 1.0, jnp.where(first, action.astype(jnp.int32), state.first_action)
+        )
+        return self._end(after, reward, ~first)
+
+
+@dataclasses.dataclass(frozen=True)
+class TimeLimit(_Probe):
+    """Reward 1 on every step, never terminated, truncated after `LIMIT` steps; the
+    observation is always 0, so the agent cannot tell how long is left. Bootstrapped at the
+    time limit, the value is the infinite discounted sum 1 / (1 - gamma); treated as a
+    termination it would be the mean of the partial sums, far below it."""
+
+    id: str = "probe/TimeLimit"
+    LIMIT = 5
+
+    def step(self, key, state, action, params):
+        after = _state(state.time + 1, 0.0)
+        return self._end(after, 1.0, False, after.time >= self.LIMIT)
+
+
+PROBES = (ConstantReward, ObservedReward, ActionReward, DelayedReward, TimeLimit)
+
+
+def registered(monkeypatch) -> None:
+    """Makes every probe's id a known env id for the rest of the test."""
+    from jaxppo import envs
+
+    for probe in PROBES:
+        monkeypatch.setitem(envs._REGISTRY, probe.id, probe)
