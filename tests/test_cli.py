@@ -6,7 +6,7 @@ import re
 import pytest
 
 from jaxppo.cli import build_parser, main
-from tests.helpers import SMALL_FLAGS
+from tests.helpers import SMALL_FLAGS, TINY_RUN_FLAGS
 from tests.launch import in_process_error, jaxppo
 
 
@@ -96,8 +96,9 @@ def test_flags_override_file_override_preset(tmp_path, monkeypatch):
 
 def test_train_then_eval(tmp_path, capsys):
     # In this process: the command's own process is smoke-tested in test_classic_control.py.
+    # The finished_run fixture's config: its program is compiled once for both.
     out = tmp_path / "run"
-    assert main(["train", *SMALL_FLAGS, "--out", str(out)]) == 0
+    assert main(["train", *TINY_RUN_FLAGS, "--out", str(out)]) == 0
     summary = capsys.readouterr().out.strip().splitlines()[-1]
     assert "steps" in summary and "compile" in summary and "SPS" in summary and "return" in summary
     assert main(["eval", str(out), "--episodes", "3", "--json"]) == 0
@@ -115,7 +116,7 @@ def test_train_then_eval(tmp_path, capsys):
     argv = ["eval", str(out), "--episodes", "2", "--backend", "gymnasium", "--stochastic"]
     assert main(argv) == 0 and "gymnasium" in capsys.readouterr().out
     # The same folder again without --resume is refused rather than overwritten.
-    assert "--resume" in in_process_error(capsys, "train", *SMALL_FLAGS, "--out", out)
+    assert "--resume" in in_process_error(capsys, "train", *TINY_RUN_FLAGS, "--out", out)
 
 
 @pytest.mark.integration  # a persistent cache is read by a later process

@@ -30,6 +30,7 @@ def test_measure_training_reports_compile_and_sps():
     assert row["per_seed_sps"] == pytest.approx(row["steady_sps"] / 2)
 
 
+@pytest.mark.integration  # two real processes meeting at a barrier
 def test_measure_processes_meets_at_a_barrier_and_reports_sps():
     import dataclasses
 

@@ -19,6 +19,7 @@ def policy():
     return parity.PolicyUnderTest(act, state.params, acting_stats(config, state))
 
 
+@pytest.mark.slow  # the check's evaluation section, on a trained policy
 def test_evaluation_parity_passes_on_the_real_env(policy):
     section = parity.evaluation_parity(policy, num_injected=30, num_episodes=300)
     assert section.passed, section.figures

@@ -19,6 +19,7 @@ def _random_policy_return(env, episodes=100):
     return evaluate_jax(act, None, None, env, episodes, seed=5).mean
 
 
+@pytest.mark.slow  # the default suite's learning checks are the probes (test_probes.py)
 def test_short_default_run_beats_random_policy():
     config, state = trained_fast_preset(300_000)
     parts = make_components(config)

@@ -126,6 +126,7 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
     assert section.figures["env parameters"] == "g=12.0"
 
 
+@pytest.mark.integration  # the check's x64 sections run in a process of their own
 def test_x64_subprocess_of_the_check_gets_the_kwargs():
     from jaxppo.check import suite
 

@@ -75,12 +75,24 @@ def test_the_gymnasium_backend_reuses_its_compiled_pieces(tmp_path, count_compil
     assert not np.array_equal(first.state.params, other.state.params)
 
 
-def test_the_kept_programs_are_bounded(tmp_path, monkeypatch):
-    monkeypatch.setattr(jax_program, "KEPT", KeptPrograms(limit=2))
-    for i, width in enumerate((4, 5, 6)):
-        config = dataclasses.replace(TINY, hidden_sizes=(width,))
-        train(config, HyperParams(), seed=0, out_dir=tmp_path / str(i), progress=False)
-    assert [key.config.hidden_sizes for key in jax_program.KEPT.keys()] == [(5,), (6,)]
+def test_the_kept_programs_are_bounded():
+    # The LRU itself, with stand-ins for programs: what it keeps is what the backends reuse
+    # (the tests above), so no real compile is needed to count what it drops.
+    assert isinstance(jax_program.KEPT, KeptPrograms)
+    assert isinstance(gymnasium_program.KEPT, KeptPrograms)
+    assert jax_program.KEPT.limit >= 1
+    built = []
+    kept = KeptPrograms(limit=2)
+
+    def build(name):
+        return lambda: built.append(name) or f"program {name}"
+
+    assert kept.get("a", build("a")) == "program a"
+    assert kept.get("b", build("b")) == "program b"
+    assert kept.get("a", build("a")) == "program a"  # kept: not built again, now the newest
+    assert kept.get("c", build("c")) == "program c"  # over the limit: the oldest (b) goes
+    assert built == ["a", "b", "c"] and kept.keys() == ["a", "c"]
+    assert kept.get("b", build("b")) == "program b" and built[-1] == "b"  # built again
 
 
 def _host_bits(tree) -> list[np.ndarray]:
