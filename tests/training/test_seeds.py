@@ -45,13 +45,14 @@ def test_seed_alone_equals_seed_among_sixteen(tmp_path, sixteen):
     assert _rows(tmp_path / "alone", 5) == _rows(sixteen.run_dir, 5)
 
 
-def test_vmap_layout_is_close_not_identical(tmp_path):
+def test_vmap_layout_is_close_not_identical(tmp_path, sixteen):
     # Batched matmuls and reductions may round differently from unbatched ones: a few ulps.
+    # Seed 5 batched with three others against seed 5 run as the map layout runs it (the
+    # same bits as alone, the test above).
     config = dataclasses.replace(TINY, seed_layout="vmap")
-    alone = train(config, HyperParams(), seed=5, out_dir=tmp_path / "a", progress=False)
     among = train(config, HyperParams(), seed=3, num_seeds=4, out_dir=tmp_path / "b",
                   processes=1, progress=False)  # fmt: skip
-    np.testing.assert_allclose(alone.state.params[0], among.state.params[2], atol=1e-6)
+    np.testing.assert_allclose(among.state.params[2], sixteen.state.params[5], atol=1e-6)
 
 
 def test_multi_seed_run_folder(sixteen):

@@ -61,13 +61,14 @@ def test_a_combination_trains_as_it_would_alone(tmp_path):
 
 def test_random_search_and_static_groups(tmp_path, capsys):
     out = tmp_path / "random"
-    args = ["--lr", "1e-5:1e-2", "--clip-eps", "0.1,0.3", "--random", "3", "--num-envs", "4,8"]
+    # 4 agents per static group, as in the two tests below: the three share two programs.
+    args = ["--lr", "1e-5:1e-2", "--clip-eps", "0.1,0.3", "--random", "4", "--num-envs", "4,8"]
     code = main(["sweep", *TINY, *args, "--num-seeds", "1", "--processes", "1", "--out", str(out)])
     assert code == 0, capsys.readouterr().err
     assert "2 static combinations, one compile each" in capsys.readouterr().out
     with (out / "sweep.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6 and {r["run"] for r in rows} == {"runs/num_envs=4", "runs/num_envs=8"}
+    assert len(rows) == 8 and {r["run"] for r in rows} == {"runs/num_envs=4", "runs/num_envs=8"}
     for r in rows:
         assert 1e-5 <= float(r["lr"]) <= 1e-2 and r["clip_eps"] in ("0.1", "0.3")
         assert r["num_envs"] == r["run"].rpartition("=")[2]
@@ -100,7 +101,7 @@ def test_json_prints_the_ranked_results(tmp_path, capsys):
 
 def test_a_static_only_sweep_goes_under_runs_with_a_full_table(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code = main(["sweep", *TINY, "--num-envs", "4,8", "--num-seeds", "1", "--processes", "1"])
+    code = main(["sweep", *TINY, "--num-envs", "4,8", "--num-seeds", "4", "--processes", "1"])
     assert code == 0, capsys.readouterr().err
     (out,) = (tmp_path / "runs").glob("sweep__*")  # tensorboard --logdir runs shows it
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["num_envs=4", "num_envs=8"]
