@@ -27,7 +27,10 @@ from tests.helpers import Steps, batched_reset
 
 TWIN = CartPoleTwin()
 FIELDS = TWIN.fields
-NUM_RANDOM = 12_000
+# Random cases stepped through gymnasium in Python: 12,000 in the x64 tier, where every
+# bit is compared; the float32 default suite checks its tolerances on 3,000 of them (and on
+# every hard case).
+NUM_RANDOM = 12_000 if bool(jax.config.jax_enable_x64) else 3_000
 X64 = bool(jax.config.jax_enable_x64)
 
 

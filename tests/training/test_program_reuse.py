@@ -49,18 +49,15 @@ def test_a_second_train_of_an_equal_static_config_compiles_nothing(tmp_path, cou
     np.testing.assert_array_equal(second.state.params, alone.state.params)
 
 
-def test_another_static_config_gets_its_own_program(tmp_path, count_compiles):
-    train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
-    count_compiles.clear()
+def test_another_static_config_gets_its_own_program(tmp_path, monkeypatch):
+    # The persistent cache stays on (what the programs are is the subject, not compiling).
+    monkeypatch.setattr(jax_program, "KEPT", KeptPrograms())
+    narrow = train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
     wider = dataclasses.replace(TINY, hidden_sizes=(8, 8))
     result = train(wider, HyperParams(), seed=0, out_dir=tmp_path / "b", progress=False)
-    assert count_compiles, "a config of other shapes reused a program"
-    assert (
-        result.state.params.shape
-        != train(
-            TINY, HyperParams(), seed=0, out_dir=tmp_path / "c", progress=False
-        ).state.params.shape
-    )
+    kept = [key.config.hidden_sizes for key in jax_program.KEPT.keys()]
+    assert kept == [TINY.hidden_sizes, (8, 8)], "a config of other shapes reused a program"
+    assert result.state.params.shape != narrow.state.params.shape
 
 
 def test_the_gymnasium_backend_reuses_its_compiled_pieces(tmp_path, count_compiles):
