@@ -54,7 +54,7 @@ def stop(*procs) -> None:
             p.communicate()
 
 
-def test_a_port_in_use_is_refused_in_one_line_error(tmp_path):
+def test_a_port_in_use_is_refused_in_one_line(tmp_path):
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
@@ -95,7 +95,7 @@ def test_a_killed_process_ends_the_job_in_one_bounded_line(tmp_path):
     assert waited < 40, waited  # JAX's default: 100 s, then a C++ abort
 
 
-def test_a_restarted_process_ends_the_job_in_one_line_error(tmp_path):
+def test_a_restarted_process_ends_the_job_in_one_line(tmp_path):
     port = free_port()
     flags = ("--join-timeout", "20", "--heartbeat-timeout", "120")  # the restart comes first
     job = [join(tmp_path / "run", port, k, *flags) for k in (0, 1)]
