@@ -78,6 +78,12 @@ def rank(
     return Report(tuple(ranked + unranked), traced, static, num_seeds, no_best)
 
 
+def size_text(combinations: int, seeds: int) -> str:
+    """A sweep's size in words: "1 combination x 4 seeds"."""
+    combos = "1 combination" if combinations == 1 else f"{combinations} combinations"
+    return f"{combos} x " + ("1 seed" if seeds == 1 else f"{seeds} seeds")
+
+
 def value_text(value: Any) -> str:
     """A value as its flag takes it: `64,64` for hidden sizes, `0.001` for a float."""
     if isinstance(value, tuple | list):

@@ -355,8 +355,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(sweep_report.to_json(report, str(out))))
         return 0
-    seeds = "1 seed" if report.num_seeds == 1 else f"{report.num_seeds} seeds"
-    swept = f"swept {len(report.results)} combinations x {seeds}"
+    swept = "swept " + sweep_report.size_text(len(report.results), report.num_seeds)
     table = f"table: {out / 'sweep.md'}"
     best = report.best
     if best is None:

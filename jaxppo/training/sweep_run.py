@@ -114,8 +114,8 @@ def _train_group(folder, plan, group: PlannedGroup, name: str, progress: bool, s
     run = folder.run_folder(group.label)
     spec = group.spec
     if not run.holds_run():
-        seeds = "1 seed" if spec.num_seeds == 1 else f"{spec.num_seeds} seeds"
-        say(f"{name} {len(spec.combos)} combinations x {seeds} in one compile")
+        size = sweep_report.size_text(len(spec.combos), spec.num_seeds)
+        say(f"{name} {size} in one compile")
         train(spec.config, spec.hparams, spec.seed, run.path, num_seeds=spec.num_seeds,
               sweep=spec.sweep, processes=plan.processes, progress=progress)  # fmt: skip
         return
