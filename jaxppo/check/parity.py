@@ -376,33 +376,44 @@ def policy_functions(run_dir: str) -> PolicyUnderTest:
     return PolicyUnderTest(policy.act_fn, policy.params, policy.obs_stats)
 
 
+class X64Sizes(NamedTuple):
+    """How much the x64 process checks: dynamics cases and episodes, and (given a run) the
+    evaluation's injected starts and episodes."""
+
+    num_cases: int
+    num_episodes: int
+    injected_starts: int
+    eval_episodes: int
+
+    def flags(self) -> list[str]:
+        """These sizes as `main`'s flags."""
+        return [f"--{name.replace('_', '-')}={value}" for name, value in self._asdict().items()]
+
+
 def main(argv: list[str]) -> None:
-    """x64 sections as JSON (run with JAX_ENABLE_X64=1):
-    `python -m jaxppo.check.parity [RUN_DIR] [--quick] [--env ID] [--env-kwargs g=9.81,...]`."""
+    """x64 sections as JSON (run with JAX_ENABLE_X64=1): `python -m jaxppo.check.parity
+    [RUN_DIR] --num-cases N --num-episodes N --injected-starts N --eval-episodes N [--env ID]
+    [--env-kwargs g=9.81,...]`."""
     import argparse
 
     from jaxppo.envs.kwargs import parse_env_kwargs
 
     parser = argparse.ArgumentParser(prog="python -m jaxppo.check.parity")
     parser.add_argument("run_dir", nargs="?")
-    parser.add_argument("--quick", action="store_true")
+    for name in X64Sizes._fields:
+        parser.add_argument("--" + name.replace("_", "-"), type=int, required=True)
     parser.add_argument("--env", default=DEFAULT_ENV_ID)
     parser.add_argument("--env-kwargs", type=parse_env_kwargs, default=())
     args = parser.parse_args(argv)
-    quick, env_kwargs, env_id = args.quick, args.env_kwargs, args.env
-    sections = [
-        dynamics(
-            2_000 if quick else 10_000, 20 if quick else 50, env_kwargs=env_kwargs, env_id=env_id
-        )
-    ]
+    on_env = {"env_kwargs": args.env_kwargs, "env_id": args.env}
+    sections = [dynamics(args.num_cases, args.num_episodes, **on_env)]
     if args.run_dir:
         sections.append(
             evaluation_parity(
                 policy_functions(args.run_dir),
-                num_injected=50 if quick else 100,
-                num_episodes=200 if quick else 1000,
-                env_kwargs=env_kwargs,
-                env_id=env_id,
+                num_injected=args.injected_starts,
+                num_episodes=args.eval_episodes,
+                **on_env,
             )
         )
     for section in sections:

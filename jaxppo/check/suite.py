@@ -49,24 +49,38 @@ class CheckPlan:
     final_eval_episodes: int
     torch_curve: bool
     article: article.ArticlePlan | None = None  # the article-reference sections (None: skip)
+    x64: parity.X64Sizes = parity.X64Sizes(2_000, 20, 50, 200)  # the x64 process's sections
 
 
 PLANS = {
     "quick": CheckPlan(10_000, 50, 20_000, 100, 1000, 100_000, 5, 20, False),
-    "full": CheckPlan(10_000, 50, 100_000, 100, 1000, None, 5, 100, True, article.ArticlePlan()),
+    "full": CheckPlan(
+        10_000,
+        50,
+        100_000,
+        100,
+        1000,
+        None,
+        5,
+        100,
+        True,
+        article.ArticlePlan(),
+        parity.X64Sizes(10_000, 50, 100, 1000),
+    ),  # fmt: skip
 }
 
 
 def _start_x64_sections(
-    run_dir: Path | None, quick: bool, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID
+    run_dir: Path | None,
+    sizes: parity.X64Sizes,
+    env_kwargs=(),
+    env_id: str = parity.DEFAULT_ENV_ID,
 ) -> subprocess.Popen:
     """Starts the x64 sections in a process of their own (x64 is process-wide), which runs
     beside this one's float32 sections; `_x64_sections` collects them."""
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
     cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
-    cmd += ["--env", env_id]
-    if quick:
-        cmd.append("--quick")
+    cmd += ["--env", env_id, *sizes.flags()]
     if env_kwargs:
         cmd += ["--env-kwargs", ",".join(f"{k}={v}" for k, v in env_kwargs)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
@@ -283,7 +297,7 @@ def run(
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
     policy = parity.policy_functions(str(run_dir))
     on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
-    x64_process = _start_x64_sections(run_dir, quick=mode == "quick", **on_env)
+    x64_process = _start_x64_sections(run_dir, plan.x64, **on_env)
     try:
         dynamics = parity.dynamics(plan.num_cases, plan.num_episodes, **on_env)
         resets = parity.reset_distribution(plan.num_resets, **on_env)

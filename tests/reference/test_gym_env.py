@@ -1,18 +1,14 @@
 """gymnasium's twin of a jaxppo env with make kwargs, and evaluation parity at a changed g."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-import jaxppo
 from jaxppo import envs
 from jaxppo.analysis.evaluate import evaluate_jax
 from jaxppo.check import parity
 from jaxppo.config import Config
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.update import make_components
-from jaxppo.presets import PRESETS
 from jaxppo.reference import gym_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.reference.rollout import GymnasiumRollout
@@ -90,13 +86,9 @@ def test_dynamics_section_passes_with_kwargs():
 
 
 @pytest.fixture(scope="module")
-def trained_policy(tmp_path_factory):
-    """A tiny run of the fast preset at gymnasium's default g."""
-    preset = PRESETS["fast"]
-    config = dataclasses.replace(preset.config, total_steps=8192)
-    out = tmp_path_factory.mktemp("g10") / "run"
-    result = jaxppo.train(config, preset.hparams, seed=0, out_dir=out, progress=False)
-    return parity.policy_functions(str(result.run_dir))
+def trained_policy(finished_run):
+    """The shared finished run's policy, trained at gymnasium's default g."""
+    return parity.policy_functions(str(finished_run))
 
 
 def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(trained_policy):
@@ -130,7 +122,7 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
 def test_x64_subprocess_of_the_check_gets_the_kwargs():
     from jaxppo.check import suite
 
-    process = suite._start_x64_sections(None, quick=True, env_kwargs=(("g", 12.0),))
+    process = suite._start_x64_sections(None, suite.PLANS["quick"].x64, env_kwargs=(("g", 12.0),))
     sections = suite._x64_sections(process)
     assert [s.title for s in sections] == ["Dynamics (x64)"], sections
     assert sections[0].passed, sections[0].figures
