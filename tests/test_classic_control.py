@@ -3,7 +3,6 @@ gymnasium, renders and plots; Discrete policies hand gymnasium integers; both ba
 the same action noise."""
 
 import dataclasses
-import json
 
 import gymnasium
 import jax
@@ -19,7 +18,7 @@ from jaxppo.ppo.update import make_components, make_init
 from jaxppo.reference.rollout import GymnasiumRollout
 from jaxppo.training.trainer import train
 from tests import helpers
-from tests.launch import in_process, jaxppo
+from tests.launch import in_process
 
 NEW_ENVS = ("CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0")
 TINY = dataclasses.replace(helpers.TINY, total_steps=2 * 256, num_steps=64, minibatch_size=64)
@@ -83,35 +82,6 @@ def test_gymnasium_backend_trains_a_discrete_env(tmp_path):
 
 
 SMALL_FLAGS = ["--env", "CartPole-v1", *helpers.SMALL_FLAGS]
-
-
-def test_cartpole_from_the_command_line_seeds_sweep_eval_plot(tmp_path):
-    run, sweep = tmp_path / "seeds", tmp_path / "sweep"
-    done = jaxppo("train", *SMALL_FLAGS, "--num-seeds", "2", "--processes", "1", "--out", str(run))
-    assert done.returncode == 0, done.stderr
-    done = jaxppo("eval", str(run), "--backend", "gymnasium", "--episodes", "3", "--json")
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout)
-    assert [r["seed"] for r in report["per_seed"]] == [0, 1]
-    assert all(r["episodes"] == 3 for r in report["per_seed"])
-    done = jaxppo(
-        "sweep",
-        *SMALL_FLAGS,
-        "--lr",
-        "1e-3,3e-3",
-        "--num-seeds",
-        "1",
-        "--processes",
-        "1",
-        "--out",
-        str(sweep),
-    )
-    assert done.returncode == 0, done.stderr
-    assert (sweep / "sweep.md").is_file() and (sweep / "best.toml").is_file()
-    (sweep_run,) = (sweep / "runs").iterdir()  # one static group
-    done = jaxppo("plot", str(run), str(sweep_run), "--out", str(tmp_path / "curves.png"))
-    assert done.returncode == 0, done.stderr
-    assert (tmp_path / "curves.png").is_file()
 
 
 def test_cartpole_renders_with_gymnasiums_renderer(tmp_path, capsys):

@@ -1,11 +1,44 @@
-"""Each command end to end as the process a user starts. `train`, `eval`, `sweep` and `plot`
-run as processes in `test_classic_control.py`; here `bench` and `check`, each at sizes made
-tiny by a patched plan (the script below is `python -c`: the patch is the test's, the
-command is jaxppo's). What each command computes is tested in process where it lives."""
+"""Each command end to end as the process a user starts: `train`, `eval`, `sweep` and `plot`
+at the size of the shared finished run (whose program they load from the run's compile
+cache), `bench` and `check` at sizes made tiny by a patched plan and preset (the script is
+`python -c`: the patch is the test's, the command is jaxppo's). What each command computes
+is tested in process where it lives."""
 
 import json
 
+from tests.helpers import TINY_RUN_FLAGS
 from tests.launch import jaxppo
+
+
+def test_train_eval_sweep_and_plot_as_processes(tmp_path, finished_run):
+    run, sweep = tmp_path / "run", tmp_path / "sweep"
+    done = jaxppo("train", *TINY_RUN_FLAGS, "--out", run)
+    assert done.returncode == 0, done.stderr
+    assert "trained 20,480 steps" in done.stdout and (run / "curve.png").is_file()
+    done = jaxppo("eval", run, "--backend", "gymnasium", "--episodes", "3", "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert [(r["seed"], r["episodes"]) for r in report["per_seed"]] == [(0, 3)]
+    done = jaxppo(
+        "sweep",
+        *TINY_RUN_FLAGS,
+        "--lr",
+        "1e-3",
+        "--num-seeds",
+        "1",
+        "--processes",
+        "1",
+        "--out",
+        sweep,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "swept 1 combination x 1 seed; best: lr=0.001" in done.stdout
+    assert (sweep / "sweep.md").is_file() and (sweep / "best.toml").is_file()
+    (sweep_run,) = (sweep / "runs").iterdir()
+    done = jaxppo("plot", run, sweep_run, "--out", tmp_path / "curves.png")
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
+
 
 _BENCH = """
 import sys
@@ -21,7 +54,9 @@ _CHECK = """
 import sys
 from jaxppo.check import suite
 from jaxppo.cli import main
-suite.PLANS["quick"] = suite.CheckPlan(500, 2, 1000, 10, 20, 4096, 2, 2, False)
+from jaxppo.check.parity import X64Sizes
+suite.PLANS["quick"] = suite.CheckPlan(500, 2, 1000, 10, 20, 4096, 2, 2, False,
+                                       x64=X64Sizes(100, 2, 5, 10))
 sys.exit(main(["check", "--quick", "--run", sys.argv[1], "--out", sys.argv[2]]))
 """
 
