@@ -27,9 +27,11 @@ def test_evaluation_parity_passes_on_the_real_env(policy):
     assert section.figures["Welch df"] > 100
 
 
-def test_evaluation_parity_detects_a_perturbed_env(policy):
+def test_evaluation_parity_detects_a_perturbed_env(finished_run):
+    # Any policy tells the perturbed env apart: the shared run's, briefly trained.
+    policy = parity.policy_functions(str(finished_run))
     section = parity.evaluation_parity(
-        policy, num_injected=30, num_episodes=300, params=PendulumParams(g=10.5)
+        policy, num_injected=10, num_episodes=40, params=PendulumParams(g=10.5)
     )
     assert not section.passed
     assert section.figures["max |return difference|"] > 1.0

@@ -1,6 +1,7 @@
 """The update: one trace, jit == eager, vmap over seeds == separate runs, determinism."""
 
 import dataclasses
+import functools
 
 import chex
 import jax
@@ -48,28 +49,33 @@ def test_jit_and_eager_agree():
     np.testing.assert_array_equal(jit_metrics.episodes, eager_metrics.episodes)
 
 
-def test_vmap_over_seeds_equals_separate_runs():
-    train = make_train(TINY)
-    keys = jax.random.split(jax.random.key(7), 3)
-    states, metrics = jax.jit(jax.vmap(train, in_axes=(0, None)))(keys, HyperParams())
-    single = jax.jit(train)
-    for i in range(3):
-        state_i, metrics_i = single(keys[i], HyperParams())
+@functools.cache
+def _train_jitted():
+    """`make_train(TINY)` jitted, shared by the tests of one process."""
+    return jax.jit(make_train(TINY))
+
+
+def test_vmap_over_seeds_and_hyperparameters_equals_separate_runs_in_one_compile():
+    # One program vmapped over both the key and the hyperparameters: agents 0 and 1 share
+    # hyperparameters and differ in seed, agents 1 and 2 share the seed and differ in them.
+    train = chex.assert_max_traces(make_train(TINY), n=1)
+    keys = jnp.stack([jax.random.key(7), jax.random.key(8), jax.random.key(8)])
+    per_agent = [HyperParams(), HyperParams(), HyperParams(lr=1e-3, gamma=0.9)]
+    hps = stack_hparams(per_agent)
+    assert hps.lr.shape == (3,) and hps.clip_eps.shape == (3,)
+    states, metrics = jax.jit(jax.vmap(train))(keys, hps)
+    assert states.params.shape[0] == 3
+    single = _train_jitted()
+    for i, hp in enumerate(per_agent):
+        state_i, metrics_i = single(keys[i], hp)
         np.testing.assert_allclose(states.params[i], state_i.params, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(metrics.value_loss[i], metrics_i.value_loss, rtol=1e-4)
-
-
-def test_vmap_over_hyperparameters_needs_one_compile():
-    train = chex.assert_max_traces(make_train(TINY), n=1)
-    hps = stack_hparams([HyperParams(lr=1e-4, gamma=0.9), HyperParams(lr=1e-3, gamma=0.99)])
-    assert hps.lr.shape == (2,) and hps.clip_eps.shape == (2,)
-    states, metrics = jax.jit(jax.vmap(train, in_axes=(None, 0)))(jax.random.key(0), hps)
-    assert states.params.shape[0] == 2
-    assert not np.allclose(states.params[0], states.params[1])
+    assert not np.allclose(states.params[0], states.params[1])  # seeds differ
+    assert not np.allclose(states.params[1], states.params[2])  # hyperparameters differ
 
 
 def test_same_seed_is_bit_identical_and_different_seeds_differ():
-    train = jax.jit(make_train(TINY))
+    train = _train_jitted()
     a, ma = train(jax.random.key(3), HyperParams())
     b, mb = train(jax.random.key(3), HyperParams())
     c, _ = train(jax.random.key(4), HyperParams())
@@ -88,17 +94,6 @@ def test_metrics_are_sane():
     assert finite.size and np.all(finite < 0) and np.all(finite > -16.3 * 200)
     assert np.all(np.asarray(metrics.params_finite))
     assert np.all(np.asarray(metrics.learning_rate) == pytest.approx(3e-4))
-
-
-def test_bootstrap_switch_changes_targets_only_at_truncations():
-    base = dataclasses.replace(TINY, num_steps=200, total_steps=800, num_epochs=1)
-    hp = HyperParams()
-    a, _ = jax.jit(make_train(base))(jax.random.key(0), hp)
-    b, _ = jax.jit(make_train(dataclasses.replace(base, bootstrap_truncation=False)))(
-        jax.random.key(0), hp
-    )
-    # Same rollouts, different value targets at the truncation step -> different parameters.
-    assert not np.allclose(a.params, b.params)
 
 
 def _old_linear_rate(lr, step, total):

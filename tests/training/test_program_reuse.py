@@ -49,15 +49,24 @@ def test_a_second_train_of_an_equal_static_config_compiles_nothing(tmp_path, cou
     np.testing.assert_array_equal(second.state.params, alone.state.params)
 
 
-def test_another_static_config_gets_its_own_program(tmp_path, monkeypatch):
-    # The persistent cache stays on (what the programs are is the subject, not compiling).
+def test_another_static_config_gets_its_own_program(monkeypatch):
+    # What is kept under which key is the subject, not compiling: `_compile` is a stand-in
+    # that records what it was asked for (the test above runs the real one).
     monkeypatch.setattr(jax_program, "KEPT", KeptPrograms())
-    narrow = train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
+    built = []
+    monkeypatch.setattr(jax_program, "_compile", lambda config, *_: built.append(config))
     wider = dataclasses.replace(TINY, hidden_sizes=(8, 8))
-    result = train(wider, HyperParams(), seed=0, out_dir=tmp_path / "b", progress=False)
-    kept = [key.config.hidden_sizes for key in jax_program.KEPT.keys()]
-    assert kept == [TINY.hidden_sizes, (8, 8)], "a config of other shapes reused a program"
-    assert result.state.params.shape != narrow.state.params.shape
+    keys = jax.random.split(jax.random.key(0), 2)
+    for config, hparams in [
+        (TINY, HyperParams()),
+        (TINY, HyperParams(lr=1e-3, ent_coef=0.01)),  # traced: the same program
+        (wider, HyperParams()),  # other shapes: a program of its own
+    ]:
+        jax_program.compile_pair(config, keys, hparams, length=2)
+    assert [c.hidden_sizes for c in built] == [TINY.hidden_sizes, (8, 8)]
+    jax_program.compile_pair(TINY, keys[:1], HyperParams(), length=2)  # another agent count
+    jax_program.compile_pair(TINY, keys, HyperParams(), length=3)  # another chunk length
+    assert len(built) == 4
 
 
 def test_the_gymnasium_backend_reuses_its_compiled_pieces(tmp_path, count_compiles):

@@ -45,16 +45,17 @@ def test_grid_sweep_writes_ranked_reports(finished_sweep):
     tomllib.loads((out / "best.toml").read_text())
 
 
-def test_a_combination_trains_as_it_would_alone(tmp_path):
-    from jaxppo.config import Config, HyperParams
+def test_a_combination_trains_as_it_would_alone(tmp_path, finished_run):
+    from jaxppo.config import HyperParams
     from jaxppo.training.trainer import train
+    from tests.helpers import TINY_RUN
 
-    config = Config(total_steps=1024, num_envs=8, num_steps=32, minibatch_size=64,
-                    num_epochs=1, hidden_sizes=(8,))  # fmt: skip
+    # Alone, the combination runs the shared finished run's program (no compile of its own).
     combos = ((("lr", 1e-4),), (("lr", 1e-3),))
-    swept = train(config, HyperParams(), seed=2, num_seeds=2, sweep=combos, processes=1,
+    swept = train(TINY_RUN, HyperParams(), seed=3, num_seeds=1, sweep=combos, processes=1,
                   out_dir=tmp_path / "s", progress=False)  # fmt: skip
-    alone = train(config, HyperParams(lr=1e-3), seed=3, out_dir=tmp_path / "a", progress=False)
+    alone = train(TINY_RUN, HyperParams(lr=1e-3), seed=3, out_dir=tmp_path / "a", progress=False)
+    assert swept.members == ((0, 3), (1, 3))
     index = swept.members.index((1, 3))
     np.testing.assert_array_equal(swept.state.params[index], alone.state.params[0])
 
