@@ -17,7 +17,7 @@ import numpy as np
 
 from jaxppo.config import Config
 from jaxppo.ppo.update import TrainState, make_train
-from jaxppo.presets import PRESETS
+from jaxppo.presets import DEFAULT_PRESET, PRESETS
 
 # 4 envs x 32 steps = 128-sample updates in 4 minibatches, 2 epochs, 3 updates.
 TINY = Config(
@@ -65,17 +65,19 @@ class Steps(NamedTuple):
 
 
 _SIZES = ("total_steps", "num_envs", "num_steps", "minibatch_size", "num_epochs", "hidden_sizes")
+# What `jaxppo train` starts from when no preset is named.
+DEFAULT_CONFIG = PRESETS[DEFAULT_PRESET].config
 
 
 def flags_of(config: Config) -> list[str]:
     """The `jaxppo train` flags of `config` and `--no-progress`: what a subprocess test
     passes to train exactly what an in-process test builds from the same `Config`. The sizes
     are always given (a preset on the same line must not change them); other fields when
-    they differ from the default."""
+    they differ from the default preset's, which the command starts from."""
     flags = []
     for field in dataclasses.fields(Config):
         value = getattr(config, field.name)
-        if value == field.default and field.name not in _SIZES:
+        if value == getattr(DEFAULT_CONFIG, field.name) and field.name not in _SIZES:
             continue
         if isinstance(value, bool) or not isinstance(value, int | str | tuple):
             raise TypeError(f"flags_of: no flag form for {field.name}={value!r}")
@@ -84,9 +86,11 @@ def flags_of(config: Config) -> list[str]:
     return [*flags, "--no-progress"]
 
 
-# The run the process-level tests start, kill, resume and attack: 40 updates of 512 steps,
-# trained in 20 chunks of 2 (a checkpoint after each), that compiles and trains in seconds.
-TINY_RUN = Config(
+# The run the process-level tests start, kill, resume and attack, and the in-process tests
+# that share its program: the default preset at 40 updates of 512 steps, trained in 20
+# chunks of 2 (a checkpoint after each), that compiles and trains in seconds.
+TINY_RUN = dataclasses.replace(
+    DEFAULT_CONFIG,
     total_steps=40 * 512,
     num_envs=4,
     num_steps=128,
@@ -99,7 +103,8 @@ TINY_RUN_UPDATES = TINY_RUN.num_updates
 
 # `jaxppo train` flags of a run that compiles and trains in seconds (add --env, --out, ...).
 SMALL_FLAGS = flags_of(
-    Config(
+    dataclasses.replace(
+        DEFAULT_CONFIG,
         total_steps=2048,
         num_envs=4,
         num_steps=64,
