@@ -71,6 +71,20 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip_x64)
 
 
+@pytest.fixture(autouse=True)
+def _trusted_env_modules_restored():
+    """What a test's commands trusted (`envs.env_modules`: an env module the command line
+    named, or --trust-env-module) is forgotten after it, as after a process."""
+    from jaxppo.envs.env_modules import TRUST_VARIABLE
+
+    before = os.environ.get(TRUST_VARIABLE)
+    yield
+    if before is None:
+        os.environ.pop(TRUST_VARIABLE, None)
+    else:
+        os.environ[TRUST_VARIABLE] = before
+
+
 @pytest.fixture
 def fresh_compiles(monkeypatch):
     """In this process, for the test: no persistent cache and no kept programs, so whatever

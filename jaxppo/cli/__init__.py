@@ -36,6 +36,10 @@ def _dispatch(argv: list[str] | None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    if getattr(args, "trust_env_module", False):
+        from jaxppo.envs import env_modules
+
+        env_modules.trust(env_modules.EVERY_MODULE)
     return {
         "train": commands.run_train,
         "sweep": commands.run_sweep,

@@ -14,6 +14,7 @@ from jaxppo.config import (
     CONFIG_FIELDS,
     HPARAM_FIELDS,
 )
+from jaxppo.envs import env_modules
 from jaxppo.errors import ConfigError, UsageError
 from jaxppo.presets import DEFAULT_PRESET, resolve, starting_preset
 
@@ -118,6 +119,7 @@ def run_train(args: argparse.Namespace) -> int:
         )
     else:
         config, hparams = resolve(args.preset, args.config, overrides)
+        env_modules.trust_named(config.env)  # the user named it: the run may import it again
         _refuse_jax_backend_for_gym(args, config)
         config.validate()
         hparams.validate()
@@ -339,6 +341,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     else:
         fixed = {k: getattr(args, k) for k in ("env", "env_kwargs") if getattr(args, k) is not None}
         config, hparams = resolve(args.preset, args.config, fixed)
+        env_modules.trust_named(config.env)  # the user named it: its runs may import it again
         traced, static = _sweep_fields(args)
         if not traced and not any(len(values) > 1 for values in static.values()):
             raise UsageError(

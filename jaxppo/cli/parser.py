@@ -104,6 +104,15 @@ def _add_scale_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_trust_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--trust-env-module",
+        action="store_true",
+        help="import the env module a run or sweep folder names (gym:MODULE:...) from the "
+        "working directory or the folder too; without it, only from installed packages",
+    )
+
+
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The `jaxppo` parser; the command line about to be parsed, `argv`, picks the defaults
     `--help` shows (`cli.fields.help_defaults`: `train --preset cartpole --help` shows
@@ -167,6 +176,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         help="train a gymnasium env class no registry names (the same as --env "
         "gym:MODULE:CLASS): MODULE is imported, CLASS(**env_kwargs) built by gymnasium.make",
     )
+    _add_trust_flag(train)
     add_train_field_flags(train, defaults)
 
     sweep = sub.add_parser(
@@ -208,6 +218,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         metavar="NAME=VALUE,...",
         help="the env's parameters, for every combination",
     )
+    _add_trust_flag(sweep)
     add_sweep_field_flags(sweep, defaults)
 
     ev = sub.add_parser("eval", help="evaluate a trained run's policy")
@@ -224,6 +235,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     ev.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     ev.add_argument("--json", action="store_true", help="print the result as JSON")
+    _add_trust_flag(ev)
     render = ev.add_argument_group("one rendered episode (instead of the evaluation)")
     render.add_argument(
         "--render",
@@ -262,6 +274,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         metavar="FILE.png",
         help="the figure (default curves.png); its data goes next to it as .csv",
     )
+    _add_trust_flag(plot)
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
     _add_size_flags(
         bench,
@@ -324,4 +337,5 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         metavar="NAME=VALUE,...",
         help="check this system: " + CONFIG_FIELDS["env_kwargs"].metadata["help"],
     )
+    _add_trust_flag(check)
     return parser

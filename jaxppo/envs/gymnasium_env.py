@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 from typing import Any, NamedTuple
 
 import numpy as np
 from flax import struct
 
+from jaxppo.envs import env_modules
 from jaxppo.envs.environment import Environment
 from jaxppo.envs.spaces import Box, Discrete
 
@@ -60,7 +60,7 @@ def env_spec(name: str, kwargs: dict[str, Any]):
         return name
     module, _, attr = name.partition(":")
     try:
-        imported = importlib.import_module(module)
+        imported = env_modules.import_named(module)
     except ImportError as e:
         raise ValueError(f"{PREFIX}{name}: cannot import {module!r} ({e})") from None
     if attr in gymnasium.registry or not hasattr(imported, attr):

@@ -33,6 +33,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from jaxppo.envs import env_modules
 from jaxppo.errors import RunFolderError
 from jaxppo.store.metrics import COLUMNS, parse_row
 from jaxppo.store.spec import RunSpec
@@ -154,6 +155,17 @@ def read_json(path: Path, limit: int) -> Any:
         raise RunFolderError(f"cannot read {str(path)!r} ({e})") from None
     except json.JSONDecodeError as e:
         raise RunFolderError(f"{str(path)!r} is not valid JSON ({e})") from None
+
+
+def admit_env_module(data: Any, folder: Path, where: Path) -> None:
+    """Before a received folder's spec is parsed (which makes its env): the module its
+    `gym:` env id names is imported from installed packages only (`envs.env_modules`); a
+    one-line `RunFolderError` otherwise."""
+    env = data.get("env") if isinstance(data, dict) else None
+    try:
+        env_modules.admit_received(env, folder)
+    except ValueError as e:
+        raise RunFolderError(f"{str(where)!r}: {e}") from None
 
 
 def metrics_limit(spec: RunSpec) -> int:
@@ -331,6 +343,7 @@ class RunFolder(LockedFolder):
         if not self.config_path.is_file():
             raise RunFolderError(f"{str(self.path)!r} is not a run folder (no {CONFIG_FILE})")
         data = read_json(self.config_path, MAX_JSON_BYTES)
+        admit_env_module(data, self.path, self.config_path)
         return RunSpec.from_json(data, repr(str(self.config_path)))
 
     def read_metrics(self, upto_update: int | None = None) -> tuple[list[dict], bool]:

@@ -22,6 +22,7 @@ from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import (
     LockedFolder,
     RunFolder,
+    admit_env_module,
     read_json,
     refuse_link,
     write_atomic,
@@ -138,6 +139,10 @@ class SweepFolder(LockedFolder):
         data = read_json(self.plan_path, MAX_PLAN_BYTES)
         if not isinstance(data, dict):
             raise RunFolderError(f"{where} must hold a JSON object")
+        groups = data.get("groups")
+        for group in groups if isinstance(groups, list) else ():
+            run = group.get("run") if isinstance(group, dict) else None
+            admit_env_module(run, self.path, self.plan_path)
         return SweepPlan.from_json(data, where)
 
     def write(self, name: str, data: bytes) -> Path:

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from jaxppo.config import Config, HyperParams
+from jaxppo.envs import env_modules
 from jaxppo.errors import ConfigError, TrainingInterrupted
 from jaxppo.ppo.memory import check_training_fits
 from jaxppo.presets import preset_of
@@ -76,6 +77,7 @@ def train(
             raise ConfigError("train needs a config (or resume=True with an existing run)")
         hparams = hparams if hparams is not None else HyperParams()
         spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
+        env_modules.trust_named(config.env)  # the caller named it: the run may import it again
         if out_dir is None:
             out_dir = default_run_path(config.env, preset_of(config, hparams), seed, num_seeds)
         folder = RunFolder(out_dir)

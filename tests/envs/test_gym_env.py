@@ -127,7 +127,10 @@ def test_an_entry_point_trains_async_and_what_cannot_be_is_refused(tmp_path):
     assert proc.returncode == 0, proc.stderr
     config = json.loads((run / "config.json").read_text())
     assert config["env"] == "gym:tests.envs.toy_gym:Drift" and config["gym_vector"] == "async"
-    proc = _jaxppo("eval", run, "--episodes", "3", "--json")
+    # A later command reads the module from the folder: not installed, so trusted by name.
+    line = _one_line(_jaxppo("eval", run, "--episodes", "3"))
+    assert "'tests.envs.toy_gym' is not an installed package" in line, line
+    proc = _jaxppo("eval", run, "--episodes", "3", "--json", "--trust-env-module")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["per_seed"][0]["episodes"] == 3
     line = _one_line(_jaxppo("train", "--env", DRIFT, "--env-backend", "jax", *flags))
@@ -140,7 +143,7 @@ def test_an_entry_point_trains_async_and_what_cannot_be_is_refused(tmp_path):
     bare = tmp_path / "bare"
     entry = ["--env-entry-point", "tests.envs.toy_gym:Drift", *flags, "--out", bare]
     assert _jaxppo("train", *entry).returncode == 0
-    line = _one_line(_jaxppo("eval", bare))
+    line = _one_line(_jaxppo("eval", bare, "--trust-env-module"))
     assert "has no time limit" in line
 
 
