@@ -5,16 +5,30 @@ otherwise surface as a traceback from deep inside an import or one of JAX's call
 the import runs with both signals only noted, and a noted signal ends the command with one
 line before anything was written. A signal the process inherited as ignored stays ignored
 (`system.signals`).
+
+`python -m jaxppo` puts the working directory first on `sys.path`; it is taken off before
+anything else is imported, so that a module lying in the folder a command runs in (a
+received run folder, say) is not imported in place of an installed one, and the command
+imports what the `jaxppo` script imports (`envs.env_modules`: a module a `gym:` id names is
+still found in the working directory, after the installed packages).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 from jaxppo.system import signals
 
 
+def _drop_working_directory() -> None:
+    """Takes the working directory that `python -m` put first on `sys.path` off it."""
+    if sys.path and not sys.flags.safe_path and sys.path[0] in ("", os.getcwd()):
+        del sys.path[0]
+
+
 def main() -> int:
+    _drop_working_directory()
     noted, previous = signals.note_signals(signals.inherited_ignored())
     try:
         from jaxppo.cli import main as cli_main

@@ -79,7 +79,7 @@ def _start_x64_sections(
     """Starts the x64 sections in a process of their own (x64 is process-wide), which runs
     beside this one's float32 sections; `_x64_sections` collects them."""
     env = {**os.environ, "JAX_ENABLE_X64": "1"}
-    cmd = [sys.executable, "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
+    cmd = [sys.executable, "-P", "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
     cmd += ["--env", env_id, *sizes.flags()]
     if env_kwargs:
         cmd += ["--env-kwargs", ",".join(f"{k}={v}" for k, v in env_kwargs)]

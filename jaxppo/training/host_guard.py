@@ -46,7 +46,7 @@ def run_watched(argv: list[str], describe: str, heartbeat_s: int) -> int:
     """Runs `jaxppo <argv>` as a watched child and returns the exit status to end with.
     `describe` names this process in the one line (`process 0 of 2 of the job at ADDR`)."""
     env = {**os.environ, CHILD_ENV: str(os.getpid())}
-    child = subprocess.Popen([sys.executable, "-m", "jaxppo", *argv], env=env,
+    child = subprocess.Popen([sys.executable, "-P", "-m", "jaxppo", *argv], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
     out = threading.Thread(target=_relay_stdout, args=(child.stdout,), daemon=True)
     out.start()

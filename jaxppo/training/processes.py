@@ -95,7 +95,8 @@ def train_local_processes(
     def launch(k: int) -> subprocess.Popen:
         log = tempfile.TemporaryFile(mode="w+")
         logs.append(log)
-        cmd = [sys.executable, "-m", "jaxppo.training.share", str(folder.path)]
+        # -P: the working directory is not searched first (envs.env_modules), as in the parent.
+        cmd = [sys.executable, "-P", "-m", "jaxppo.training.share", str(folder.path)]
         cmd += ["--share", str(k), "--core", str(cores[k % len(cores)])]
         cmd += ["--parent", str(os.getpid())]  # a child dies with this process
         cmd += clock.to_args()
