@@ -25,7 +25,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-PREFIX = "gym:"
+PREFIX = "gym:"  # the ids `envs.gymnasium_env` makes
 TRUST_VARIABLE = "JAXPPO_TRUST_ENV_MODULES"
 EVERY_MODULE = "*"
 

@@ -26,10 +26,10 @@ import numpy as np
 from flax import struct
 
 from jaxppo.envs import env_modules
+from jaxppo.envs.env_modules import PREFIX
 from jaxppo.envs.environment import Environment
 from jaxppo.envs.spaces import Box, Discrete
 
-PREFIX = "gym:"
 TIME_LIMIT = "max_episode_steps"
 
 
