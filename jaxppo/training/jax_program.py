@@ -68,9 +68,10 @@ def compile_pair(
     pair an earlier call compiled for the same `ProgramKey`).
 
     XLA compiles `init` on a second thread while the chunk is traced from the state's shapes
-    alone. `before_compile()`, when given, is called once both are lowered and before either
-    compiles: a share of a multi-process run waits there until process 0 has put the program
-    into the persistent cache, so that it loads it rather than compiling it too.
+    alone (init's lowered output types, so init is traced once). `before_compile()`, when
+    given, is called once both are lowered and before either compiles: a share of a
+    multi-process run waits there until process 0 has put the program into the persistent
+    cache, so that it loads it rather than compiling it too.
     """
     key = ProgramKey(config, int(keys.shape[0]), length, bool(jax.config.jax_enable_x64))
     return KEPT.get(key, lambda: _compile(config, keys, hparams, length, before_compile))
@@ -82,7 +83,7 @@ def _compile(config, keys, hparams, length, before_compile) -> CompiledPair:
         init_lowered = jax.jit(init).lower(keys, hparams)
         if before_compile is None:
             init_compiled = pool.submit(init_lowered.compile, INIT_COMPILER_OPTIONS)
-        run_lowered = run.lower(jax.eval_shape(init, keys, hparams), np.int32(length))
+        run_lowered = run.lower(init_lowered.out_info, np.int32(length))
         if before_compile is not None:
             before_compile()
             init_compiled = pool.submit(init_lowered.compile, INIT_COMPILER_OPTIONS)
