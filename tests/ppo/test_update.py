@@ -20,6 +20,11 @@ from jaxppo.ppo.update import (
 )
 from tests.helpers import TINY
 
+# The module's one trained program (every test below that trains shares its compile): TINY for
+# 8 updates, so each of the 4 envs crosses Pendulum's 200-step limit once, with the learning
+# rate annealed, so the recorded rate shows the traced lr under the schedule.
+RUN = dataclasses.replace(TINY, total_steps=8 * 128, anneal_lr=True)
+
 
 def _leaves_equal(a, b):
     for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
@@ -51,14 +56,21 @@ def test_jit_and_eager_agree():
 
 @functools.cache
 def _train_jitted():
-    """`make_train(TINY)` jitted, shared by the tests of one process."""
-    return jax.jit(make_train(TINY))
+    """`make_train(RUN)` jitted, shared by the tests of one process."""
+    return jax.jit(make_train(RUN))
+
+
+def _annealed_rates(lr: float) -> list:
+    """The learning rate each of RUN's updates records: the schedule at its last grad step."""
+    steps = grad_steps_per_update(RUN)
+    total = RUN.num_updates * steps
+    return [_old_linear_rate(lr, (u + 1) * steps - 1, total) for u in range(RUN.num_updates)]
 
 
 def test_vmap_over_seeds_and_hyperparameters_equals_separate_runs_in_one_compile():
     # One program vmapped over both the key and the hyperparameters: agents 0 and 1 share
     # hyperparameters and differ in seed, agents 1 and 2 share the seed and differ in them.
-    train = chex.assert_max_traces(make_train(TINY), n=1)
+    train = chex.assert_max_traces(make_train(RUN), n=1)
     keys = jnp.stack([jax.random.key(7), jax.random.key(8), jax.random.key(8)])
     per_agent = [HyperParams(), HyperParams(), HyperParams(lr=1e-3, gamma=0.9)]
     hps = stack_hparams(per_agent)
@@ -70,6 +82,8 @@ def test_vmap_over_seeds_and_hyperparameters_equals_separate_runs_in_one_compile
         state_i, metrics_i = single(keys[i], hp)
         np.testing.assert_allclose(states.params[i], state_i.params, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(metrics.value_loss[i], metrics_i.value_loss, rtol=1e-4)
+        # The lr is traced, per agent, under the static schedule.
+        np.testing.assert_allclose(metrics.learning_rate[i], _annealed_rates(hp.lr), rtol=1e-5)
     assert not np.allclose(states.params[0], states.params[1])  # seeds differ
     assert not np.allclose(states.params[1], states.params[2])  # hyperparameters differ
 
@@ -85,15 +99,13 @@ def test_same_seed_is_bit_identical_and_different_seeds_differ():
 
 
 def test_metrics_are_sane():
-    _, metrics = jax.jit(make_train(dataclasses.replace(TINY, total_steps=8 * 128)))(
-        jax.random.key(0), HyperParams()
-    )
+    _, metrics = _train_jitted()(jax.random.key(0), HyperParams())
     assert metrics.env_steps.tolist() == [128 * (i + 1) for i in range(8)]
     assert int(metrics.episodes.sum()) == 4 * (8 * 32 // 200)  # every env truncates at 200
     finite = np.asarray(metrics.episode_return)[np.isfinite(metrics.episode_return)]
     assert finite.size and np.all(finite < 0) and np.all(finite > -16.3 * 200)
     assert np.all(np.asarray(metrics.params_finite))
-    assert np.all(np.asarray(metrics.learning_rate) == pytest.approx(3e-4))
+    np.testing.assert_allclose(metrics.learning_rate, _annealed_rates(3e-4), rtol=1e-5)
 
 
 def _old_linear_rate(lr, step, total):
@@ -111,17 +123,6 @@ def test_annealed_rate_is_the_linear_schedule_to_zero():
     assert float(learning_rate(config, hp, jnp.asarray(0))) == pytest.approx(2e-3)
     assert float(learning_rate(config, hp, jnp.asarray(total))) == 0.0
     assert float(learning_rate(TINY, hp, jnp.asarray(total))) == pytest.approx(2e-3)
-
-
-def test_annealed_rate_metric_and_traced_lr():
-    config = dataclasses.replace(TINY, anneal_lr=True)
-    steps = grad_steps_per_update(config)
-    total = config.num_updates * steps
-    hps = stack_hparams([HyperParams(lr=1e-3), HyperParams(lr=4e-3)])
-    _, metrics = jax.jit(jax.vmap(make_train(config), in_axes=(None, 0)))(jax.random.key(0), hps)
-    for i, lr in enumerate([1e-3, 4e-3]):
-        expected = [_old_linear_rate(lr, (u + 1) * steps - 1, total) for u in range(3)]
-        np.testing.assert_allclose(metrics.learning_rate[i], expected, rtol=1e-5)
 
 
 def test_update_splits_its_key_once_into_three():
