@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import jax
 import numpy as np
+import pytest
 
 from jaxppo.config import Config
 from jaxppo.ppo.update import TrainState, make_train
@@ -36,6 +37,17 @@ SMALL = dataclasses.replace(TINY, total_steps=20 * 256, num_envs=8, minibatch_si
 PAST_TRUNCATION = dataclasses.replace(
     TINY, total_steps=2 * 4 * 250, num_steps=250, minibatch_size=100, num_epochs=1
 )
+
+
+# The envs a per-env test runs on in the default suite: one Box and one Discrete env. The
+# others run in the slow tier (`--runslow`, which CI runs), so every env is still covered.
+DEFAULT_TIER_ENVS = ("Pendulum-v1", "CartPole-v1")
+
+
+def env_params(env_ids, default=DEFAULT_TIER_ENVS) -> list:
+    """`env_ids` as pytest parameters, those not in `default` marked `slow`."""
+    slow = pytest.mark.slow
+    return [pytest.param(e, id=e, marks=() if e in default else slow) for e in env_ids]
 
 
 @functools.cache

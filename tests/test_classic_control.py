@@ -28,7 +28,11 @@ def _ids():
     return [e for e in NEW_ENVS if e in envs.registered_ids()]
 
 
-@pytest.mark.parametrize("env_id", _ids())
+# CartPole-v1 (Discrete) and MountainCarContinuous-v0 (Box) in the default suite, the others
+# in the slow tier.
+@pytest.mark.parametrize(
+    "env_id", helpers.env_params(_ids(), default=("CartPole-v1", "MountainCarContinuous-v0"))
+)
 def test_each_env_trains_and_its_policy_acts_in_gymnasium(env_id, tmp_path):
     config = dataclasses.replace(TINY, env=env_id)
     result = train(config, HyperParams(), seed=0, out_dir=tmp_path / "run", progress=False)

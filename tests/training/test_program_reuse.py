@@ -13,7 +13,7 @@ from jaxppo.config import HyperParams
 from jaxppo.training import gymnasium_program, jax_program
 from jaxppo.training.program import KeptPrograms
 from jaxppo.training.trainer import train
-from tests.helpers import TINY
+from tests.helpers import TINY, env_params
 
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
@@ -111,7 +111,7 @@ def _host_bits(tree) -> list[np.ndarray]:
     return leaves
 
 
-@pytest.mark.parametrize("env_id", envs.registered_ids())
+@pytest.mark.parametrize("env_id", env_params(envs.registered_ids()))
 def test_init_compiled_with_jaxppos_options_has_the_bits_of_xlas_defaults(env_id):
     """Init is compiled with options of jaxppo's own (less of LLVM's time); its state is bit
     for bit the one XLA's defaults compile, for every native env."""
