@@ -62,9 +62,10 @@ def test_a_combination_trains_as_it_would_alone(tmp_path, finished_run):
 
 def test_random_search_and_static_groups(tmp_path, capsys):
     out = tmp_path / "random"
-    # 4 agents per static group, as in the two tests below: the three share two programs.
+    # 8 agents per static group, as in the finished sweep (num_envs=8) and the tests below:
+    # the sweeps of this file share two programs.
     args = ["--lr", "1e-5:1e-2", "--clip-eps", "0.1,0.3", "--random", "4", "--num-envs", "4,8"]
-    code = main(["sweep", *TINY, *args, "--num-seeds", "1", "--processes", "1", "--out", str(out)])
+    code = main(["sweep", *TINY, *args, "--num-seeds", "2", "--processes", "1", "--out", str(out)])
     assert code == 0, capsys.readouterr().err
     assert "2 static combinations, one compile each" in capsys.readouterr().out
     with (out / "sweep.csv").open() as f:
@@ -77,14 +78,14 @@ def test_random_search_and_static_groups(tmp_path, capsys):
 
 def test_json_prints_the_ranked_results(tmp_path, capsys):
     out = tmp_path / "json"
-    code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--num-envs", "4,8", "--num-seeds", "2",
+    code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--num-envs", "4,8", "--num-seeds", "4",
                  "--processes", "1", "--out", str(out), "--json"])  # fmt: skip
     captured = capsys.readouterr()
     assert code == 0, captured.err
     data = json.loads(captured.out)  # stdout is the JSON alone
     assert data == json.loads((out / "results.json").read_text())
     assert data["format"] == 1 and data["sweep_dir"] == str(out)
-    assert data["traced"] == ["lr"] and data["static"] == ["num_envs"] and data["num_seeds"] == 2
+    assert data["traced"] == ["lr"] and data["static"] == ["num_envs"] and data["num_seeds"] == 4
     results = data["results"]
     assert [r["rank"] for r in results] == [1, 2, 3, 4] and data["best"] == results[0]
     assert data["no_best"] is None
@@ -97,12 +98,12 @@ def test_json_prints_the_ranked_results(tmp_path, capsys):
         assert r["run_dir"] == f"{out}/runs/num_envs={r['static']['num_envs']}"
         low, high = r["final_return_ci95"]
         assert low <= r["final_return_iqm"] <= high
-        assert r["seeds"] == [0, 1] and len(r["final_returns"]) == 2 and r["wall_s"] > 0
+        assert r["seeds"] == [0, 1, 2, 3] and len(r["final_returns"]) == 4 and r["wall_s"] > 0
 
 
 def test_a_static_only_sweep_goes_under_runs_with_a_full_table(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code = main(["sweep", *TINY, "--num-envs", "4,8", "--num-seeds", "4", "--processes", "1"])
+    code = main(["sweep", *TINY, "--num-envs", "4,8", "--num-seeds", "8", "--processes", "1"])
     assert code == 0, capsys.readouterr().err
     (out,) = (tmp_path / "runs").glob("sweep__*")  # tensorboard --logdir runs shows it
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["num_envs=4", "num_envs=8"]
@@ -115,10 +116,11 @@ def test_a_static_only_sweep_goes_under_runs_with_a_full_table(tmp_path, capsys,
 
 
 def test_a_sweep_that_finishes_no_episode_names_no_best(tmp_path, capsys):
-    # 4 updates of 32 steps: each env runs 128 steps, Pendulum's episodes last 200.
+    # 4 updates of 32 steps: each env runs 128 steps, Pendulum's episodes last 200. 2 x 4
+    # agents of 8 envs: the finished sweep's program, loaded from the cache.
     out = tmp_path / "short"
     code = main(["sweep", *TINY, "--total-steps", "1024", "--lr", "1e-4,1e-3", "--num-seeds",
-                 "1", "--processes", "1", "--out", str(out)])  # fmt: skip
+                 "4", "--processes", "1", "--out", str(out)])  # fmt: skip
     captured = capsys.readouterr()
     assert code == 0, captured.err
     line = captured.out.strip().splitlines()[-1]
