@@ -22,8 +22,8 @@ class Preset:
 
 
 # The recipe of the brax presets (see them below). They name brax's `spring` pipeline, the
-# fastest on a CPU (benchmarks/results/brax_pipelines.md), on which they were tuned; a name
-# alone (`--env brax:inverted_pendulum`) means brax's own default, `generalized`.
+# fastest on a CPU (`benchmarks/brax_pipelines.py` measures each), on which they were tuned; a
+# name alone (`--env brax:inverted_pendulum`) means brax's own default, `generalized`.
 _BRAX_CONFIG = Config(
     env="brax:inverted_pendulum",
     env_kwargs={"backend": "spring"},
@@ -45,7 +45,7 @@ PRESETS: dict[str, Preset] = {
         "the article's workload: 1 env x 2048 steps, 64-sample minibatches, 10 epochs, 1M steps",
     ),
     "fast": Preset(
-        # Tuned on a 2-core CPU: 64 x 64 keeps every update one large batch; 4 epochs of
+        # Tuned on a small CPU: 64 x 64 keeps every update one large batch; 4 epochs of
         # 512-sample minibatches halve the gradient FLOPs of the article's 10 x 64; a smaller
         # discount, scaled rewards and normalised observations make the critic easy to fit.
         Config(
@@ -60,31 +60,27 @@ PRESETS: dict[str, Preset] = {
         HyperParams(lr=2e-3, gamma=0.95, ent_coef=0.0, reward_scale=0.1),
         "solve Pendulum-v1 in the least wall time on a CPU",
     ),
-    # brax's envs need the brax extra (pip install -e '.[brax]'). Tuned on a 2-core CPU from
-    # the fast preset: separate actor and critic (the shared torso left one seed in three
-    # drifting into the rail's end at ~550 steps), 2M steps, GAE lambda 0.9; every seed of
-    # 0-2 then kept the pole up on an Intel Xeon; not every seed does on every CPU (results:
-    # benchmarks/results/brax-inverted-pendulum_preset.md).
+    # brax's envs need the brax extra (pip install -e '.[brax]'). Tuned from the fast preset:
+    # separate actor and critic (with a shared torso some seeds drifted into the rail's end),
+    # a longer run and GAE lambda 0.9. Not every seed keeps the pole up on every CPU: the
+    # preset's seeds are scored by `benchmarks/presets.py`.
     "brax-inverted-pendulum": Preset(
         _BRAX_CONFIG,
         _BRAX_HPARAMS,
         "aims to balance brax's inverted_pendulum for its 1000 steps (spring pipeline)",
     ),
-    # The same recipe, 1M steps (brax's published PPO: about 9,300 after 20M; results:
-    # benchmarks/results/brax-inverted-double-pendulum_preset.md).
+    # The same recipe on a shorter budget; the target is brax's own published PPO return.
     "brax-inverted-double-pendulum": Preset(
         dataclasses.replace(
             _BRAX_CONFIG, env="brax:inverted_double_pendulum", total_steps=1_000_000
         ),
         _BRAX_HPARAMS,
-        "aims to balance brax's inverted_double_pendulum (of about 9,360; spring pipeline)",
+        "aims to balance brax's inverted_double_pendulum (spring pipeline)",
     ),
-    # gymnasium's classic control (the presets' 5-seed results: benchmarks/results/
-    # classic_control.md, written by benchmarks/classic_control.py).
-    # rl-zoo's tuned PPO for CartPole-v1 (8 envs x 32 steps, one 256-sample minibatch, 20
-    # epochs, lr 1e-3 annealed, gamma 0.98, lambda 0.8, no entropy bonus, 100k steps), less its
-    # annealed clip range (jaxppo's clip is constant): every seed of 0-4 balanced all 500 steps
-    # on an Intel Xeon; on an AMD EPYC seed 4 collapses (benchmarks/results/classic_control.md).
+    # gymnasium's classic control: `benchmarks/presets.py` trains each preset on
+    # several seeds and scores them in gymnasium's own env.
+    # rl-zoo's tuned PPO for CartPole-v1, less its annealed clip range (jaxppo's clip is
+    # constant). Not every seed balances on every CPU: the results say which.
     "cartpole": Preset(
         Config(
             env="CartPole-v1",
@@ -98,9 +94,8 @@ PRESETS: dict[str, Preset] = {
         HyperParams(lr=1e-3, gamma=0.98, gae_lambda=0.8, ent_coef=0.0),
         "balance CartPole-v1 for its 500 steps (gymnasium's threshold 475) in seconds",
     ),
-    # The fast preset's batch shape (16 x 128, 512-sample minibatches, 4 epochs), lr 2.5e-3
-    # annealed, rewards scaled by 0.1, raw observations (the two recipes tried with normalised
-    # ones stayed at -500). Every seed of 0-4 swings up in about 80 steps (threshold -100).
+    # The fast preset's batch shape, an annealed rate, scaled rewards and raw observations
+    # (the recipes tried with normalised ones never swung up).
     "acrobot": Preset(
         Config(
             env="Acrobot-v1",
@@ -112,13 +107,11 @@ PRESETS: dict[str, Preset] = {
             anneal_lr=True,
         ),
         HyperParams(lr=2.5e-3, reward_scale=0.1),
-        "swing Acrobot-v1's tip above the bar in about 80 steps (gymnasium's threshold -100)",
+        "swing Acrobot-v1's tip above the bar (gymnasium's threshold -100)",
     ),
-    # MountainCar-v0 is the known hard case of PPO's dithering exploration: uniformly random
-    # actions reach the flag in 0 of 20,000 episodes of 200 steps (1 in 4,000 of 1,000
-    # steps), so the learner never sees a reward other than -1. rl-zoo's PPO recipe (16 x 16,
-    # normalised observations, lambda 0.98, no entropy bonus, 1M steps) is kept as the
-    # preset; it reaches -200 on every seed (benchmarks/results/classic_control.md).
+    # MountainCar-v0 is the known hard case of PPO's dithering exploration: random actions
+    # almost never reach the flag within the time limit, so the learner sees no reward other
+    # than -1. rl-zoo's PPO recipe is kept as the preset; it does not reach the flag.
     "mountain-car": Preset(
         Config(
             env="MountainCar-v0",
@@ -132,11 +125,10 @@ PRESETS: dict[str, Preset] = {
         HyperParams(gae_lambda=0.98, ent_coef=0.0),
         "rl-zoo's PPO recipe for MountainCar-v0; PPO's exploration does not reach the flag",
     ),
-    # What did it: normalised observations. Gaussian noise of std 1 reaches the flag in about
-    # 1.5% of random episodes; with raw observations (velocity ~0.07, position ~1) the policy
-    # learns to stop pushing (return 0) before it credits those, with normalised ones every
-    # seed of 0-4 learns to swing (about 93). The entropy bonus is a margin (without it two
-    # seeds tried still solved).
+    # What did it: normalised observations. Gaussian action noise reaches the flag in a few
+    # random episodes; with raw observations (a velocity far smaller than the position) the
+    # policy learns to stop pushing (return 0) before it credits those, with normalised ones
+    # it learns to swing. The entropy bonus is a margin.
     "mountain-car-continuous": Preset(
         Config(
             env="MountainCarContinuous-v0",
@@ -152,7 +144,7 @@ PRESETS: dict[str, Preset] = {
     ),
     # gymnax's envs need the gymnax extra (pip install -e '.[gymnax]'); their targets are the
     # returns of gymnax's own PPO checkpoints (gymnax-blines, listed in gymnax's README), and
-    # their 5-seed results are benchmarks/results/gymnax_presets.md (benchmarks/presets.py).
+    # `benchmarks/presets.py` scores their seeds.
     # bsuite's Catch: a 10 x 5 grid, a ball falling for 9 steps, +1 caught and -1 missed.
     "gymnax-catch": Preset(
         Config(

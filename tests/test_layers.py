@@ -140,6 +140,27 @@ def test_no_test_hooks_in_the_package():
     assert not hooks, hooks
 
 
+# Figures belong to results files, which name their machine; code that names a CPU or a
+# results file goes stale when the figures are regenerated elsewhere.
+_STALE_IN_CODE = ("EPYC", "Xeon", "Ryzen", "benchmarks/results/")
+# The one place a results folder is named by design: where `jaxppo bench --out` is told to
+# write the repository's own figures.
+_RESULTS_FOLDER_NAMED = {"cli/parser.py", "bench/suite.py"}
+
+
+def test_no_machine_or_results_file_is_named_in_the_package():
+    named = [
+        f"{p.relative_to(ROOT)}: {word}"
+        for p in sorted(ROOT.rglob("*.py"))
+        for word in _STALE_IN_CODE
+        if word in p.read_text()
+        and not (
+            word == "benchmarks/results/" and str(p.relative_to(ROOT)) in _RESULTS_FOLDER_NAMED
+        )
+    ]
+    assert not named, named
+
+
 OPTIONAL_PACKAGES = {"brax", "gymnax", "mujoco", "pygame", "imageio"}
 
 

@@ -33,8 +33,8 @@ from jaxppo.reference.evaluate import (
 __all__ = ["EVAL_BATCH", "EvalResult", "evaluate_gymnasium", "evaluate_jax"]
 
 # Env steps one evaluation may take per agent (episodes x the env's time limit): minutes at
-# each backend's speed on a CPU (the jax evaluator steps millions a second, gymnasium's Python
-# loop about 10k). Past it an evaluation would look hung, so it is refused before it starts.
+# each backend's speed on a CPU (the jax evaluator is a compiled loop, gymnasium's a Python
+# one, a hundred times fewer). Past it an evaluation would look hung, so it is refused first.
 EVAL_STEP_BUDGET = {"jax": 2 * 10**9, "gymnasium": 2 * 10**7}
 
 

@@ -45,7 +45,7 @@ DEFAULT_EPISODE_LENGTH = 1000
 BACKENDS = ("generalized", "mjx", "positional", "spring")
 # The pipeline jaxppo gave these envs when `backend` was not named, before config.json
 # recorded it (format 2): `spring`, the fastest env-only on one CPU core
-# (benchmarks/results/brax_pipelines.md). A run folder of that format resolves to it still;
+# (`benchmarks/brax_pipelines.py`). A run folder of that format resolves to it still;
 # every newer run gets brax's own default and records it.
 FORMAT2_BACKEND = {
     "inverted_pendulum": "spring",

@@ -23,7 +23,7 @@ SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the s
 USABLE = 0.8  # of the memory available, leave this share for everything else
 GIB = 2**30
 # One JAX process's own memory beside its run's buffers (the runtime, XLA, the compiled
-# programs, pyplot): `jaxppo train --preset fast` peaks at about 730 MB resident here.
+# programs, pyplot), a little over what `jaxppo train --preset fast`'s process peaks at.
 PROCESS_BYTES = 768 * 2**20
 
 

@@ -392,7 +392,7 @@ def make_run_chunk(
     any number of updates needs neither a divisor search nor a second compile. Metrics rows
     past `count` are zeros. (A scan of `length` steps with a `lax.cond` on `i < count` does
     the same, but the cond costs a CPU a large share of the steady phase and keeps a second
-    core busy: `benchmarks/results/paired_article-vs-57e2e8e.json` measures the change.)
+    core busy.)
     """
     # Jitted so that the shapes below and the loop body share one trace of the update.
     update = jax.jit(make_update(config))

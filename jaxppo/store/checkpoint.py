@@ -32,7 +32,7 @@ MAGIC = b"JXPPOCK2"
 _DIGEST = 32
 
 
-@functools.cache  # every checkpoint records them; importing to ask costs 5 ms a save
+@functools.cache  # every checkpoint records them; asking imports packages, once is enough
 def package_versions() -> dict[str, str]:
     import gymnasium
     import jaxlib

@@ -33,8 +33,8 @@ A multi-process run's shards log into `shards/<k>/tb/` while they train; `rewrit
 writes the merged run's `tb/` from the merged rows, from scratch (so a merge that runs again
 after a resume never duplicates an event), with the layout and tags of a one-process run.
 
-Writing is synchronous and costs about 40 us per row (tensorboardX's FileWriter would add a
-thread, a process queue and an fsync per flush, which cost more than the writing).
+Writing is synchronous and cheap per row (tensorboardX's FileWriter would add a thread, a
+process queue and an fsync per flush, which cost more than the writing).
 """
 
 from __future__ import annotations
