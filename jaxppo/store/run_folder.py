@@ -291,12 +291,30 @@ class RunFolder(LockedFolder):
     def holds_run(self) -> bool:
         return any((self.path / name).exists() for name in RUN_FILES)
 
+    def resume_hint(self, env_backend: str) -> str:
+        """How a stopped run of `env_backend` in this folder goes on: advice that works."""
+        if env_backend == "jax":
+            return f"resume with: jaxppo train --resume {self.path}"
+        return "gymnasium-backend runs cannot be resumed"
+
+    def _held_backend(self) -> str | None:
+        """The env_backend config.json records, read as plain JSON (nothing imported), or
+        None when it cannot be read."""
+        try:
+            backend = json.loads(self.config_path.read_text()).get("env_backend")
+        except (OSError, ValueError, AttributeError):
+            return None
+        return backend if isinstance(backend, str) else None
+
     def create(self, spec: RunSpec) -> None:
         """Starts a new run here (the folder must not hold one); call inside `lock()`."""
         if self.holds_run():
+            if self._held_backend() == "gymnasium":
+                how = "a gymnasium-backend run, which cannot be resumed"
+            else:
+                how = f"continue it with jaxppo train --resume {self.path}"
             raise RunFolderError(
-                f"{str(self.path)!r} already holds a run; continue it with "
-                f"jaxppo train --resume {self.path}, or pick another --out"
+                f"{str(self.path)!r} already holds a run ({how}); pick another --out"
             )
         self._write_json(self.config_path, spec.to_json())
         self.rewrite_metrics([])

@@ -195,10 +195,7 @@ def _mean_return(metrics: UpdateMetrics, count: int, previous: float) -> float:
 
 def _interrupted(spec: RunSpec, folder: RunFolder, saved: int) -> TrainingInterrupted:
     """What an interrupted run says: the update its checkpoint holds and how to go on."""
-    if spec.config.env_backend == "jax":
-        how = f"resume with: jaxppo train --resume {folder.path}"
-    else:
-        how = "gymnasium-backend runs cannot be resumed"
+    how = folder.resume_hint(spec.config.env_backend)
     if saved:
         kept = f"the checkpoint of update {saved} is kept in {folder.path}"
     else:

@@ -44,7 +44,7 @@ def make_plan(
     processes: int | None,
 ) -> SweepPlan:
     """The record of a new sweep; every group's run is validated here, before any compile."""
-    from jaxppo.ppo.memory import check_training_fits
+    from jaxppo.training.trainer import check_trainable
 
     planned = []
     for group in groups:
@@ -52,7 +52,7 @@ def make_plan(
         spec = RunSpec(group.config, hparams, seed, num_seeds, sweep).validate()
         if processes is not None:
             dataclasses.replace(spec, processes=processes).validate()
-        check_training_fits(spec.config, len(spec.members))
+        check_trainable(spec, resume=False)  # what train refuses, before the folder
         planned.append(PlannedGroup(group.label, spec))
     traced = tuple(name for name, _ in groups[0].combos[0])
     static = tuple(name for name, _ in groups[0].static)

@@ -101,10 +101,7 @@ def train(
         except TrainingInterrupted:
             raise
         except KeyboardInterrupt:  # while compiling: the folder holds the run, no update
-            if spec.config.env_backend == "jax":
-                how = f"resume with: jaxppo train --resume {folder.path}"
-            else:
-                how = "gymnasium-backend runs cannot be resumed"
+            how = folder.resume_hint(spec.config.env_backend)
             raise TrainingInterrupted(
                 f"interrupted before the first update; {folder.path} holds the run's "
                 f"settings ({how})"
@@ -120,6 +117,12 @@ def check_trainable(spec: RunSpec, resume: bool) -> None:
     if spec.config.env_backend == "gymnasium":
         from jaxppo.reference.gym_env import check_gymnasium_can_run
 
+        if spec.agents != 1:
+            raise ConfigError(
+                "env_backend='gymnasium' trains one agent at a time: one seed and no swept "
+                f"hyperparameters (got {spec.num_seeds} seed(s) x {len(spec.combos)} "
+                "combination(s)); sweep its static fields only, or use a jax env"
+            )
         config = spec.config
         check_gymnasium_can_run(config.env, "train with env_backend='jax'", config.env_kwargs)
     check_training_fits(spec.config, spec.agents, spec.processes)

@@ -211,3 +211,36 @@ def test_an_entry_point_must_be_an_env_class(tmp_path):
         line = _one_line(_jaxppo(*command))
         assert "os.system is not a gymnasium.Env class" in line
         assert not marker.exists()
+
+
+def test_what_the_gymnasium_backend_cannot_train_is_refused_before_any_folder(tmp_path, capsys):
+    from tests.launch import in_process_error
+
+    small = ["--total-steps", "4096", "--no-progress"]
+    run = tmp_path / "seeds"
+    line = in_process_error(capsys, "train", "--env", "gym:CartPole-v1", "--num-seeds", "2",
+                            *small, "--out", run)  # fmt: skip
+    assert "one agent at a time" in line and "2 seed(s)" in line, line
+    assert not run.exists()
+    sweep = tmp_path / "sweep"
+    line = in_process_error(capsys, "sweep", "--env", "gym:CartPole-v1", "--lr", "1e-3,3e-3",
+                            *small, "--out", sweep)  # fmt: skip
+    assert "one agent at a time" in line and "2 combination(s)" in line, line
+    assert not sweep.exists()
+
+
+def test_a_folder_holding_a_gymnasium_backend_run_gives_advice_that_works(tmp_path, capsys):
+    from jaxppo.store.run_folder import RunFolder
+    from jaxppo.store.spec import RunSpec
+    from tests.launch import in_process_error
+
+    run = RunFolder(tmp_path / "run")
+    spec = RunSpec(Config(env="gym:CartPole-v1", total_steps=4096), HyperParams(), 0, 1, ())
+    with run.lock():
+        run.create(spec.validate())  # as a run stopped before its first update leaves it
+    line = in_process_error(capsys, "train", "--env", "gym:CartPole-v1", "--total-steps",
+                            "4096", "--out", run.path)  # fmt: skip
+    assert "already holds a run" in line and "cannot be resumed" in line, line
+    assert "--resume" not in line, line  # a resume of it is refused
+    line = in_process_error(capsys, "train", "--resume", run.path)
+    assert "resume needs env_backend='jax'" in line, line
