@@ -37,6 +37,7 @@ from jaxppo.analysis.plotting import (
 from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import read_shard_rows
+from jaxppo.store.sweep_folder import SweepFolder
 
 X_AXES = ("steps", "time")
 X_LABELS = {"steps": STEPS_LABEL, "time": "wall time since the run started (s)"}
@@ -165,11 +166,14 @@ def check_out(out: str | Path) -> Path:
     if not out.parent.is_dir():
         raise RunFolderError(f"cannot write {str(out)!r}: no folder {str(out.parent)!r}")
     for path in (out, csv_path(out)):
-        if RunFolder(path.parent).owns(path):
-            raise RunFolderError(
-                f"{str(path)!r} is a file of the run folder {str(path.parent)!r}; "
-                "write the plot under another name"
-            )
+        # Where the file really is (a link to a folder's file would write over it).
+        for where in dict.fromkeys((path, path.resolve())):
+            for folder in (RunFolder(where.parent), SweepFolder(where.parent)):
+                if folder.owns(where):
+                    raise RunFolderError(
+                        f"{str(path)!r} is a file of the {folder.kind} "
+                        f"{str(where.parent)!r}; write the plot under another name"
+                    )
     return out
 
 

@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 
 from jaxppo.errors import RunFolderError
 from jaxppo.store.run_folder import (
+    LOCK_FILE,
     LockedFolder,
     RunFolder,
     admit_env_module,
@@ -107,6 +108,12 @@ class SweepFolder(LockedFolder):
 
     def run_folder(self, label: str) -> RunFolder:
         return RunFolder(self.path / RUNS_DIR / label)
+
+    def owns(self, path: Path) -> bool:
+        """Whether `path` is one of this folder's own files (when it holds a sweep): what no
+        other command may write over."""
+        own = (PLAN_FILE, *REPORTS, LOCK_FILE)
+        return path.parent == self.path and path.name in own and self.plan_path.is_file()
 
     def check_new(self) -> None:
         """A new sweep writes a new, named folder: not the current one, not a file, not a

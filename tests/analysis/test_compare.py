@@ -164,3 +164,36 @@ def test_plot_never_writes_over_a_run_folders_own_files(runs, capsys, name):
 def test_plot_may_write_beside_a_run(runs, capsys):
     assert main(["plot", str(runs[0]), "--out", str(runs[0] / "returns.png")]) == 0
     assert (runs[0] / "returns.csv").is_file()
+
+
+@pytest.mark.parametrize("name", ["sweep.png", "curves.png"])
+def test_plot_never_writes_over_a_sweep_folders_own_files(runs, finished_sweep, tmp_path,
+                                                          capsys, name):  # fmt: skip
+    """`--out SWEEP/sweep.png` would replace the sweep's figure and its CSV, sweep.csv."""
+    import shutil
+
+    sweep = shutil.copytree(finished_sweep[0], tmp_path / "sweep")
+    before = {p.name: p.read_bytes() for p in sweep.iterdir() if p.is_file()}
+    assert main(["plot", str(runs[0]), "--out", str(sweep / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "file of the sweep folder" in err, err
+    assert {p.name: p.read_bytes() for p in sweep.iterdir() if p.is_file()} == before
+    assert main(["plot", str(runs[0]), "--out", str(sweep / "returns.png")]) == 0  # beside it
+
+
+def test_plot_never_writes_through_a_link_into_a_folders_own_files(runs, tmp_path, capsys):
+    shard = make_run(tmp_path / "multi" / "shards" / "0", seed=0, num_seeds=1,
+                     returns=lambda k, u, c: -1.0, steps_per_update=10, walls=[1.0])  # fmt: skip
+    (runs[1] / "curve.png").write_bytes(b"the run's own curve")
+    # The plot's PNG linked to a run's curve, its CSV linked to a shard's metrics.csv.
+    for link, target in ((tmp_path / "plot.png", runs[1] / "curve.png"),
+                         (tmp_path / "plot.csv", shard / "metrics.csv")):  # fmt: skip
+        before = target.read_bytes()
+        link.symlink_to(target)
+        assert main(["plot", str(runs[0]), "--out", str(tmp_path / "plot.png")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "file of the run folder" in err, err
+        assert target.read_bytes() == before
+        link.unlink()
+    assert main(["plot", str(runs[0]), "--out", str(shard / "metrics.png")]) == 2
+    assert "file of the run folder" in capsys.readouterr().err
