@@ -166,6 +166,11 @@ class Config:
             if types[f.name] is bool and not isinstance(getattr(self, f.name), bool):
                 raise ConfigError(f"{f.name} must be true or false, got {getattr(self, f.name)!r}")
         self._validate_env_kwargs()
+        if self.gym_vector == "async" and self.env_backend != "gymnasium":
+            raise ConfigError(
+                "gym_vector='async' is how the gymnasium backend steps its envs; this run "
+                f"steps {self.env} in jax (env_backend='jax'): drop it, or train a gym: env"
+            )
         if self.batch_size % self.minibatch_size:
             raise ConfigError(
                 f"minibatch_size must divide num_envs * num_steps = {self.batch_size}; "
@@ -203,6 +208,9 @@ class Config:
         names = [name for name, _ in kwargs]
         if len(set(names)) != len(names):
             raise ConfigError(f"env_kwargs names a parameter twice: {', '.join(names)}")
+        for name, value in kwargs:  # config.json records them: JSON has no nan or inf
+            if not _finite(value):
+                raise ConfigError(f"env_kwargs: {name} must be finite, got {value!r}")
         try:
             envs.make(self.env, **dict(kwargs))
         except ValueError as e:
@@ -211,6 +219,17 @@ class Config:
                 envs.is_brax_id(self.env) or envs.is_gymnax_id(self.env) or envs.is_gym_id(self.env)
             )
             raise ConfigError(str(e) if named else f"env_kwargs: {e}") from None
+
+
+def _finite(value: Any) -> bool:
+    """No float inside `value` (a number, or a list, tuple or table of them) is nan or inf."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, list | tuple):
+        return all(_finite(v) for v in value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    return True
 
 
 @struct.dataclass
@@ -287,17 +306,33 @@ def apply_overrides(
     return dataclasses.replace(config, **config_updates), hparams.replace(**hparam_updates)
 
 
+# A config file is a few lines; a larger file is a mistake (read whole, it would fill memory).
+MAX_CONFIG_BYTES = 2**20
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Reads a flat TOML table of field names (plus an `[env_kwargs]` table of env parameters);
     raises `ConfigError` when unreadable."""
     path = Path(path)
     try:
         with path.open("rb") as f:
-            data = tomllib.load(f)
+            raw = f.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
-    except (OSError, tomllib.TOMLDecodeError) as e:
+    except OSError as e:
+        raise ConfigError(f"config file {str(path)!r} is not readable: {e.strerror or e}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"config file {str(path)!r} is over {MAX_CONFIG_BYTES // 2**20} MiB: not a config"
+        )
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {str(path)!r} is not text (not UTF-8)") from None
+    except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {str(path)!r} is not readable TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"config file {str(path)!r} nests too deep to be a config") from None
     return {k.replace("-", "_"): v for k, v in data.items()}
 
 

@@ -54,6 +54,14 @@ def test_version(capsys):
         (["train", "--config", "/no/such/file.toml"], "does not exist"),
         (["eval", "/no/such/run"], "not a run folder"),
         (["train", "--resume", "/no/such/run"], "not a run folder"),
+        # With --help, what the help's defaults would come from must resolve, not fall back.
+        (["train", "--preset", "nope", "--help"], "preset must be one of"),
+        (["sweep", "--preset", "nope", "--help"], "preset must be one of"),
+        (["train", "--config", "/no/such/file.toml", "--help"], "does not exist"),
+        # A field set by a flag and its alias: last-wins would drop one (a swept list).
+        (["train", "--lr", "1e-3", "--learning-rate", "3e-3"], "--learning-rate and --lr both"),
+        (["sweep", "--learning-rate", "1e-3,3e-3", "--lr", "1e-2"], "--lr and --learning-rate"),
+        (["train", "--gym-vector", "async"], "gym_vector='async' is how the gymnasium backend"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(argv, needle, capsys):
@@ -71,6 +79,24 @@ def test_unreadable_config_file(tmp_path, capsys):
     path.write_text("num_envz = 3\n")
     assert main(["train", "--config", str(path)]) == 2
     assert "num_envz" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        (bytes(range(256)) * 4, "is not text"),  # a binary file
+        (b"a = " + b"[" * 100_000 + b"]" * 100_000 + b"\n", "nests too deep"),
+        (b"# " + b"x" * (2**20) + b"\n", "is over 1 MiB"),  # read no further than that
+    ],
+)
+@pytest.mark.parametrize("help_flag", [(), ("--help",)])
+def test_a_config_file_that_is_no_config_is_one_line(tmp_path, capsys, content, needle,
+                                                     help_flag):  # fmt: skip
+    path = tmp_path / "odd.toml"
+    path.write_bytes(content)
+    assert main(["train", "--config", str(path), *help_flag]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1, err
 
 
 def test_flags_override_file_override_preset(tmp_path, monkeypatch):
@@ -156,6 +182,14 @@ def test_env_kwargs_flag_parses_name_value_pairs():
         (["check", "--env-kwargs", "g=9.81,torque"], "--env-kwargs"),
         (["train", "--env-kwargs", "gravity=9.81"], "unknown parameter 'gravity'; known"),
         (["train", "--env-kwargs", "g=heavy"], "g must be a finite number"),
+        # inf in the float32 env; nan cannot be recorded in config.json (any env's kwargs)
+        (["train", "--env-kwargs", "g=1e39"], "g must be finite in float32"),
+        (["train", "--env-kwargs", "max_torque=-1e39"], "max_torque must be finite in float32"),
+        (["train", "--env", "gym:Pendulum-v1", "--env-kwargs", "g=nan"], "g must be finite"),
+        (
+            ["train", "--env", "gym:CartPole-v1", "--env-kwargs", "max_episode_steps=-1"],
+            "max_episode_steps must be a positive integer",
+        ),
         (
             ["train", "--env-backend", "gymnasium", "--env-kwargs", "max_torque=1.5"],
             "cannot express max_torque=1.5",
@@ -278,10 +312,9 @@ def test_help_applies_a_config_file_on_the_same_line(tmp_path):
     assert _field_helps(["train", "--config", str(path), "--help"])["num_envs"].endswith(
         "(default 4)"
     )
-    # A preset that does not exist: the default preset's values (the parse reports it).
-    assert _field_helps(["train", "--preset", "nope", "--help"])["num_envs"].endswith(
-        "(default 64)"
-    )
+    # A preset that does not exist: the default preset's values, and the parse reports it;
+    # with --help, which would print them instead, it is refused here (the one-line tests).
+    assert _field_helps(["train", "--preset", "nope"])["num_envs"].endswith("(default 64)")
 
 
 def test_print_config_round_trips_through_config(tmp_path, monkeypatch, capsys):

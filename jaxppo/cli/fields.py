@@ -121,15 +121,20 @@ def help_defaults(argv: Sequence[str]) -> HelpDefaults:
     """What a run of `argv` starts from before its field flags: its `--preset` and
     `--config` (the file only when `argv` asks for help, so no other command reads it
     twice), else the default preset. A preset or file that does not resolve falls back to
-    the default preset: the parse that follows reports it in one line."""
+    the default preset: the parse that follows reports it in one line. When `argv` asks for
+    help, the parse would print it instead, with defaults that are not the run's: the
+    `ConfigError` is raised here."""
     preset = _value_after(argv, "--preset")
     config_file = _value_after(argv, "--config")
-    if not any(token in ("-h", "--help") for token in argv):
+    wants_help = any(token in ("-h", "--help") for token in argv)
+    if not wants_help:
         config_file = None
     named = preset or DEFAULT_PRESET
     try:
         config, hparams = resolve(preset, config_file, {})
     except ConfigError:
+        if wants_help:
+            raise
         start = get_preset(DEFAULT_PRESET)
         return HelpDefaults(start.config, start.hparams, f"preset {DEFAULT_PRESET}")
     if config_file is not None:
@@ -141,6 +146,20 @@ def help_defaults(argv: Sequence[str]) -> HelpDefaults:
 
 def _help(text: str) -> str:
     return text.replace("%", "%%")  # argparse formats help with %
+
+
+class OneSpelling(argparse.Action):
+    """A field's flag: stored like argparse's `store` (the same flag again: the last value
+    wins, as on any command line), but refused when the field was set already by another
+    spelling of it (`--lr` then its alias `--learning-rate`): two names for one field on
+    one line read as two settings, and last-wins would drop one (a swept list) unsaid."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = namespace.__dict__.setdefault("_field_flags_given", {})
+        first = given.setdefault(self.dest, option_string)
+        if first != option_string:
+            parser.error(f"{option_string} and {first} both set {self.dest}: give one of them")
+        setattr(namespace, self.dest, values)
 
 
 def add_train_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefaults) -> None:
@@ -159,6 +178,7 @@ def add_train_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefault
             group.add_argument(
                 *option_strings(name),
                 dest=name,
+                action=OneSpelling,
                 type=parse,
                 metavar=metavar,
                 default=None,
@@ -187,6 +207,7 @@ def add_sweep_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefault
             group.add_argument(
                 *option_strings(name),
                 dest=name,
+                action=OneSpelling,
                 metavar="VALUES",
                 help=_help(
                     f"{SWEEP_HELP.get(name, field.metadata['help'])} "

@@ -28,6 +28,7 @@ from flax import struct
 from jaxppo.envs import env_modules
 from jaxppo.envs.env_modules import PREFIX
 from jaxppo.envs.environment import Environment
+from jaxppo.envs.kwargs import POSITIVE_INT, checked_value
 from jaxppo.envs.spaces import Box, Discrete
 
 TIME_LIMIT = "max_episode_steps"
@@ -80,6 +81,8 @@ def env_spec(name: str, kwargs: dict[str, Any]):
 def _spec_and_kwargs(name: str, kwargs: dict[str, Any]):
     """`(id or EnvSpec, the kwargs left for gymnasium.make)`: an entry point's `EnvSpec`
     carries the time limit itself."""
+    if TIME_LIMIT in kwargs:  # gymnasium.make takes -1 or 0 as "no limit" for an id
+        checked_value(PREFIX + name, TIME_LIMIT, POSITIVE_INT, kwargs[TIME_LIMIT])
     spec = env_spec(name, kwargs)
     kwargs = dict(kwargs)
     if not isinstance(spec, str):

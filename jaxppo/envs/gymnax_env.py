@@ -37,7 +37,7 @@ import numpy as np
 from flax import struct
 
 from jaxppo.envs.environment import Environment
-from jaxppo.envs.kwargs import BOOL, NUMBER, POSITIVE_INT, checked_value
+from jaxppo.envs.kwargs import BOOL, INT32_MAX, NUMBER, POSITIVE_INT, checked_value
 from jaxppo.envs.spaces import Box, Discrete
 
 PREFIX = "gymnax:"
@@ -130,6 +130,8 @@ def _checked_value(env_id: str, name: str, field: str, value: Any, default: Any)
     if isinstance(default, numbers.Integral | np.integer):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise ValueError(f"{env_id}: {name} must be an integer, got {value!r}")
+        if not -INT32_MAX - 1 <= value <= INT32_MAX:  # gymnax's integers are int32
+            raise ValueError(f"{env_id}: {name} must be an int32 integer, got {value!r}")
         return int(value)
     if isinstance(default, numbers.Real | np.floating):
         return checked_value(env_id, name, NUMBER, value)

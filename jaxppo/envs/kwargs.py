@@ -13,6 +13,9 @@ import numbers
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
+import jax
+import numpy as np
+
 from jaxppo.errors import ConfigError
 
 EnvKwargs = tuple[tuple[str, Any], ...]  # sorted (name, value) pairs: hashable
@@ -24,6 +27,11 @@ BOOL = "true or false"
 NUMBER = "a finite number"
 POSITIVE = "> 0"  # and finite
 NON_NEGATIVE = ">= 0"  # and finite
+
+
+def env_float_dtype() -> np.dtype:
+    """The float dtype jax envs compute in: float32, or float64 under x64."""
+    return np.dtype(jax.dtypes.canonicalize_dtype(np.float64))
 
 
 def checked_value(env_id: str, name: str, rule: str, value: Any) -> Any:
@@ -45,6 +53,9 @@ def checked_value(env_id: str, name: str, rule: str, value: Any) -> Any:
         return int(value)
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise bad(NUMBER)
+    dtype = env_float_dtype()
+    if abs(value) > np.finfo(dtype).max:  # it would be inf inside the env
+        raise bad(f"finite in {dtype.name}, the env's float (|x| <= {np.finfo(dtype).max:.4g})")
     if (rule == POSITIVE and value <= 0) or (rule == NON_NEGATIVE and value < 0):
         raise bad()
     return float(value)
