@@ -4,14 +4,15 @@ exit status, never a traceback.
 The types nest by what the user must do: a `ConfigError` is bad input (a flag, a value, a
 file) and exits 2; its `RunFolderError` names an unusable run folder and its
 `CheckpointError` an unusable checkpoint. A run that fails once started (`TrainingDiverged`,
-an OS error such as a full disk) exits 1; an interrupted one (`TrainingInterrupted`, Ctrl-C,
-SIGTERM) exits 130.
+an env that raised, `EnvFailed`, an OS error such as a full disk) exits 1; an interrupted
+one (`TrainingInterrupted`, Ctrl-C, SIGTERM) exits 130.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 EXIT_FAILED = 1  # a run that failed: diverged, an OS error (a full disk), a failed check
 EXIT_USAGE = 2  # bad input: flags, values, files
@@ -46,6 +47,25 @@ class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite (the last good checkpoint is kept)."""
 
 
+class EnvFailed(RuntimeError):
+    """Someone else's env (a `gym:` env, gymnasium's twin) raised, or returned what jaxppo
+    cannot use; the message names the env, the call and the env's own error."""
+
+
+@contextlib.contextmanager
+def env_call(env_id: str, call: str) -> Iterator[None]:
+    """Inside, an exception the env raises becomes one `EnvFailed` line naming `env_id`,
+    the `call` (reset, step, render) and the env's error (an interrupt passes through)."""
+    try:
+        yield
+    except (EnvFailed, ConfigError):
+        raise
+    except Exception as e:
+        text = str(e).strip()
+        first = text.splitlines()[0] if text else ""
+        raise EnvFailed(f"{env_id}: its {call} raised {type(e).__name__}: {first}") from None
+
+
 class TrainingInterrupted(KeyboardInterrupt):
     """Ctrl-C or SIGTERM during training; the message says what was kept and how to go on."""
 
@@ -68,6 +88,6 @@ def report_errors(work: Callable[[], int]) -> int:
         where = f": {e.filename}" if e.filename else ""
         print(f"jaxppo: error: {e.strerror or e}{where}", file=sys.stderr)
         return EXIT_FAILED
-    except (TrainingDiverged, ClusterError, ProcessError) as e:
+    except (TrainingDiverged, ClusterError, ProcessError, EnvFailed) as e:
         print(f"jaxppo: error: {e}", file=sys.stderr)
         return EXIT_FAILED

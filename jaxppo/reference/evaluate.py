@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import envs
+from jaxppo.errors import env_call
 from jaxppo.ppo.seeding import key_from_seed
 from jaxppo.reference.gym_env import check_twin, make_gymnasium
 
@@ -129,7 +130,8 @@ def evaluate_gymnasium(
         keys = batch_keys(seed, start)
         env = make_gymnasium(env_id, env_kwargs, num_envs=n)
         try:
-            obs, _ = env.reset(seed=seed + start)
+            with env_call(env_id, "reset"):
+                obs, _ = env.reset(seed=seed + start)
             if starts is not None:
                 rows = take(starts, start, n)
                 for i, sub in enumerate(env.envs):
@@ -140,9 +142,10 @@ def evaluate_gymnasium(
                 action = act(params, stats, jnp.asarray(obs), act_key(keys, t))
                 # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
                 action = np.asarray(action, env.single_action_space.dtype)
-                obs, reward, terminated, truncated, _ = env.step(action)
-                total += np.where(alive, reward, 0.0)
-                alive &= ~(terminated | truncated)
+                with env_call(env_id, "step"):
+                    obs, reward, terminated, truncated, _ = env.step(action)
+                    total += np.where(alive, np.asarray(reward, np.float64).reshape(n), 0.0)
+                    alive &= ~(np.asarray(terminated, bool) | np.asarray(truncated, bool))
                 t += 1
         finally:
             env.close()

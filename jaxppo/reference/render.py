@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxppo.errors import ConfigError
+from jaxppo.errors import ConfigError, EnvFailed, env_call
 from jaxppo.reference.gym_env import check_gymnasium_can_run, make_gymnasium
 
 RENDER_EXTRA = "pip install -e '.[render]'"
@@ -105,6 +105,18 @@ def check_size(size: int | None) -> int | None:
 # Bytes an episode keeps per pixel of each frame until it is written: the drawn RGB frame,
 # Pillow's RGB copy and its one-byte palette copy.
 BYTES_PER_PIXEL = 3 + 3 + 1
+
+
+def _rendered(env, env_id: str) -> np.ndarray:
+    """`env.render()` as an RGB frame `[H, W, 3]` uint8; EnvFailed (one line) when the env
+    raised or drew something else (None, a 1-D array)."""
+    with env_call(env_id, "render"):
+        frame = env.render()
+    array = None if frame is None else np.asarray(frame)
+    if array is None or array.ndim != 3 or array.shape[2] != 3 or min(array.shape[:2]) < 1:
+        what = "None" if array is None else f"an array of shape {array.shape}"
+        raise EnvFailed(f"{env_id}: its render returned {what}, not an RGB frame [H, W, 3]")
+    return array.astype(np.uint8, copy=False)
 
 
 def check_frames_fit(frame: np.ndarray, size: int | None, steps: int | None) -> None:
@@ -265,18 +277,21 @@ def render_episode(
             raise ConfigError(f"{config.env} does not render rgb_array frames; nothing to draw")
         fps = env.metadata.get("render_fps") or DEFAULT_FPS
         limit = env.spec.max_episode_steps if env.spec is not None else None
-        obs, _ = env.reset(seed=seed)
-        check_frames_fit(env.render(), size, limit)
+        with env_call(config.env, "reset"):
+            obs, _ = env.reset(seed=seed)
+        check_frames_fit(_rendered(env, config.env), size, limit)
         frames, labels = [], []
         total, step, done = 0.0, 0, False
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
-            total += float(reward)
+            action = policy(obs)
+            with env_call(config.env, "step"):
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total += float(reward)
             step += 1
-            done = terminated or truncated
+            done = bool(terminated or truncated)
             label = f"step {step}" + (f"/{limit}" if limit else "") + f"   return {total:.1f}"
             labels.append(label)
-            frames.append(annotate(env.render(), label, size))
+            frames.append(annotate(_rendered(env, config.env), label, size))
     finally:
         env.close()
     caption = caption_lines(config.env, seed, run_name, trained_seed)

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxppo.errors import EnvFailed, env_call
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats
@@ -56,17 +57,37 @@ class GymnasiumRollout:
         vector_kwargs = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}
         if mode == "async":  # fresh worker processes: a fork of a process running JAX's
             vector_kwargs["context"] = "spawn"  # threads may deadlock
-        self.env = make_gymnasium(
-            env_id, env_kwargs, num_envs=num_envs, mode=mode, vector_kwargs=vector_kwargs
-        )
+        with env_call(env_id, "construction"):
+            self.env = make_gymnasium(
+                env_id, env_kwargs, num_envs=num_envs, mode=mode, vector_kwargs=vector_kwargs
+            )
         self.num_envs = num_envs
         self.distribution = network.distribution
         # The jax rollout's own draw, (action [B, ...], log_prob [B], value [B]), and the
         # conversion to what the env takes (the same `to_env` as the jax rollout's); `act`, a
         # `make_act(network)` compiled before, saves its compile.
         self._act = act if act is not None else make_act(network)
-        obs, _ = self.env.reset(seed=seed)
-        self._first_obs = obs.astype(np.float32)
+        self.env_id = env_id
+        self._obs_shape = (num_envs, *self.env.single_observation_space.shape)
+        try:
+            with env_call(env_id, "reset"):
+                obs, _ = self.env.reset(seed=seed)
+            self._first_obs = self._checked_obs(obs, "reset")
+        except BaseException:
+            self.close()  # an async vector env's worker processes
+            raise
+
+    def _checked_obs(self, obs, call: str) -> np.ndarray:
+        """`obs` as float32 `[B, O]`; EnvFailed (one line) when the env returned another shape
+        or something that is not numbers."""
+        with env_call(self.env_id, call):
+            array = np.asarray(obs, np.float32)
+        if array.shape != self._obs_shape:
+            raise EnvFailed(
+                f"{self.env_id}: its {call} returned observations of shape {array.shape[1:]}; "
+                f"its observation space has {self._obs_shape[1:]}"
+            )
+        return array
 
     @staticmethod
     def carry_shape(num_envs: int, obs_shape: tuple[int, ...]) -> EnvCarry:
@@ -109,12 +130,17 @@ class GymnasiumRollout:
             )
             # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
             env_action = env_action.astype(self.env.single_action_space.dtype)
-            next_obs, reward, terminated, truncated, info = self.env.step(env_action)
-            reward = reward.astype(np.float32)
-            final_obs = next_obs.astype(np.float32).copy()
-            ended = np.flatnonzero(info.get("_final_obs", np.zeros(self.num_envs, bool)))
-            for i in ended:
-                final_obs[i] = info["final_obs"][i]
+            with env_call(self.env_id, "step"):
+                next_obs, reward, terminated, truncated, info = self.env.step(env_action)
+                reward = np.asarray(reward, np.float32).reshape(self.num_envs)
+                terminated = np.asarray(terminated, bool).reshape(self.num_envs)
+                truncated = np.asarray(truncated, bool).reshape(self.num_envs)
+            next_obs = self._checked_obs(next_obs, "step")
+            final_obs = next_obs.copy()
+            with env_call(self.env_id, "step"):  # the final observations of ended episodes
+                ended = np.flatnonzero(info.get("_final_obs", np.zeros(self.num_envs, bool)))
+                for i in ended:
+                    final_obs[i] = info["final_obs"][i]
             running += reward
             done = terminated | truncated
             for name, value_t in (
@@ -130,7 +156,7 @@ class GymnasiumRollout:
             ):
                 rows[name].append(value_t)
             running = np.where(done, 0.0, running).astype(np.float32)
-            obs = next_obs.astype(np.float32)
+            obs = next_obs
         dtypes = {"terminated": bool, "truncated": bool, "action": self.distribution.action_dtype}
         traj = Transition(
             **{

@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from jaxppo.analysis import plotting
-from jaxppo.errors import RunFolderError, TrainingDiverged, TrainingInterrupted
+from jaxppo.errors import EnvFailed, RunFolderError, TrainingDiverged, TrainingInterrupted
 from jaxppo.ppo.update import UpdateMetrics
 from jaxppo.store import checkpoint, tensorboard
 from jaxppo.store.metrics import chunk_rows, rows_to_columns
@@ -95,7 +95,10 @@ def train_locked(
     num_updates = config.num_updates
     length = chunk_length(num_updates)
     _import_meanwhile()
-    program = compile_program(spec, length, before_compile)
+    try:
+        program = compile_program(spec, length, before_compile)
+    except EnvFailed as e:  # a gymnasium env's first reset
+        raise EnvFailed(f"{e}; {_what_is_kept(folder, 0)}") from None
     if on_compiled is not None:
         on_compiled()
     state = program.state
@@ -151,6 +154,8 @@ def train_locked(
                 lines.write(new_rows, sps)
     except KeyboardInterrupt:
         raise _interrupted(spec, folder, saved) from None
+    except EnvFailed as e:
+        raise EnvFailed(f"{e}; {_what_is_kept(folder, saved)}") from None
     finally:
         bar.close()
         program.close()
@@ -191,6 +196,13 @@ def _mean_return(metrics: UpdateMetrics, count: int, previous: float) -> float:
     returns = np.asarray(metrics.episode_return[:, :count], float)
     finite = returns[np.isfinite(returns)]
     return float(finite.mean()) if finite.size else previous
+
+
+def _what_is_kept(folder: RunFolder, saved: int) -> str:
+    """What a run stopped by its env leaves in its folder."""
+    if saved:
+        return f"{folder.path} keeps the metrics and the state of its first {saved} updates"
+    return f"no update had finished: {folder.path} holds the run's settings only"
 
 
 def _interrupted(spec: RunSpec, folder: RunFolder, saved: int) -> TrainingInterrupted:

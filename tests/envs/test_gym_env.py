@@ -244,3 +244,48 @@ def test_a_folder_holding_a_gymnasium_backend_run_gives_advice_that_works(tmp_pa
     assert "--resume" not in line, line  # a resume of it is refused
     line = in_process_error(capsys, "train", "--resume", run.path)
     assert "resume needs env_backend='jax'" in line, line
+
+
+_MISBEHAVING = "gym:tests.envs.toy_gym:Misbehaving"
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(
+    "fault, said",
+    [
+        ("step", "its step raised RuntimeError: the step broke"),
+        ("reset", "its reset raised ValueError: no reset today"),
+        ("shape", "its step raised ValueError"),
+        ("text", "could not convert string to float: 'hello'"),
+    ],
+)
+def test_an_env_that_raises_or_returns_garbage_is_one_line(tmp_path, fault, said):
+    run = tmp_path / "run"
+    flags = ["--env", _MISBEHAVING, "--env-kwargs", f"fault={fault}", "--total-steps", "256",
+             "--num-envs", "2", "--num-steps", "64", "--minibatch-size", "64", "--no-progress",
+             "--out", run]  # fmt: skip
+    # gymnasium's own env checker warns of the bad observations first (its lines, not ours).
+    quiet = {"PYTHONWARNINGS": "ignore"}
+    line = one_line_error(jaxppo("train", *flags, env=quiet, cwd=ROOT), 1)
+    assert line.startswith(f"jaxppo: error: {_MISBEHAVING}: ") and said in line, line
+    assert f"{run} holds the run's settings only" in line, line  # what the folder holds
+    # The folder that is left says, in one line, that it cannot be resumed.
+    line = one_line_error(jaxppo("train", *flags, env=quiet, cwd=ROOT), 2)
+    assert "already holds a run (a gymnasium-backend run, which cannot be resumed)" in line
+
+
+@pytest.mark.integration
+def test_an_env_that_renders_no_frame_is_one_line(tmp_path):
+    pytest.importorskip("pygame", reason="rendering needs pygame (pip install -e '.[render]')")
+    run = tmp_path / "run"
+    flags = ["--env", _MISBEHAVING, "--env-kwargs", "fault=render,max_episode_steps=20",
+             "--total-steps", "128", "--num-envs", "2", "--num-steps", "64", "--minibatch-size",
+             "64", "--no-progress", "--out", run]  # fmt: skip
+    done = jaxppo("train", *flags, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-2000:]
+    gif = tmp_path / "episode.gif"
+    quiet = {"PYTHONWARNINGS": "ignore"}  # gymnasium's env checker warns first (its line)
+    eval_render = ("eval", run, "--render", gif, "--trust-env-module")
+    line = one_line_error(jaxppo(*eval_render, env=quiet, cwd=ROOT), 1)
+    assert f"{_MISBEHAVING}: its render returned None" in line, line
+    assert not gif.exists()

@@ -8,6 +8,8 @@ trained as an unregistered class (`--env-entry-point tests.envs.toy_gym:Drift`).
   taken), so they reach jaxppo only through flattening.
 * `Drift`: a point on [-1, 1] pushed by a Box(1) action in [-1, 1]; reward -x^2; it never
   terminates (a time limit comes from `max_episode_steps`).
+* `Misbehaving`: `Drift` with a fault (its step or reset raises, or its observations are
+  wrong), an env as broken as a user's can be.
 """
 
 from __future__ import annotations
@@ -83,6 +85,36 @@ class TwoButtons(gymnasium.Env):
     def __init__(self):
         self.observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.action_space = spaces.MultiBinary(2)
+
+
+class Misbehaving(Drift):
+    """`Drift` that misbehaves as `fault` says: "step" raises from its 30th step on, "reset"
+    raises, "shape" and "text" return observations of another shape, or of no numbers,
+    "render" draws None."""
+
+    def __init__(self, fault: str = "step", render_mode: str | None = None):
+        super().__init__(render_mode=render_mode)
+        self.fault, self.t = fault, 0
+
+    def reset(self, *, seed=None, options=None):
+        if self.fault == "reset":
+            raise ValueError("no reset today")
+        self.t = 0
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):
+        self.t += 1
+        obs, *rest = super().step(action)
+        if self.fault == "step" and self.t >= 30:
+            raise RuntimeError("the step broke")
+        if self.fault == "shape":
+            obs = np.zeros(3, np.float32)
+        if self.fault == "text":
+            obs = "hello"
+        return obs, *rest
+
+    def render(self):
+        return None if self.fault == "render" else super().render()
 
 
 gymnasium.register("jaxppo-test/Corridor-v0", entry_point=Corridor, max_episode_steps=40)
