@@ -125,3 +125,8 @@ def admit_received(env_id: Any, folder: Path) -> None:
             importlib.import_module(module)
         except ImportError as e:
             raise ValueError(f"env {env_id}: cannot import {module!r} ({e})") from None
+        except Exception as e:  # the installed module's own code failed: its error
+            first = (str(e).strip().splitlines() or [""])[0]
+            raise ValueError(
+                f"env {env_id}: importing {module!r} raised {type(e).__name__}: {first}"
+            ) from None

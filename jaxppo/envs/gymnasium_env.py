@@ -60,10 +60,17 @@ def env_spec(name: str, kwargs: dict[str, Any]):
     if ":" not in name:
         return name
     module, _, attr = name.partition(":")
+    if not module or module.startswith("."):  # relative to what? nothing: refused, not guessed
+        raise ValueError(f"{PREFIX}{name}: {module!r} is not an absolute module name")
     try:
         imported = env_modules.import_named(module)
     except ImportError as e:
         raise ValueError(f"{PREFIX}{name}: cannot import {module!r} ({e})") from None
+    except Exception as e:  # the module's own code failed (or is not Python): its error
+        first = (str(e).strip().splitlines() or [""])[0]
+        raise ValueError(
+            f"{PREFIX}{name}: importing {module!r} raised {type(e).__name__}: {first}"
+        ) from None
     if attr in gymnasium.registry or not hasattr(imported, attr):
         return name  # gymnasium's own "module:id" form: the import registered the id
     target = getattr(imported, attr)
@@ -81,6 +88,11 @@ def env_spec(name: str, kwargs: dict[str, Any]):
 def _spec_and_kwargs(name: str, kwargs: dict[str, Any]):
     """`(id or EnvSpec, the kwargs left for gymnasium.make)`: an entry point's `EnvSpec`
     carries the time limit itself."""
+    if "render_mode" in kwargs:  # a window while training; --render asks for rgb_array
+        raise ValueError(
+            f"{PREFIX}{name}: render_mode is not an env parameter here: jaxppo trains without "
+            "rendering and --render draws rgb_array frames"
+        )
     if TIME_LIMIT in kwargs:  # gymnasium.make takes -1 or 0 as "no limit" for an id
         checked_value(PREFIX + name, TIME_LIMIT, POSITIVE_INT, kwargs[TIME_LIMIT])
     spec = env_spec(name, kwargs)

@@ -59,6 +59,30 @@ def test_a_gym_env_has_no_jittable_step_and_trains_on_gymnasium_s_backend():
     assert not envs.is_jittable("gym:CartPole-v1") and envs.is_jittable("CartPole-v1")
 
 
+@pytest.mark.parametrize(
+    "source, env_id, said",
+    [
+        ('raise RuntimeError("import boom")\n', "gym:{m}:Env", "raised RuntimeError: import boom"),
+        ("def broken(:\n", "gym:{m}:Env", "raised SyntaxError: invalid syntax"),
+        (None, "gym:.{m}:Env", "is not an absolute module name"),
+        (None, "gym::Env", "is not an absolute module name"),
+    ],
+)
+def test_an_env_module_that_fails_to_import_is_one_line(tmp_path, monkeypatch, source, env_id,
+                                                        said):  # fmt: skip
+    module = f"jaxppo_test_module_{abs(hash((source, env_id))) % 10**8}"
+    if source is not None:
+        (tmp_path / f"{module}.py").write_text(source)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ConfigError, match=said):
+        Config(env=env_id.format(m=module)).validate()
+
+
+def test_render_mode_is_not_an_env_parameter():
+    with pytest.raises(ConfigError, match="render_mode is not an env parameter"):
+        Config(env="gym:CartPole-v1", env_kwargs={"render_mode": "human"}).validate()
+
+
 def test_bad_gym_ids_and_kwargs_are_one_line():
     with pytest.raises(ConfigError, match="^gym:NoSuchEnv-v0: gymnasium cannot make it: "):
         Config(env="gym:NoSuchEnv-v0").validate()
