@@ -62,8 +62,10 @@ def env_call(env_id: str, call: str) -> Iterator[None]:
         raise
     except Exception as e:
         text = str(e).strip()
-        first = text.splitlines()[0] if text else ""
-        raise EnvFailed(f"{env_id}: its {call} raised {type(e).__name__}: {first}") from None
+        said = f": {text.splitlines()[0]}" if text else ""
+        if isinstance(e, EOFError | BrokenPipeError | ConnectionResetError):
+            said += " (a worker process of its vector env ended)"
+        raise EnvFailed(f"{env_id}: its {call} raised {type(e).__name__}{said}") from None
 
 
 class TrainingInterrupted(KeyboardInterrupt):

@@ -10,7 +10,9 @@ truncating step reached arrives in `info["final_obs"]`, exactly the contract of 
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import warnings
 
 import gymnasium
 import jax
@@ -36,6 +38,31 @@ def make_act(network: Network):
     """The jitted draw a rollout acts with: `(params, stats, obs [B, O], noise [B, ...]) ->
     (action, env action, log_prob [B], value [B])`."""
     return jax.jit(functools.partial(_sample_for_env, network))
+
+
+# What gymnasium's AsyncVectorEnv warns when a worker's env raised (the worker's traceback),
+# before it raises the error again here: `env_call` reports that error in one line instead.
+_WORKER_REPORTS = r"(?s).*ERROR: (Traceback|Received the following error|Raising the last)"
+
+
+@contextlib.contextmanager
+def _no_worker_reports():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_WORKER_REPORTS, category=UserWarning)
+        yield
+
+
+def _end_workers(env) -> None:
+    """Ends an async vector env's worker processes and marks it closed (its own close, and
+    the one its `__del__` would try at exit, wait on a pipe a dead worker never answers)."""
+    for process in getattr(env, "processes", ()):
+        with contextlib.suppress(Exception):
+            process.terminate()
+            process.join(1)
+    for pipe in getattr(env, "parent_pipes", ()):
+        with contextlib.suppress(Exception):
+            pipe.close()
+    env.closed = True
 
 
 class GymnasiumRollout:
@@ -130,7 +157,7 @@ class GymnasiumRollout:
             )
             # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
             env_action = env_action.astype(self.env.single_action_space.dtype)
-            with env_call(self.env_id, "step"):
+            with env_call(self.env_id, "step"), _no_worker_reports():
                 next_obs, reward, terminated, truncated, info = self.env.step(env_action)
                 reward = np.asarray(reward, np.float32).reshape(self.num_envs)
                 terminated = np.asarray(terminated, bool).reshape(self.num_envs)
@@ -167,4 +194,11 @@ class GymnasiumRollout:
         return EnvCarry((), jnp.asarray(obs), jnp.asarray(running)), traj
 
     def close(self) -> None:
-        self.env.close()
+        """Closes the envs; after a worker of an async vector env failed, its processes are
+        ended instead (a clean close would wait on the dead one)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "close while waiting for step"
+            try:
+                self.env.close()
+            except Exception:
+                _end_workers(self.env)

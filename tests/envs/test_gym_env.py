@@ -275,19 +275,21 @@ _MISBEHAVING = "gym:tests.envs.toy_gym:Misbehaving"
 
 @pytest.mark.integration
 @pytest.mark.parametrize(
-    "fault, said",
+    "fault, vector, said",
     [
-        ("step", "its step raised RuntimeError: the step broke"),
-        ("reset", "its reset raised ValueError: no reset today"),
-        ("shape", "its step raised ValueError"),
-        ("text", "could not convert string to float: 'hello'"),
+        ("step", "sync", "its step raised RuntimeError: the step broke"),
+        ("reset", "sync", "its reset raised ValueError: no reset today"),
+        ("shape", "sync", "its step raised ValueError"),
+        ("text", "sync", "could not convert string to float: 'hello'"),
+        ("step", "async", "its step raised RuntimeError: the step broke"),  # in a worker
+        ("exit", "async", "its step raised EOFError (a worker process of its vector env ended)"),
     ],
 )
-def test_an_env_that_raises_or_returns_garbage_is_one_line(tmp_path, fault, said):
+def test_an_env_that_raises_or_returns_garbage_is_one_line(tmp_path, fault, vector, said):
     run = tmp_path / "run"
     flags = ["--env", _MISBEHAVING, "--env-kwargs", f"fault={fault}", "--total-steps", "256",
              "--num-envs", "2", "--num-steps", "64", "--minibatch-size", "64", "--no-progress",
-             "--out", run]  # fmt: skip
+             "--gym-vector", vector, "--out", run]  # fmt: skip
     # gymnasium's own env checker warns of the bad observations first (its lines, not ours).
     quiet = {"PYTHONWARNINGS": "ignore"}
     line = one_line_error(jaxppo("train", *flags, env=quiet, cwd=ROOT), 1)

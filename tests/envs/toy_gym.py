@@ -14,6 +14,8 @@ trained as an unregistered class (`--env-entry-point tests.envs.toy_gym:Drift`).
 
 from __future__ import annotations
 
+import os
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
@@ -88,9 +90,9 @@ class TwoButtons(gymnasium.Env):
 
 
 class Misbehaving(Drift):
-    """`Drift` that misbehaves as `fault` says: "step" raises from its 30th step on, "reset"
-    raises, "shape" and "text" return observations of another shape, or of no numbers,
-    "render" draws None."""
+    """`Drift` that misbehaves as `fault` says: "step" raises from its 30th step on, "exit"
+    ends its process there, "reset" raises, "shape" and "text" return observations of
+    another shape or of no numbers, "render" draws None."""
 
     def __init__(self, fault: str = "step", render_mode: str | None = None):
         super().__init__(render_mode=render_mode)
@@ -107,6 +109,8 @@ class Misbehaving(Drift):
         obs, *rest = super().step(action)
         if self.fault == "step" and self.t >= 30:
             raise RuntimeError("the step broke")
+        if self.fault == "exit" and self.t >= 30:
+            os._exit(3)  # an async vector env's worker process dies
         if self.fault == "shape":
             obs = np.zeros(3, np.float32)
         if self.fault == "text":
