@@ -3,8 +3,8 @@
 Ctrl-C (or SIGTERM) while JAX is still importing, the first second of every command, would
 otherwise surface as a traceback from deep inside an import or one of JAX's callbacks. So
 the import runs with both signals only noted, and a noted signal ends the command with one
-line before anything was written. A signal the process inherited as ignored stays ignored
-(`system.signals`).
+line before anything was written; after the command has ended they are ignored. A
+signal the process inherited as ignored stays ignored (`system.signals`).
 
 `python -m jaxppo` puts the working directory first on `sys.path`; it is taken off before
 anything else is imported, so that a module lying in the folder a command runs in (a
@@ -37,7 +37,13 @@ def main() -> int:
     if noted:
         print("jaxppo: interrupted while starting; nothing was written", file=sys.stderr)
         return 130
-    return cli_main()
+    code = cli_main()
+    # The command has ended (its files written, its line printed): a signal from here on,
+    # while the interpreter exits, is ignored. Raised, nothing would catch it; and Python's
+    # exit puts the default handlers back, which would end the process by the signal,
+    # hiding the command's own status.
+    signals.ignore_from_now()
+    return code
 
 
 if __name__ == "__main__":

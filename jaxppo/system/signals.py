@@ -9,10 +9,12 @@ handler, which exits by SIGINT (status -2 instead of 130). So after the first, b
 noted.
 
 The exception is never raised inside Python's import machinery, a garbage-collection
-callback or a `__del__`: there it would either leave the import lock held (so a thread
-importing beside the main one waits for it forever, and so does the interpreter's exit) or
-be printed as "Exception ignored" and lost while the run went on. A signal that arrives
-there is sent again a moment later, until the main thread is out of them.
+callback, a `__del__` or JAX's call into XLA's compiler: there it would either leave the
+import lock held (so a thread importing beside the main one waits for it forever, and so
+does the interpreter's exit), be printed as "Exception ignored" and lost while the run went
+on, or abandon a compile whose threads XLA still runs (the interpreter's exit then crashed
+with a segmentation fault). A signal that arrives there is sent again a moment later, until
+the main thread is out of them: a compile under way finishes first.
 
 A signal that the process inherited as ignored (`nohup`, a background job of a
 non-interactive shell) stays ignored: whoever started the process asked for that.
@@ -56,14 +58,21 @@ def stop_on_first_signal(ignored: frozenset[int] = frozenset()) -> None:
 RETRY_S = 0.01  # how soon a signal that arrived in unsafe code is sent again
 
 
+# JAX's module that calls XLA's compiler (and its persistent cache); a KeyboardInterrupt
+# raised while a frame of it is on the stack comes out of the compile call itself.
+_XLA_COMPILE_FILE = os.path.join("jax", "_src", "compiler.py")
+
+
 def unsafe_to_interrupt(frame: FrameType | None) -> bool:
     """Whether raising in `frame` (a signal handler's frame argument) could leave the
-    interpreter stuck or lose the exception: any frame of the stack inside the import
-    machinery, a `__del__`, or one of `gc.callbacks`."""
+    interpreter stuck, crash it, or lose the exception: any frame of the stack inside the
+    import machinery, a `__del__`, one of `gc.callbacks`, or JAX's compile call."""
     callbacks = {getattr(cb, "__code__", None) for cb in gc.callbacks}
     while frame is not None:
         code = frame.f_code
         if code.co_filename.startswith("<frozen importlib") or code.co_name == "__del__":
+            return True
+        if code.co_filename.endswith(_XLA_COMPILE_FILE):
             return True
         if code in callbacks:
             return True
@@ -88,6 +97,13 @@ def note_signals(ignored: frozenset[int]) -> tuple[list[int], dict]:
         if sig not in ignored
     }
     return noted, previous
+
+
+def ignore_from_now() -> None:
+    """Ignores SIGINT and SIGTERM from now on (a process whose work has ended). Ignored,
+    unlike a handler of Python's, survives the interpreter's exit."""
+    for sig in STOPPING:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def restore(previous: dict) -> None:

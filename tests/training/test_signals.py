@@ -117,7 +117,7 @@ def test_children_die_with_a_killed_parent(tmp_path):
     assert all(map(_lock_is_free, locks)), "a shard is still locked"
 
 
-# The two places a stopping signal used to land badly, made to happen every time: each
+# The places a stopping signal used to land badly, made to happen every time: each
 # script installs jaxppo's handler and sends itself SIGTERM from inside the place, then
 # waits in plain code, where the KeyboardInterrupt must arrive (exit 130, not "ignored").
 _UNSAFE_PLACES = {
@@ -126,6 +126,17 @@ _UNSAFE_PLACES = {
         "def callback(phase, info):\n"
         "    if phase == 'start': os.kill(os.getpid(), signal.SIGTERM); sum(range(10**5))\n"
         "gc.callbacks.append(callback); gc.collect(); gc.callbacks.remove(callback)\n"
+    ),
+    "XLA's compile": (
+        "import jax\n"
+        "from jax._src import compiler\n"
+        "real = compiler.backend_compile_and_load\n"
+        "def signalled(*args, **kwargs):  # from inside JAX's compile call\n"
+        "    os.kill(os.getpid(), signal.SIGTERM); sum(range(10**5))\n"
+        "    return real(*args, **kwargs)\n"
+        "compiler.backend_compile_and_load = signalled\n"
+        "jax.jit(lambda x: x + 1).lower(1.0).compile()\n"
+        "compiler.backend_compile_and_load = real\n"
     ),
     "an import": (
         "sys.path.insert(0, sys.argv[1])\n"
@@ -154,3 +165,21 @@ def test_a_signal_in_unsafe_code_is_delivered_once_out_of_it(tmp_path, place):
     proc = jaxppo(tmp_path, code=code, timeout=60)
     assert proc.returncode == 130, (proc.returncode, proc.stderr)
     assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_once_the_command_has_ended_a_stopping_signal_is_ignored(monkeypatch):
+    # Python's exit puts default handlers back: a Ctrl-C in the last moments of a finished
+    # run ended the process by SIGINT (status -2) instead of the command's own status.
+    import signal
+
+    import jaxppo.__main__ as entry
+    import jaxppo.cli
+
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(jaxppo.cli, "main", lambda: 7)
+    try:
+        assert entry.main() == 7
+        assert all(signal.getsignal(sig) == signal.SIG_IGN for sig in before)
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
