@@ -158,8 +158,10 @@ class Config:
             if f.name == "env" and envs.is_env_id(self.env):
                 continue  # a brax:<name> id is checked by envs.make with the env kwargs
             if choices and getattr(self, f.name) not in choices:
+                hint = _gym_hint(self.env) if f.name == "env" else ""
                 raise ConfigError(
-                    f"{f.name} must be one of {', '.join(choices)}; got {getattr(self, f.name)!r}"
+                    f"{f.name} must be one of {', '.join(choices)}; got "
+                    f"{getattr(self, f.name)!r}{hint}"
                 )
         types = typing.get_type_hints(Config)  # the annotations are strings here
         for f in dataclasses.fields(self):
@@ -219,6 +221,16 @@ class Config:
                 envs.is_brax_id(self.env) or envs.is_gymnax_id(self.env) or envs.is_gym_id(self.env)
             )
             raise ConfigError(str(e) if named else f"env_kwargs: {e}") from None
+
+
+def _gym_hint(env_id: Any) -> str:
+    """ "; did you mean gym:ID?" when gymnasium's registry has `env_id` (given without the
+    prefix), else ""."""
+    if not isinstance(env_id, str):
+        return ""
+    import gymnasium
+
+    return f"; did you mean {envs.GYM_PREFIX}{env_id}?" if env_id in gymnasium.registry else ""
 
 
 def _finite(value: Any) -> bool:

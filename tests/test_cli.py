@@ -50,6 +50,7 @@ def test_version(capsys):
         (["train", "--minibatch-size", "100"], "minibatch_size"),
         (["train", "--preset", "nope"], "preset"),
         (["train", "--env", "CartPole-v9"], "env"),
+        (["train", "--env", "LunarLander-v3"], "did you mean gym:LunarLander-v3?"),
         (["train", "--lr", "0"], "lr"),
         (["train", "--config", "/no/such/file.toml"], "does not exist"),
         (["eval", "/no/such/run"], "not a run folder"),

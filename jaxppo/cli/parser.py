@@ -119,7 +119,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     cartpole's; None: the default preset's)."""
     defaults = help_defaults(argv or ())
     parser = _Parser(
-        prog="jaxppo", description="PPO for continuous control in pure JAX, fast on a CPU."
+        prog="jaxppo",
+        description="PPO in pure JAX, fast on a CPU: jaxppo's own envs, brax's, gymnax's and "
+        "any gymnasium env.",
     )
     parser.add_argument("--version", action="version", version=f"jaxppo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

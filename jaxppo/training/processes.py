@@ -59,12 +59,18 @@ def describe_processes(spec: RunSpec, processes: int) -> str:
     if processes > 1:
         return f"{processes} processes, one per core, share the {agents} agents"
     cores = len(available_cores())
-    if agents > 1 and cores > 1:
+    if agents <= 1 or cores <= 1:
+        return ""
+    if _work(spec) < 2 * MIN_STEPS_PER_PROCESS:
         return (
-            f"1 process: {_work(spec):,} env steps is too little work to repay a second process's "
-            f"start-up (each needs {MIN_STEPS_PER_PROCESS:,}; --processes {cores} to force it)"
+            f"1 process: {_work(spec):,} env steps in all is too little work to repay a second "
+            f"process's start-up (two need {2 * MIN_STEPS_PER_PROCESS:,}, "
+            f"{MIN_STEPS_PER_PROCESS:,} each; --processes {cores} to force it)"
         )
-    return ""
+    return (
+        f"1 process: the {agents} agents do not split evenly over {min(cores, agents)} "
+        "processes (--processes K, K dividing the seeds or the combinations, to split them)"
+    )
 
 
 def train_local_processes(

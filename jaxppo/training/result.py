@@ -94,19 +94,24 @@ class TrainResult:
         n = len(self.members)
         # "final return" alone reads like eval's number; say which return it is.
         what = FINAL_RETURN_MEANING
-        if n == 1:
+        finite = int(np.isfinite(self.final_returns).sum())
+        if finite == 0:
+            none = "no episode finished" if n <= 1 else f"none of the {n} agents finished one"
+            final = f"no final return: {none} ({what})"
+        elif n == 1:
             final = f"final return {self.final_return:.1f} ({what})"
         else:
-            finite = int(np.isfinite(self.final_returns).sum())
             iqm = describe_iqm(*iqm_interval(self.final_returns), finite, "agents")
             if finite < n:
                 iqm += f" ({n - finite} without a finished episode)"
             final = f"final return {iqm} ({what}, per agent)"
-        seeds = "" if n == 1 else f" x {n} agents"
-        if math.isfinite(self.steady_sps) and self.steady_sps > 0:
-            pace = f"steady {self.steady_sps:,.0f} SPS after compiling"
-        else:
-            pace = "nothing left to train"
+        seeds = "" if n <= 1 else f" x {n} agents"
+        if not (math.isfinite(self.steady_sps) and self.steady_sps > 0):  # a finished run's
+            return (
+                f"nothing left to train: the run had finished its {self.env_steps:,} "
+                f"steps{seeds} (loaded in {self.total_s:.1f} s); {final}; run: {self.run_dir}"
+            )
+        pace = f"steady {self.steady_sps:,.0f} SPS after compiling"
         return (
             f"trained {self.env_steps:,} steps{seeds} in {self.total_s:.1f} s (compile "
             f"{self.compile_s:.1f} s, {pace}); {final}; run: {self.run_dir}"

@@ -28,7 +28,19 @@ def test_a_call_that_trained_nothing_says_so(tmp_path):
         steady_sps=math.nan,
         final_returns=np.array([-150.0]),
     )
-    assert "nothing left to train" in result.summary() and "SPS" not in result.summary()
+    text = result.summary()
+    assert text.startswith("nothing left to train: the run had finished its 0 steps"), text
+    assert "SPS" not in text and "trained" not in text.split(";")[0]
+
+
+def test_a_run_without_a_finished_episode_says_it_has_no_final_return(tmp_path):
+    metrics = {"env_steps": np.array([[256.0, 512.0]] * 4)}
+    members = tuple((0, s) for s in range(4))
+    many = TrainResult(tmp_path, members, None, metrics, 1.0, 0.5, 1000.0, np.full(4, np.nan))
+    assert "no final return: none of the 4 agents finished one" in many.summary()
+    assert "nan" not in many.summary()
+    one = TrainResult(tmp_path, members[:1], None, metrics, 1.0, 0.5, 1000.0, np.full(1, np.nan))
+    assert "no final return: no episode finished" in one.summary()
 
 
 def test_repr_is_one_short_line(tmp_path):

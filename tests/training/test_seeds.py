@@ -243,6 +243,11 @@ def test_default_processes_follow_the_work(monkeypatch):
     assert processes.default_processes(spec(1, 10_000_000)) == 1  # one agent: one process
     assert processes.describe_processes(spec(1, 10_000_000), 1) == ""
     assert processes.default_processes(spec(3, 2_000_000)) == 1  # 3 seeds do not split in 2
+    # Work enough for two: the line says why there is one, not that the work is too little.
+    assert "do not split evenly over 2 processes" in processes.describe_processes(
+        spec(3, 2_000_000), 1
+    )
+    assert "two need 4,000,000" in processes.describe_processes(small, 1)
 
 
 @pytest.mark.integration
