@@ -15,7 +15,7 @@ from jaxppo.config import Config, HyperParams
 from jaxppo.envs import env_modules
 from jaxppo.errors import ConfigError, TrainingInterrupted
 from jaxppo.ppo.memory import check_training_fits
-from jaxppo.presets import preset_of
+from jaxppo.presets import DEFAULT_PRESET, PRESETS, preset_of
 from jaxppo.store.run_folder import RunFolder, default_run_path
 from jaxppo.store.shards import check_shards
 from jaxppo.store.spec import Combo, RunSpec
@@ -26,7 +26,7 @@ from jaxppo.training.result import TrainResult
 
 
 def train(
-    config: Config | None,
+    config: Config | str | None,
     hparams: HyperParams | None = None,
     seed: int = 0,
     out_dir: str | Path | None = None,
@@ -46,6 +46,9 @@ def train(
 
     Args:
       config, hparams: the run; validated before anything compiles (ignored when resuming).
+        `config` may be a preset's name (`"cartpole"`: its config and, when `hparams` is
+        None, its hyperparameters) or an env id (`"CartPole-v1"`: the default preset's
+        settings on that env, as `jaxppo train --env CartPole-v1` starts from).
       seed: the first seed, in [0, 2^64); every seed is its own PRNG stream.
       out_dir: the run folder; with `resume=True`, an existing run to continue.
       num_seeds: how many seeds to train as one stack.
@@ -75,6 +78,14 @@ def train(
     else:
         if config is None:
             raise ConfigError("train needs a config (or resume=True with an existing run)")
+        if isinstance(config, str):
+            config, named_hparams = config_of_name(config)
+            hparams = hparams if hparams is not None else named_hparams
+        if not isinstance(config, Config):
+            raise ConfigError(
+                f"config must be a Config, a preset's name or an env id, got "
+                f"{type(config).__name__}"
+            )
         hparams = hparams if hparams is not None else HyperParams()
         spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
         env_modules.trust_named(config.env)  # the caller named it: the run may import it again
@@ -106,6 +117,16 @@ def train(
                 f"interrupted before the first update; {folder.path} holds the run's "
                 f"settings ({how})"
             ) from None
+
+
+def config_of_name(name: str) -> tuple[Config, HyperParams]:
+    """What `train(name)` trains: the preset `name`, or the default preset's settings on the
+    env `name` (ConfigError, one line, for neither)."""
+    if name in PRESETS:
+        return PRESETS[name].config, PRESETS[name].hparams
+    start = PRESETS[DEFAULT_PRESET]
+    config = dataclasses.replace(start.config, env=name)  # Config checks the id
+    return config.validate(), start.hparams
 
 
 def check_trainable(spec: RunSpec, resume: bool) -> None:

@@ -185,3 +185,20 @@ def test_invalid_config_is_rejected_before_compiling(tmp_path):
     with pytest.raises(ConfigError, match="gamma"):
         train(SMALL, HyperParams(gamma=2.0), out_dir=tmp_path / "y")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_the_python_entry_takes_a_preset_or_an_env_id_as_the_command_line_does():
+    import jaxppo
+    from jaxppo.errors import ConfigError
+    from jaxppo.presets import DEFAULT_PRESET, PRESETS
+    from jaxppo.training.trainer import config_of_name
+
+    assert config_of_name("cartpole") == (PRESETS["cartpole"].config, PRESETS["cartpole"].hparams)
+    config, hparams = config_of_name("CartPole-v1")  # `jaxppo train --env CartPole-v1`
+    default = PRESETS[DEFAULT_PRESET]
+    assert config == dataclasses.replace(default.config, env="CartPole-v1")
+    assert hparams == default.hparams
+    with pytest.raises(ConfigError, match="did you mean gym:LunarLander-v3"):
+        jaxppo.train("LunarLander-v3")
+    with pytest.raises(ConfigError, match="a Config, a preset's name or an env id, got int"):
+        jaxppo.train(3)
