@@ -1,7 +1,8 @@
 """Runs compared: `jaxppo plot RUN [RUN ...]` draws their episode returns in one figure.
 
-Each run's curve is the mean over its seeds, with a 95% bootstrap band across seeds for a
-multi-seed run (`plotting.seed_band`), against environment steps (per agent) or wall time; a
+Each run's curve is the mean over its seeds (each seed's last finished episode carried to
+the updates that ended none), with a 95% bootstrap band across seeds for a multi-seed run
+(`plotting.seed_band`), against environment steps (per agent) or wall time; a
 sweep's run has one curve per combination, named by its overrides (`run lr=0.001`). The
 numbers behind the figure go next to it as CSV (`run, x, mean, low, high`, one row per run
 and update whose mean is finite).
@@ -25,6 +26,7 @@ from jaxppo import envs
 from jaxppo.analysis.plotting import (
     BAND_LABEL,
     LINESTYLES,
+    RETURN_LABEL,
     STEPS_LABEL,
     distinct_colors,
     draw_solved,
@@ -238,7 +240,7 @@ def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = "
     ax.set_xlabel(X_LABELS[x_axis])
     if x_axis == "steps":
         format_step_axis(ax.xaxis)
-    ax.set_ylabel("episode return")
+    ax.set_ylabel(RETURN_LABEL, fontsize=8)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     legend_outside(ax, fontsize=8)

@@ -102,10 +102,28 @@ def draw_solved(ax, solved: tuple[float, str] | None) -> None:
         ax.axhline(solved[0], color="grey", ls="--", lw=1, label=solved[1])
 
 
+# What a training curve's point is: an update records a return only where an episode ended in
+# it, so each seed's last finished episode is carried to the updates that ended none. Every
+# point then averages every seed that has finished an episode (not just the seeds whose
+# episodes happened to end in that update, which made a curve swing between them).
+RETURN_LABEL = "episode return (training; each seed's last finished episode)"
+
+
+def carried_forward(returns: np.ndarray) -> np.ndarray:
+    """`returns [S, U]` with each NaN replaced by the last finite value before it in its row
+    (NaN before a row's first)."""
+    returns = np.atleast_2d(np.asarray(returns, float))
+    index = np.where(np.isfinite(returns), np.arange(returns.shape[1]), -1)
+    last = np.maximum.accumulate(index, axis=1)
+    filled = np.take_along_axis(returns, np.maximum(last, 0), axis=1)
+    return np.where(last >= 0, filled, np.nan)
+
+
 def seed_band(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean and a 95% percentile-bootstrap band of it across seeds of `returns [S, U]` (NaNs
-    ignored per update; `stats.mean_band`). For one seed the band is the curve."""
-    return mean_band(returns)
+    """Mean and a 95% percentile-bootstrap band of it across seeds of `returns [S, U]`, each
+    seed's last finished episode carried forward (`carried_forward`; `stats.mean_band`). For
+    one seed the band is the curve."""
+    return mean_band(carried_forward(returns))
 
 
 def plot_learning_curve(
@@ -142,7 +160,7 @@ def learning_curve_figure(
             continue
         color, style = colors[i], LINESTYLES[(i // 10) % len(LINESTYLES)]
         if rets.shape[0] > 1 and not many:
-            for k, row in enumerate(rets):
+            for k, row in enumerate(carried_forward(rets)):
                 keep = np.isfinite(row)
                 ax.plot(
                     steps[keep],
@@ -164,7 +182,7 @@ def learning_curve_figure(
     draw_solved(ax, solved)
     ax.set_xlabel(STEPS_LABEL)
     format_step_axis(ax.xaxis)
-    ax.set_ylabel("episode return (training)")
+    ax.set_ylabel(RETURN_LABEL, fontsize=8)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     if many:

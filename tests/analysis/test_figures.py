@@ -93,3 +93,25 @@ def test_against_time_an_update_is_placed_when_its_last_agent_did_it(tmp_path):
     (curve,) = load_run_curves(run, "run", "time")
     assert curve.x.tolist() == pytest.approx([1.5, 2.5])
     assert not any(math.isnan(x) for x in curve.x)
+
+
+def test_every_point_of_a_multi_seed_curve_averages_every_seed():
+    """Four seeds at 500 and one that finished an episode only in updates 0 and 5 (return
+    9.3): each update's point averages all five (each seed's last episode carried forward),
+    where averaging the episodes that ended in it swung between 9.3 and 500."""
+    from jaxppo.analysis.plotting import RETURN_LABEL, carried_forward, seed_band
+
+    returns = np.full((5, 10), 500.0)
+    returns[4] = np.nan
+    returns[4, [0, 5]] = 9.3
+    returns[0, 3] = np.nan  # an update in which one of the good seeds finished no episode
+    mean, low, high = seed_band(returns)
+    np.testing.assert_allclose(mean, (4 * 500 + 9.3) / 5)
+    assert np.all(low >= 9.3) and np.all(high <= 500.0)
+    np.testing.assert_array_equal(carried_forward([[np.nan, 1.0, np.nan, 2.0]]),
+                                  [[np.nan, 1.0, 1.0, 2.0]])  # fmt: skip
+    fig = learning_curve_figure(np.arange(1, 11) * 100.0, {"run": returns})
+    try:
+        assert fig.axes[0].get_ylabel() == RETURN_LABEL  # the figure says what a point is
+    finally:
+        pyplot().close(fig)
