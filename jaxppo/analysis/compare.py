@@ -37,6 +37,7 @@ from jaxppo.analysis.plotting import (
     seed_band,
 )
 from jaxppo.errors import RunFolderError
+from jaxppo.store import checkpoint
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import read_shard_rows
 from jaxppo.store.sweep_folder import SweepFolder
@@ -116,6 +117,8 @@ def load_run_curves(path: str | Path, name: str, x_axis: str = "steps") -> list[
     its seeds. One-line `RunFolderError` for a folder that holds no run."""
     folder = RunFolder(path)
     spec = folder.read_spec()
+    if folder.checkpoint_path.exists():  # a config.json edited since: eval and resume refuse it
+        checkpoint.load(folder.checkpoint_path, checkpoint.state_template(spec), spec.to_json())
     rows, _ = folder.read_metrics()
     if not rows and spec.processes > 1:  # still training or interrupted: its shards' rows
         rows = read_shard_rows(folder, spec)

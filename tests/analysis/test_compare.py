@@ -197,3 +197,18 @@ def test_plot_never_writes_through_a_link_into_a_folders_own_files(runs, tmp_pat
         link.unlink()
     assert main(["plot", str(runs[0]), "--out", str(shard / "metrics.png")]) == 2
     assert "file of the run folder" in capsys.readouterr().err
+
+
+def test_plot_refuses_a_run_whose_config_json_was_edited(finished_run, tmp_path, capsys):
+    """One env's curve under another env's name: refused, as eval and --resume refuse it."""
+    import json
+    import shutil
+
+    run = shutil.copytree(finished_run, tmp_path / "run")
+    config = json.loads((run / "config.json").read_text())
+    config["env"] = "CartPole-v1"
+    (run / "config.json").write_text(json.dumps(config))
+    assert main(["plot", str(run), "--out", str(tmp_path / "plot.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "written for another config (fields differ: env)" in err
+    assert not (tmp_path / "plot.png").exists()
