@@ -58,6 +58,23 @@ class Curve(NamedTuple):
     high: np.ndarray  # [U]
 
 
+def expand_sweeps(paths: Sequence[str | Path]) -> list[Path]:
+    """`paths` with each sweep folder replaced by its groups' run folders (those a training
+    has started), in the sweep's order; a run folder stays as it is."""
+    out: list[Path] = []
+    for path in map(Path, paths):
+        sweep = SweepFolder(path)
+        if not sweep.plan_path.is_file():
+            out.append(path)
+            continue
+        runs = [sweep.run_folder(g.label).path for g in sweep.read_plan().groups]
+        started = [run for run in runs if RunFolder(run).holds_run()]
+        if not started:
+            raise RunFolderError(f"sweep folder {str(path)!r} has no run yet")
+        out.extend(started)
+    return out
+
+
 def run_names(paths: Sequence[str | Path]) -> list[str]:
     """The folders' names, lengthened by parent folders where two would be the same
     (`a/run`, `b/run`), and numbered where the same folder is given twice."""
@@ -266,6 +283,7 @@ def compare(
     """Writes the figure `out` and `out` with suffix .csv; returns both paths. Every run is
     read (and refused, in one line) before anything is written."""
     out = check_out(out)
+    paths = expand_sweeps(paths)
     curves = load_curves(paths, x_axis)
     title = plot_title(run_names(paths), [c.env for c in curves])
     plot_curves(curves, out, x_axis, title)

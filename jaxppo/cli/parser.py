@@ -261,7 +261,11 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     plot = sub.add_parser("plot", help="compare runs' learning curves in one figure")
     plot.add_argument(
-        "run_dirs", type=Path, nargs="+", metavar="RUN_DIR", help="folders written by jaxppo train"
+        "run_dirs",
+        type=Path,
+        nargs="+",
+        metavar="RUN_DIR",
+        help="folders written by jaxppo train, or by jaxppo sweep (each of its runs)",
     )
     plot.add_argument(
         "--x",

@@ -212,3 +212,11 @@ def test_plot_refuses_a_run_whose_config_json_was_edited(finished_run, tmp_path,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "written for another config (fields differ: env)" in err
     assert not (tmp_path / "plot.png").exists()
+
+
+def test_plot_of_a_sweep_folder_draws_its_runs(finished_sweep, tmp_path, capsys):
+    sweep, _ = finished_sweep
+    out = tmp_path / "sweep_plot.png"
+    assert main(["plot", str(sweep), "--out", str(out)]) == 0, capsys.readouterr().err
+    _, curves = read_csv(tmp_path / "sweep_plot.csv")
+    assert len(curves) == 4 and all(name.startswith("all ") for name in curves), curves
