@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -29,7 +30,7 @@ from jaxppo.analysis.plotting import draw_solved
 from jaxppo.check import article, parity
 from jaxppo.check.parity import Section
 from jaxppo.config import Config, HyperParams
-from jaxppo.errors import ConfigError
+from jaxppo.errors import ConfigError, RunFolderError
 from jaxppo.presets import PRESETS, preset_for_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.store.run_folder import RunFolder
@@ -96,9 +97,26 @@ def _x64_sections(proc: subprocess.Popen) -> list[Section]:
     return [Section(**d) for d in json.loads(stdout.strip().splitlines()[-1])]
 
 
+def _replace_learning_runs(root: Path) -> None:
+    """Makes way for this check's learning runs in `root`: an earlier check's (folders
+    `seed-K` holding a run, nothing else) are removed; anything else there is refused."""
+    if root.is_symlink() or (root.exists() and not root.is_dir()):
+        raise RunFolderError(f"{str(root)!r} is not a folder of the check's learning runs")
+    if not root.exists():
+        return
+    for entry in root.iterdir():
+        ours = entry.name.startswith("seed-") and not entry.is_symlink() and entry.is_dir()
+        if not (ours and RunFolder(entry).holds_run()):
+            raise RunFolderError(
+                f"{str(root)!r} holds {entry.name!r}, which no check wrote; pick another --out"
+            )
+    shutil.rmtree(root)
+
+
 def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
     from jaxppo.training.trainer import train
 
+    _replace_learning_runs(root)
     curves, finals = [], []
     for seed in range(seeds):
         result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
@@ -143,12 +161,16 @@ def learning_parity(
     config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
     if plan.learn_steps is not None:
         config = dataclasses.replace(config, total_steps=plan.learn_steps)
+    # Each env (and its parameters) has its own learning runs, which the next check of it
+    # replaces: a check of another env in the same --out keeps them.
+    suffix = "".join(f"-{k}={v}" for k, v in env_kwargs)
+    runs = out / "runs" / f"learning-{env_id}{suffix}"
     jax_curves, jax_final = _train_seeds(
-        config, preset.hparams, plan.seeds, out / "runs" / "jax", plan.final_eval_episodes
+        config, preset.hparams, plan.seeds, runs / "jax", plan.final_eval_episodes
     )
     gym_config = dataclasses.replace(config, env_backend="gymnasium")
     gym_curves, gym_final = _train_seeds(
-        gym_config, preset.hparams, plan.seeds, out / "runs" / "gymnasium", plan.final_eval_episodes
+        gym_config, preset.hparams, plan.seeds, runs / "gymnasium", plan.final_eval_episodes
     )
     welch = parity.welch(jax_final, gym_final, 0.95)
     diff = float(jax_final.mean() - gym_final.mean())

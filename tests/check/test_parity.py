@@ -67,3 +67,26 @@ def test_welch_handles_constant_samples():
     assert apart.pvalue == 0.0 and apart.low == apart.high == 1.0
     spread = parity.welch(np.arange(5.0), np.arange(5.0) + 0.1, 0.95)
     assert 0.5 < spread.pvalue < 1.0 and spread.low < 0.0 < spread.high
+
+
+def test_a_check_replaces_its_own_learning_runs_and_nothing_else(tmp_path, finished_run):
+    """A second check (of the env, or in the same --out) made way for its learning runs by
+    removing the earlier check's; a folder holding anything else is refused, untouched."""
+    import shutil
+
+    from jaxppo.check.suite import _replace_learning_runs
+    from jaxppo.errors import RunFolderError
+
+    root = tmp_path / "runs" / "learning-Pendulum-v1" / "jax"
+    shutil.copytree(finished_run, root / "seed-0")
+    _replace_learning_runs(root)
+    assert not root.exists()
+    shutil.copytree(finished_run, root / "seed-0")
+    (root / "notes.txt").write_text("mine")
+    with pytest.raises(RunFolderError, match="holds 'notes.txt', which no check wrote"):
+        _replace_learning_runs(root)
+    assert (root / "notes.txt").read_text() == "mine" and (root / "seed-0").is_dir()
+    link = tmp_path / "link"
+    link.symlink_to(root)
+    with pytest.raises(RunFolderError, match="is not a folder of the check's learning runs"):
+        _replace_learning_runs(link)
