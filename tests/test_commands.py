@@ -87,6 +87,7 @@ def test_check_as_a_process_writes_its_report(tmp_path, finished_run):
     # Two seeds of one update each decide no learning parity: the verdict is not the subject.
     assert proc.returncode in (0, 1), proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    assert "jaxppo check: learning parity: 2 seeds on each backend ..." in proc.stderr  # progress
     report = (out / "report.md").read_text()
     for section in ("dynamics", "x64", "reset", "evaluation", "learning"):
         assert section in report.lower(), section

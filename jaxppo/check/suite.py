@@ -21,6 +21,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -280,14 +281,20 @@ def _render(
     return "\n".join(lines)
 
 
+def _quiet(line: str) -> None:
+    del line
+
+
 def run(
     mode: str,
     out: Path,
     run_dir: Path | None = None,
     env_kwargs=(),
     env_id: str = parity.DEFAULT_ENV_ID,
+    say: Callable[[str], None] = _quiet,
 ) -> tuple[bool, str]:
-    """Runs the check of `env_id`; `env_kwargs` (a mapping or pairs) are its parameters.
+    """Runs the check of `env_id`; `env_kwargs` (a mapping or pairs) are its parameters;
+    `say(line)` is told each section as it starts (the command prints them on stderr).
 
     The policy under test is `run_dir`'s, or the env's preset trained first (in `out/runs/`).
     Raises `ConfigError` before any work when the env has no twin, the kwargs are unknown or
@@ -314,6 +321,7 @@ def run(
         suffix = "".join(f"-{k}={v}" for k, v in env_kwargs)  # one policy per system
         run_dir = out / "runs" / f"policy-{env_id}{suffix}"
         if not RunFolder(run_dir).checkpoint_path.exists():
+            say(f"training the policy under test ({preset_for_env(env_id)} preset) ...")
             preset = PRESETS[preset_for_env(env_id)]
             config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
@@ -321,12 +329,17 @@ def run(
     on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
     x64_process = _start_x64_sections(run_dir, plan.x64, **on_env)
     try:
+        say("dynamics (float32) ...")
         dynamics = parity.dynamics(plan.num_cases, plan.num_episodes, **on_env)
+        say("reset distribution ...")
         resets = parity.reset_distribution(plan.num_resets, **on_env)
+        say("evaluation parity (float32) ...")
         evaluation = parity.evaluation_parity(
             policy, plan.injected_starts, plan.eval_episodes, **on_env
         )
+        say(f"learning parity: {plan.seeds} seeds on each backend ...")
         learning, curves = learning_parity(plan, out, **on_env)
+        say("the x64 sections (their own process, started first) ...")
         x64 = _x64_sections(x64_process)
     finally:
         if x64_process.poll() is None:  # this process failed: the x64 one is not wanted
@@ -334,6 +347,7 @@ def run(
             x64_process.wait()
     sections = [dynamics, x64[0], resets, evaluation, *x64[1:], learning]
     if plan.article is not None and env_id == parity.DEFAULT_ENV_ID:  # the article's env
+        say("the article reference ...")
         sections += article.sections(plan.article, out, env_kwargs=env_kwargs)
     solved = envs.make(env_id, **dict(env_kwargs)).solved_return
     _plot_curves(curves, out / "learning_parity.png", solved)

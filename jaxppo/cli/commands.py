@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import Any
 
 from jaxppo import envs
@@ -29,8 +30,12 @@ def run_check(args: argparse.Namespace) -> int:
         from jaxppo.analysis.policy import load_run
 
         load_run(args.run)  # a missing or corrupt run is a one-line error, before any work
+
+    def say(line: str) -> None:  # progress on stderr: the summary alone is stdout
+        print(f"jaxppo check: {line}", file=sys.stderr, flush=True)
+
     passed, summary = check.run(
-        args.mode or "full", args.out, args.run, args.env_kwargs, env_id=args.env
+        args.mode or "full", args.out, args.run, args.env_kwargs, env_id=args.env, say=say
     )
     print(summary)
     return 0 if passed else 1
