@@ -178,15 +178,29 @@ class SeedReport(NamedTuple):
     seeds: tuple[int, ...]
     results: tuple[EvalResult, ...]  # one per seed
     updates: tuple[int, ...] = ()  # the update each agent's checkpoint holds, when they differ
+    # A sweep's run: each result's combination (its `(name, value)` overrides); () otherwise.
+    combos: tuple = ()
+
+    @property
+    def swept(self) -> bool:
+        return len(set(self.combos)) > 1
+
+    def _by_combination(self) -> list[tuple[tuple, list[int]]]:
+        """`(combination, indices of its results)`, in the run's order."""
+        groups: dict[tuple, list[int]] = {}
+        for i, combo in enumerate(self.combos):
+            groups.setdefault(combo, []).append(i)
+        return list(groups.items())
 
     @property
     def seed_means(self) -> np.ndarray:
         return np.asarray([r.mean for r in self.results])
 
-    def across_seeds(self) -> dict:
+    def across_seeds(self, indices: list[int] | None = None) -> dict:
         """The per-seed means' mean, interquartile mean and the IQM's bootstrap 95% interval
-        (rliable's recommendation for few seeds; None for one seed, which has no spread)."""
-        means = self.seed_means
+        (rliable's recommendation for few seeds; None for one seed, which has no spread), of
+        the results at `indices` (default all)."""
+        means = self.seed_means if indices is None else self.seed_means[indices]
         iqm, low, high = iqm_interval(means)
         return {
             "mean": float(np.mean(means)),
@@ -203,17 +217,27 @@ class SeedReport(NamedTuple):
          "across_seeds": {"mean", "iqm", "ci95" ([low, high], None for one seed), "seeds"}}
         """
         held = {"updates": list(self.updates)} if self.updates else {}
-        return {
+        per_seed = [
+            {"seed": s, **r.to_json()} for s, r in zip(self.seeds, self.results, strict=True)
+        ]
+        out = {
             **held,
             "env": self.env_id,
             "backend": self.backend,
             "stochastic": self.stochastic,
             "episodes": int(self.results[0].returns.size),
-            "per_seed": [
-                {"seed": s, **r.to_json()} for s, r in zip(self.seeds, self.results, strict=True)
-            ],
+            "per_seed": per_seed,
             "across_seeds": self.across_seeds(),
         }
+        if self.swept:  # a sweep's run: one spread per combination, none pooled over them
+            for entry, combo in zip(per_seed, self.combos, strict=True):
+                entry["combination"] = dict(combo)
+            out["across_seeds"] = None
+            out["per_combination"] = [
+                {"combination": dict(combo), "across_seeds": self.across_seeds(indices)}
+                for combo, indices in self._by_combination()
+            ]
+        return out
 
     def describe(self) -> str:
         mode = "stochastic" if self.stochastic else "deterministic"
@@ -223,12 +247,21 @@ class SeedReport(NamedTuple):
             r = self.results[0]
             return f"{head}: mean return {r.mean:.1f} ± {r.std:.1f} over {r.returns.size} episodes"
         lines = [f"{head}, {self.results[0].returns.size} episodes per seed:"]
-        lines += [
-            f"  seed {s}: mean return {r.mean:.1f} ± {r.std:.1f}{h}"
-            for s, r, h in zip(self.seeds, self.results, held, strict=True)
-        ]
-        spread = self.across_seeds()
-        lines.append(f"  {describe_iqm(spread['iqm'], *spread['ci95'], spread['seeds'])}")
+        groups = self._by_combination() if self.swept else [((), list(range(len(self.results))))]
+        indent = "    " if self.swept else "  "
+        for combo, indices in groups:
+            if self.swept:
+                lines.append(f"  {_combo_text(combo)}:")
+            lines += [
+                f"{indent}seed {self.seeds[i]}: mean return {self.results[i].mean:.1f} ± "
+                f"{self.results[i].std:.1f}{held[i]}"
+                for i in indices
+            ]
+            spread = self.across_seeds(indices)
+            if spread["seeds"] > 1:
+                lines.append(
+                    f"{indent}{describe_iqm(spread['iqm'], *spread['ci95'], spread['seeds'])}"
+                )
         return "\n".join(lines)
 
 
@@ -270,4 +303,13 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
     seeds = tuple(m.seed for m in run.spec.members)
     # A run read while its shares train: its agents' checkpoints may hold different updates.
     updates = run.member_updates if run.updates_differ else ()
-    return SeedReport(config.env, backend, stochastic, seeds, tuple(results), updates)
+    combos = tuple(run.spec.combos[m.combo] for m in run.spec.members) if run.spec.sweep else ()
+    return SeedReport(config.env, backend, stochastic, seeds, tuple(results), updates, combos)
+
+
+def _combo_text(combo) -> str:
+    """A combination's overrides as `lr=0.001 ent_coef=0.01`."""
+    return " ".join(
+        f"{name}={value:g}" if isinstance(value, int | float) else f"{name}={value}"
+        for name, value in combo
+    )

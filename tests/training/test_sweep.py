@@ -284,3 +284,18 @@ def test_resume_of_a_folder_without_a_sweep_is_one_line(tmp_path, capsys):
         assert main(["sweep", "--resume", str(folder)]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and message in err, err
+
+
+def test_eval_of_a_sweeps_run_reports_each_combination(finished_sweep, capsys):
+    out, _ = finished_sweep
+    run = out / "runs" / "all"
+    assert main(["eval", str(run), "--episodes", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["across_seeds"] is None  # no spread pooled over different combinations
+    combos = [entry["combination"] for entry in data["per_combination"]]
+    assert len(combos) == 4 and {"lr": 1e-3, "ent_coef": 0.01} in combos
+    assert all(entry["across_seeds"]["seeds"] == 2 for entry in data["per_combination"])
+    assert [e["combination"] for e in data["per_seed"]].count(combos[0]) == 2
+    assert main(["eval", str(run), "--episodes", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "  ent_coef=0.01 lr=0.001:\n    seed 0: mean return" in text, text
