@@ -119,6 +119,12 @@ def _override(env_id: str, params: Any, kwargs: dict[str, Any]) -> Any:
     return params.replace(**changes)
 
 
+def _is_probability(field: str) -> bool:
+    """A gymnax parameter named as a probability (`fail_prob`, `slip_probability`): gymnax's
+    params carry no ranges, and one outside [0, 1] draws nonsense without an error."""
+    return field.endswith(("prob", "probability")) or field.startswith("prob_")
+
+
 def _checked_value(env_id: str, name: str, field: str, value: Any, default: Any) -> Any:
     """`value` of the default's kind, by the native envs' rules (`envs.kwargs`): a bool for a
     bool field, a positive int32 for the time limit, an integer for another integer field, a
@@ -134,7 +140,12 @@ def _checked_value(env_id: str, name: str, field: str, value: Any, default: Any)
             raise ValueError(f"{env_id}: {name} must be an int32 integer, got {value!r}")
         return int(value)
     if isinstance(default, numbers.Real | np.floating):
-        return checked_value(env_id, name, NUMBER, value)
+        number = checked_value(env_id, name, NUMBER, value)
+        if _is_probability(field) and not 0.0 <= number <= 1.0:
+            raise ValueError(
+                f"{env_id}: {name} is a probability: it must be in [0, 1], got {value!r}"
+            )
+        return number
     raise ValueError(f"{env_id}: parameter {name} ({type(default).__name__}) cannot be set")
 
 

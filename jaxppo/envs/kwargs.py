@@ -54,8 +54,9 @@ def checked_value(env_id: str, name: str, rule: str, value: Any) -> Any:
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise bad(NUMBER)
     dtype = env_float_dtype()
-    if abs(value) > np.finfo(dtype).max:  # it would be inf inside the env
-        raise bad(f"finite in {dtype.name}, the env's float (|x| <= {np.finfo(dtype).max:.4g})")
+    largest = float(np.finfo(dtype).max)
+    if abs(float(value)) > largest:  # it would be inf inside the env
+        raise bad(f"finite in {dtype.name}, the env's float (|x| <= {largest:.4g})")
     if (rule == POSITIVE and value <= 0) or (rule == NON_NEGATIVE and value < 0):
         raise bad()
     return float(value)

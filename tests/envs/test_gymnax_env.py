@@ -1,6 +1,7 @@
 """gymnax's envs behind jaxppo's interface (`envs.make("gymnax:<name>")`)."""
 
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -79,6 +80,21 @@ def test_params_are_gymnax_s_and_kwargs_override_them(gymnax):
         envs.make("gymnax:Nope")
     with pytest.raises(ConfigError, match="^gymnax:Pendulum-v1: unknown parameter 'bogus'"):
         Config(env="gymnax:Pendulum-v1", env_kwargs="bogus=1").validate()
+
+
+@pytest.mark.parametrize(
+    "kwargs, said",
+    [
+        ({"fail_prob": 2.0}, "fail_prob is a probability: it must be in [0, 1], got 2.0"),
+        ({"fail_prob": -5}, "fail_prob is a probability: it must be in [0, 1], got -5"),
+        ({"fail_prob": 1e39}, "fail_prob must be finite in float32"),  # inf in the env
+        ({"max_steps_in_episode": 2**40}, "must be a positive integer below 2^31"),
+    ],
+)
+def test_out_of_range_gymnax_params_are_refused(gymnax, kwargs, said):
+    with pytest.raises(ValueError, match=re.escape(said)):
+        envs.make("gymnax:FourRooms-misc", **kwargs)
+    assert envs.make("gymnax:FourRooms-misc", fail_prob=0.5).default_params.inner.fail_prob == 0.5
 
 
 def test_the_time_limit_is_a_truncation_and_a_natural_end_a_termination(gymnax):
