@@ -69,6 +69,7 @@ def train(
       TrainingInterrupted: Ctrl-C or SIGTERM (the last checkpoint is kept).
     """
     start = time.perf_counter()
+    choice = ""  # the processes the run chose itself, said before it starts
     compile_cache.enable_unless_configured()  # the command line's cache, for scripts too
     if resume:
         if out_dir is None:
@@ -95,10 +96,10 @@ def train(
         if processes is None:
             processes = default_processes(spec)
             choice = describe_processes(spec, processes)
-            if progress and choice:
-                print(f"jaxppo: {choice}", file=sys.stderr)
         spec = dataclasses.replace(spec, processes=processes).validate()
     check_trainable(spec, resume)
+    if not resume and progress and choice:  # said once the run is known to be trainable
+        print(f"jaxppo: {choice}", file=sys.stderr)
     with folder.lock():
         check_shards(folder, spec)  # a prepared folder too: no planted shard link is followed
         if not resume:
