@@ -40,6 +40,7 @@ from jaxppo.errors import RunFolderError
 from jaxppo.store import checkpoint
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import read_shard_rows
+from jaxppo.store.spec import combo_text
 from jaxppo.store.sweep_folder import SweepFolder
 
 X_AXES = ("steps", "time")
@@ -121,14 +122,6 @@ def _spread_within_chunks(wall: np.ndarray) -> np.ndarray:
     return np.asarray(out)
 
 
-def combo_label(combo) -> str:
-    """A sweep combination's overrides as `lr=0.001 ent_coef=0.01`."""
-    return " ".join(
-        f"{name}={value:g}" if isinstance(value, int | float) else f"{name}={value}"
-        for name, value in combo
-    )
-
-
 def load_run_curves(path: str | Path, name: str, x_axis: str = "steps") -> list[Curve]:
     """One run folder's curves: one per sweep combination (a plain run has one), each over
     its seeds. One-line `RunFolderError` for a folder that holds no run."""
@@ -159,7 +152,7 @@ def load_run_curves(path: str | Path, name: str, x_axis: str = "steps") -> list[
     x = steps if x_axis == "steps" else _spread_within_chunks(wall)
     curves = []
     for c, combo in enumerate(spec.combos):
-        label = name if len(spec.combos) == 1 else f"{name} {combo_label(combo)}".rstrip()
+        label = name if len(spec.combos) == 1 else f"{name} {combo_text(combo)}".rstrip()
         curves.append(Curve(label, spec.config.env, seeds, x, *seed_band(returns[c])))
     return curves
 

@@ -29,6 +29,7 @@ from jaxppo.reference.evaluate import (
     evaluate_gymnasium,
     take,
 )
+from jaxppo.store.spec import combo_text
 
 __all__ = ["EVAL_BATCH", "EvalResult", "evaluate_gymnasium", "evaluate_jax"]
 
@@ -251,7 +252,7 @@ class SeedReport(NamedTuple):
         indent = "    " if self.swept else "  "
         for combo, indices in groups:
             if self.swept:
-                lines.append(f"  {_combo_text(combo)}:")
+                lines.append(f"  {combo_text(combo)}:")
             lines += [
                 f"{indent}seed {self.seeds[i]}: mean return {self.results[i].mean:.1f} ± "
                 f"{self.results[i].std:.1f}{held[i]}"
@@ -305,11 +306,3 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
     updates = run.member_updates if run.updates_differ else ()
     combos = tuple(run.spec.combos[m.combo] for m in run.spec.members) if run.spec.sweep else ()
     return SeedReport(config.env, backend, stochastic, seeds, tuple(results), updates, combos)
-
-
-def _combo_text(combo) -> str:
-    """A combination's overrides as `lr=0.001 ent_coef=0.01`."""
-    return " ".join(
-        f"{name}={value:g}" if isinstance(value, int | float) else f"{name}={value}"
-        for name, value in combo
-    )

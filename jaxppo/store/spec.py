@@ -42,6 +42,14 @@ class Member(NamedTuple):
     seed: int
 
 
+def combo_text(combo: Combo) -> str:
+    """A sweep combination's overrides as `lr=0.001 ent_coef=0.01`."""
+    return " ".join(
+        f"{name}={value:g}" if isinstance(value, int | float) else f"{name}={value}"
+        for name, value in combo
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
     """What `config.json` records: config, hyperparameters, seeds, sweep combinations and
