@@ -47,6 +47,13 @@ class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite (the last good checkpoint is kept)."""
 
 
+def first_line(error: BaseException, default: str = "") -> str:
+    """The first line of `error`'s message (surrounding blank space dropped), or `default`
+    for an empty one: what a one-line report quotes of someone else's error."""
+    text = str(error).strip()
+    return text.splitlines()[0] if text else default
+
+
 class EnvFailed(RuntimeError):
     """Someone else's env (a `gym:` env, gymnasium's twin) raised, or returned what jaxppo
     cannot use; the message names the env, the call and the env's own error."""
@@ -61,8 +68,8 @@ def env_call(env_id: str, call: str) -> Iterator[None]:
     except (EnvFailed, ConfigError):
         raise
     except Exception as e:
-        text = str(e).strip()
-        said = f": {text.splitlines()[0]}" if text else ""
+        said = first_line(e)
+        said = f": {said}" if said else ""
         if isinstance(e, EOFError | BrokenPipeError | ConnectionResetError):
             said += " (a worker process of its vector env ended)"
         raise EnvFailed(f"{env_id}: its {call} raised {type(e).__name__}{said}") from None

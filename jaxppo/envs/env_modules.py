@@ -25,6 +25,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from jaxppo.errors import first_line
+
 PREFIX = "gym:"  # the ids `envs.gymnasium_env` makes
 TRUST_VARIABLE = "JAXPPO_TRUST_ENV_MODULES"
 EVERY_MODULE = "*"
@@ -126,7 +128,6 @@ def admit_received(env_id: Any, folder: Path) -> None:
         except ImportError as e:
             raise ValueError(f"env {env_id}: cannot import {module!r} ({e})") from None
         except Exception as e:  # the installed module's own code failed: its error
-            first = (str(e).strip().splitlines() or [""])[0]
             raise ValueError(
-                f"env {env_id}: importing {module!r} raised {type(e).__name__}: {first}"
+                f"env {env_id}: importing {module!r} raised {type(e).__name__}: {first_line(e)}"
             ) from None

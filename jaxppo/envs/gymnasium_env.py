@@ -30,6 +30,7 @@ from jaxppo.envs.env_modules import PREFIX
 from jaxppo.envs.environment import Environment
 from jaxppo.envs.kwargs import POSITIVE_INT, checked_value
 from jaxppo.envs.spaces import Box, Discrete
+from jaxppo.errors import first_line
 
 TIME_LIMIT = "max_episode_steps"
 
@@ -67,9 +68,8 @@ def env_spec(name: str, kwargs: dict[str, Any]):
     except ImportError as e:
         raise ValueError(f"{PREFIX}{name}: cannot import {module!r} ({e})") from None
     except Exception as e:  # the module's own code failed (or is not Python): its error
-        first = (str(e).strip().splitlines() or [""])[0]
         raise ValueError(
-            f"{PREFIX}{name}: importing {module!r} raised {type(e).__name__}: {first}"
+            f"{PREFIX}{name}: importing {module!r} raised {type(e).__name__}: {first_line(e)}"
         ) from None
     if attr in gymnasium.registry or not hasattr(imported, attr):
         return name  # gymnasium's own "module:id" form: the import registered the id
@@ -122,8 +122,9 @@ def make_env(name: str, kwargs: dict[str, Any], **extra):
     try:
         env = gymnasium.make(spec, **kwargs, **extra)
     except Exception as e:  # gymnasium's errors for bad ids and kwargs are of many kinds
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ValueError(f"{PREFIX}{name}: gymnasium cannot make it: {first}") from None
+        raise ValueError(
+            f"{PREFIX}{name}: gymnasium cannot make it: {first_line(e, type(e).__name__)}"
+        ) from None
     return gymnasium.wrappers.FlattenObservation(env)
 
 

@@ -26,7 +26,7 @@ import jax
 import numpy as np
 from jax.experimental import multihost_utils
 
-from jaxppo.errors import EXIT_FAILED, ClusterError, ConfigError, RunFolderError
+from jaxppo.errors import EXIT_FAILED, ClusterError, ConfigError, RunFolderError, first_line
 from jaxppo.store import checkpoint
 from jaxppo.store.metrics import columns_to_rows
 from jaxppo.store.run_folder import RunFolder
@@ -83,7 +83,7 @@ def joined(cluster: Cluster):
             )
             jax.devices()
     except (RuntimeError, ValueError) as e:  # JAX's own: no job found, a bad address
-        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        reason = first_line(e, type(e).__name__)
         raise ClusterError(
             f"could not join the jax.distributed job {where}within {cluster.join_timeout_s} s: "
             f"{reason[:300]}"
