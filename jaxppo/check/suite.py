@@ -98,6 +98,12 @@ def _x64_sections(proc: subprocess.Popen) -> list[Section]:
     return [Section(**d) for d in json.loads(stdout.strip().splitlines()[-1])]
 
 
+def _system_name(env_id: str, env_kwargs) -> str:
+    """The env and its parameters as a folder name (`Pendulum-v1-g=12.0`): one set of the
+    check's runs per system."""
+    return env_id + "".join(f"-{k}={v}" for k, v in env_kwargs)
+
+
 def _replace_learning_runs(root: Path) -> None:
     """Makes way for this check's learning runs in `root`: an earlier check's (folders
     `seed-K` holding a run, nothing else) are removed; anything else there is refused."""
@@ -164,8 +170,7 @@ def learning_parity(
         config = dataclasses.replace(config, total_steps=plan.learn_steps)
     # Each env (and its parameters) has its own learning runs, which the next check of it
     # replaces: a check of another env in the same --out keeps them.
-    suffix = "".join(f"-{k}={v}" for k, v in env_kwargs)
-    runs = out / "runs" / f"learning-{env_id}{suffix}"
+    runs = out / "runs" / f"learning-{_system_name(env_id, env_kwargs)}"
     jax_curves, jax_final = _train_seeds(
         config, preset.hparams, plan.seeds, runs / "jax", plan.final_eval_episodes
     )
@@ -318,8 +323,7 @@ def run(
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     if run_dir is None:
-        suffix = "".join(f"-{k}={v}" for k, v in env_kwargs)  # one policy per system
-        run_dir = out / "runs" / f"policy-{env_id}{suffix}"
+        run_dir = out / "runs" / f"policy-{_system_name(env_id, env_kwargs)}"
         if not RunFolder(run_dir).checkpoint_path.exists():
             say(f"training the policy under test ({preset_for_env(env_id)} preset) ...")
             preset = PRESETS[preset_for_env(env_id)]
