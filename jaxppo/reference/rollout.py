@@ -162,9 +162,8 @@ class GymnasiumRollout:
                 reward = np.asarray(reward, np.float32).reshape(self.num_envs)
                 terminated = np.asarray(terminated, bool).reshape(self.num_envs)
                 truncated = np.asarray(truncated, bool).reshape(self.num_envs)
-            next_obs = self._checked_obs(next_obs, "step")
-            final_obs = next_obs.copy()
-            with env_call(self.env_id, "step"):  # the final observations of ended episodes
+                next_obs = self._checked_obs(next_obs, "step")
+                final_obs = next_obs.copy()  # and the final observations of ended episodes
                 ended = np.flatnonzero(info.get("_final_obs", np.zeros(self.num_envs, bool)))
                 for i in ended:
                     final_obs[i] = info["final_obs"][i]
