@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
@@ -285,8 +284,10 @@ class HyperParams:
 
 
 def stack_hparams(settings: list[HyperParams]) -> HyperParams:
-    """Stacks settings into one `HyperParams` with `[K]` leaves, for `vmap(..., in_axes=0)`."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(xs, jnp.float32), *settings)
+    """Stacks settings into one `HyperParams` with float32 `[K]` leaves, for
+    `vmap(..., in_axes=0)`. They are numpy arrays: built eagerly with jnp, each leaf would
+    compile a small program of its own before the run's."""
+    return jax.tree_util.tree_map(lambda *xs: np.asarray(xs, np.float32), *settings)
 
 
 CONFIG_FIELDS = {f.name: f for f in dataclasses.fields(Config)}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -127,6 +127,21 @@ def make_network(
     shapes = jax.eval_shape(
         lambda: module.init(jax.random.key(0), jnp.zeros((1, obs_dim), jnp.float32))
     )
-    template = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes["params"])
-    _, unravel = ravel_pytree(template)
-    return Network(module=module, obs_dim=obs_dim, distribution=distribution, unravel=unravel)
+    return Network(
+        module=module, obs_dim=obs_dim, distribution=distribution, unravel=_unravel_of(shapes)
+    )
+
+
+def _unravel_of(shapes) -> Callable[[jax.Array], Any]:
+    """`ravel_pytree`'s unravel for parameters of these shapes, found by tracing it abstractly:
+    the function depends on the shapes alone, and raveling concrete zeros would compile a
+    small program for every leaf before the run's."""
+    found = []
+
+    def ravel(params):
+        flat, unravel = ravel_pytree(params)
+        found.append(unravel)
+        return flat
+
+    jax.eval_shape(ravel, shapes["params"])
+    return found[0]

@@ -10,6 +10,7 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.config import HyperParams
+from jaxppo.ppo.update import make_components
 from jaxppo.training import gymnasium_program, jax_program
 from jaxppo.training.program import KeptPrograms
 from jaxppo.training.trainer import train
@@ -33,8 +34,12 @@ def count_compiles(fresh_compiles):
 
 
 def test_a_second_train_of_an_equal_static_config_compiles_nothing(tmp_path, count_compiles):
+    # As in a fresh process: no component built and no small program compiled before.
+    make_components.cache_clear()
+    jax.clear_caches()
     first = train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
-    assert count_compiles, "the first train compiled nothing: the test measures nothing"
+    # init and the chunk, and nothing eager before them (each would be a compile of its own)
+    assert len(count_compiles) == 2
     count_compiles.clear()
     second = train(
         TINY, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "b", progress=False
