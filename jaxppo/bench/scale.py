@@ -25,14 +25,24 @@ def _cores() -> int:
     return len(available_cores())
 
 
-def seed_rows(config: Config, hparams: HyperParams, seeds: tuple[int, ...], updates: int):
-    """Aggregate steady SPS for each seed count: one pinned process on one core (map, then
-    vmap), and all cores (one pinned process per core, the default of `jaxppo train`)."""
-    # A throwaway first round: the first pinned processes of a benchmark ran up to 2.5x slower
-    # than every later round here (whatever is still settling), which would skew the table.
-    training.measure_processes(config, hparams, _cores(), updates, processes=_cores())
+def seed_rows(
+    config: Config,
+    hparams: HyperParams,
+    seeds: tuple[int, ...],
+    updates: int,
+    layouts: tuple[str, ...] = ("map", "vmap"),
+    warm_up: bool = True,
+):
+    """Aggregate steady SPS for each seed count: one pinned process on one core (each of
+    `layouts`), and all cores (one pinned process per core, the default of `jaxppo train`).
+
+    `warm_up` runs a throwaway first round: the first pinned processes of a benchmark have run
+    up to 2.5x slower than every later round (whatever is still settling), which would skew a
+    table meant to be quoted; a first look skips it."""
+    if warm_up:
+        training.measure_processes(config, hparams, _cores(), updates, processes=_cores())
     rows = []
-    for layout in ("map", "vmap"):
+    for layout in layouts:
         layout_config = dataclasses.replace(config, seed_layout=layout)
         for n in seeds:
             row = training.measure_processes(layout_config, hparams, n, updates, processes=1)

@@ -1,10 +1,12 @@
 """`jaxppo bench`: the whole benchmark, as tables on stdout and files in a results folder.
 
-`--quick` measures small sizes and skips the peers;
-`--full` runs the article's workload (1,048,576 steps) for jaxppo and for every peer whose venv
-exists, and CartPole-v1 at the `cartpole` preset's total steps for jaxppo, rejax, SB3 and SBX.
-Env-only rows cover every registered env (gymnasium's classic control), against gymnax and
-gymnasium.
+`--quick` is a first look in minutes: the article's workload in both layouts as whole processes,
+seeds on one core and on every core, CartPole-v1 and env-only throughput of two envs, at small
+sizes and without peers. `--full` adds the in-process compile, the vmap layout of seeds, a
+sweep, a `jax.distributed` job, TensorBoard's cost, brax's task and the num_envs rows; it runs
+the article's workload (1,048,576 steps) for jaxppo and for every peer whose venv exists, and
+CartPole-v1 at the `cartpole` preset's total steps for jaxppo, rejax, SB3 and SBX. Its env-only
+rows cover every registered env (gymnasium's classic control), against gymnax and gymnasium.
 """
 
 from __future__ import annotations
@@ -40,22 +42,31 @@ class Plan(NamedTuple):
     env_ids: tuple[str, ...] | None = None
     # seed counts of the whole-command rows (`scale.command_seed_rows`, scale_steps per seed)
     command_seeds: tuple[int, ...] = (1, 16)
+    # the seed layouts of one process (`scale.seed_rows`): map, the default, and vmap
+    seed_layouts: tuple[str, ...] = ("map", "vmap")
+    # the sections a first look leaves out, each a program or a command of its own: the
+    # training rows' in-process compile, the sweep, jax.distributed, TensorBoard, brax's task
+    # and the num_envs rows
+    every_section: bool = True
 
 
 PLANS = {
     "quick": Plan(
         65_536,
         4,
-        (1, 4),
-        (1, 16),
-        (1, 16, 256, 4096),
+        (1, 2),
+        (),
+        (16, 4096),
         256,
         16,
         False,
         32_768,
         262_144,
         16_384,
+        env_ids=("Pendulum-v1", "CartPole-v1"),
         command_seeds=(),  # the whole-command rows take a minute: --full only
+        seed_layouts=("map",),
+        every_section=False,
     ),
     "full": Plan(
         1_048_576,
@@ -110,7 +121,10 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
         cold = training.whole_process(args, cache_dir=f"{cache}/{num_envs}")
         warm = training.whole_process(args, cache_dir=f"{cache}/{num_envs}")
         config = dataclasses.replace(article.config, num_envs=num_envs, num_steps=num_steps)
-        inproc = training.measure(config, article.hparams, 1, plan.measure_updates)
+        if plan.every_section:
+            inproc = training.measure(config, article.hparams, 1, plan.measure_updates)
+        else:  # what the cold process reported: everything before its first update
+            inproc = cold
         rows.append(
             {
                 "system": "jaxppo",
@@ -147,16 +161,48 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     # Scaling: seeds on one core and on all cores, a sweep, two processes; num_envs.
     _say("scaling ...", progress)
     seed_config = dataclasses.replace(article.config, num_envs=16, num_steps=128)
-    seed_rows = scale.seed_rows(seed_config, article.hparams, plan.seeds, plan.measure_updates)
-    seed_rows += scale.command_seed_rows(plan.scale_steps, plan.command_seeds)
+    seed_rows = scale.seed_rows(
+        seed_config,
+        article.hparams,
+        plan.seeds,
+        plan.measure_updates,
+        layouts=plan.seed_layouts,
+        warm_up=plan.every_section,
+    )
+    if plan.command_seeds:
+        seed_rows += scale.command_seed_rows(plan.scale_steps, plan.command_seeds)
     if plan.run_peers:
         seed_rows += scale.rejax_seed_rows(plan.measure_updates)
     for row in seed_rows:  # every row against jaxppo's one seed on one core
         row.setdefault("vs_one_seed", row["steady_sps"] / seed_rows[0]["steady_sps"])
+    results["seeds"] = seed_rows
+    if plan.every_section:
+        results.update(_full_only_rows(plan, article, progress))
+    results.update(_classic_rows(plan, saved_rows, info, progress))
+
+    for section in SECTIONS:
+        for row in results.get(section, ()):
+            row.setdefault("machine", info)  # every row says where and when it was measured
+    text = suite_report.render(results)
+    (out_dir / f"bench_{mode}.md").write_text(text)
+    (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
+    suite_report.plots(results, out_dir, mode)
+    return text
+
+
+# The sections of `run`'s results whose rows carry the machine they were measured on.
+SECTIONS = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
+
+
+def _full_only_rows(plan: Plan, article, progress: bool) -> dict:
+    """The sections `--quick` leaves out: a sweep, a jax.distributed job, num_envs at a
+    2048-step batch, TensorBoard's cost and brax's task."""
     _say("sweep and jax.distributed ...", progress)
-    results["sweep"] = [scale.sweep_row(plan.scale_steps)]
-    results["distributed"] = scale.distributed_rows(plan.scale_steps)
-    env_rows = [
+    results = {
+        "sweep": [scale.sweep_row(plan.scale_steps)],
+        "distributed": scale.distributed_rows(plan.scale_steps),
+    }
+    results["num_envs"] = [
         training.measure(
             dataclasses.replace(article.config, num_envs=n, num_steps=2048 // n),
             article.hparams,
@@ -165,24 +211,10 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
         )
         for n in plan.num_envs_sweep
     ]
-    results["seeds"], results["num_envs"] = seed_rows, env_rows
-
     results["tensorboard"] = [scale.tensorboard_cost(agents=n) for n in (1, 16)]
-
     _say("brax task ...", progress)
     results["brax"] = _brax_rows(plan)
-
-    results.update(_classic_rows(plan, saved_rows, info, progress))
-
-    sections = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
-    for section in sections:
-        for row in results[section]:
-            row.setdefault("machine", info)  # every row says where and when it was measured
-    text = suite_report.render(results)
-    (out_dir / f"bench_{mode}.md").write_text(text)
-    (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
-    suite_report.plots(results, out_dir, mode)
-    return text
+    return results
 
 
 def _classic_rows(plan: Plan, saved_rows: list[dict] | None, info: dict, progress: bool):

@@ -62,6 +62,26 @@ def render(results: dict) -> str:
             ],
         ),
         "",
+    ]
+    parts += _full_only_sections(results)
+    parts += cartpole_section(results)
+    parts += env_only_section(results["env_only"])
+    return "\n".join(parts)
+
+
+def _full_only_sections(results: dict) -> list[str]:
+    """The sweep, jax.distributed, TensorBoard, brax and num_envs sections (`--full` only:
+    a first look says so instead)."""
+    if "sweep" not in results:
+        return [
+            "## Sweep, jax.distributed, TensorBoard, brax's task, num_envs",
+            "",
+            "Not measured: `jaxppo bench --full` only (each is a program or a command of its own). "
+            "The training rows' compile s is what the cold process reported before its first "
+            "update (`--full`: init and the chunk compiled in this process).",
+            "",
+        ]
+    return [
         "## A sweep and a two-process jax.distributed job (whole commands, 16 envs x 128)",
         "",
         report.table(
@@ -107,9 +127,6 @@ def render(results: dict) -> str:
         ),
         "",
     ]
-    parts += cartpole_section(results)
-    parts += env_only_section(results["env_only"])
-    return "\n".join(parts)
 
 
 def cartpole_section(results: dict) -> list[str]:
@@ -202,7 +219,6 @@ def plots(results: dict, out_dir: Path, mode: str) -> None:
         "steps / s (process wall, compile included)",
     )
     seeds = results["seeds"]
-    envs = results["num_envs"]
     layouts = {}
     for r in seeds:
         layouts.setdefault(r["layout"], ([], []))
@@ -215,13 +231,15 @@ def plots(results: dict, out_dir: Path, mode: str) -> None:
         "seeds",
         "steady SPS",
     )
-    report.line_chart(
-        {"jaxppo": ([r["num_envs"] for r in envs], [r["steady_sps"] for r in envs])},
-        out_dir / f"scaling_envs_{mode}.png",
-        "num_envs at a 2048-step batch",
-        "num_envs",
-        "steady SPS",
-    )
+    envs = results.get("num_envs")
+    if envs:  # --full only
+        report.line_chart(
+            {"jaxppo": ([r["num_envs"] for r in envs], [r["steady_sps"] for r in envs])},
+            out_dir / f"scaling_envs_{mode}.png",
+            "num_envs at a 2048-step batch",
+            "num_envs",
+            "steady SPS",
+        )
     classic_plots(results, out_dir, mode)
 
 

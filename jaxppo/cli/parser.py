@@ -284,8 +284,8 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
     _add_size_flags(
         bench,
-        quick="small sizes, no peers (default)",
-        full="the article's 1M-step workload, with every installed peer",
+        quick="a first look: the headline rows at small sizes, no peers (default)",
+        full="every row, the article's 1M-step workload, with every installed peer",
     )
     bench.add_argument(
         "--out",

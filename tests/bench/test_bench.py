@@ -184,3 +184,50 @@ def test_command_seed_rows_difference_two_run_lengths(monkeypatch):
     assert calls == [(2048, 1, None), (4096, 1, None), (2048, 4, None), (4096, 4, None)]
     assert [r["steady_sps"] for r in rows] == pytest.approx([1000.0, 1000.0])
     assert rows[1]["vs_one_seed_own"] == pytest.approx(1.0)
+
+
+def test_quick_is_a_first_look_that_says_what_it_leaves_out(tmp_path, monkeypatch):
+    """`--quick` runs the headline rows alone (no row is measured here: every measuring
+    function is a stand-in recording what it was asked for)."""
+    asked = []
+
+    def whole_process(args, cache_dir, run_dir=None):
+        asked.append(("process", tuple(args)))
+        return {"process_s": 9.0, "steps": 65_536, "compile_s": 4.0, "train_s": 5.0,
+                "steady_sps": 50_000.0, "final_return": -900.0}  # fmt: skip
+
+    def measure_processes(config, hparams, n, updates, processes=None):
+        asked.append(("seeds", config.seed_layout, n, processes))
+        return {"num_seeds": n, "processes": processes, "compile_s": 1.0,
+                "steady_sps": 40_000.0 * n, "per_seed_sps": 40_000.0}  # fmt: skip
+
+    def refused(*args, **kwargs):
+        raise AssertionError("--quick measured a --full-only row")
+
+    monkeypatch.setattr(training, "whole_process", whole_process)
+    monkeypatch.setattr(training, "measure_processes", measure_processes)
+    monkeypatch.setattr(training, "measure", refused)
+    for name in ("sweep_row", "distributed_rows", "tensorboard_cost", "command_seed_rows"):
+        monkeypatch.setattr(scale, name, refused)
+    monkeypatch.setattr(suite, "_brax_rows", refused)
+    monkeypatch.setattr(
+        suite,
+        "_classic_rows",
+        lambda plan, saved, info, progress: {
+            "cartpole": [], "cartpole_peer_errors": [], "env_only": [],
+        },
+    )  # fmt: skip
+    text = suite.run("quick", tmp_path / "out", progress=False)
+    # Two layouts, cold then warm; map seeds on one core, then one process per core.
+    assert [a[0] for a in asked[:4]] == ["process"] * 4
+    cores = len(scale.available_cores())
+    expected = [("seeds", "map", 1, 1), ("seeds", "map", 2, 1)]
+    if cores == 2:
+        expected.append(("seeds", "map", 2, 2))
+    assert asked[4:] == expected
+    assert "Not measured: `jaxppo bench --full` only" in text
+    saved = json.loads((tmp_path / "out" / "bench_quick.json").read_text())
+    assert [r["compile_s"] for r in saved["training"]] == [4.0, 4.0]  # the cold process's
+    assert "sweep" not in saved and "num_envs" not in saved
+    assert (tmp_path / "out" / "scaling_seeds_quick.png").is_file()
+    assert not (tmp_path / "out" / "scaling_envs_quick.png").exists()
