@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -28,15 +27,13 @@ import numpy as np
 
 from jaxppo import envs
 from jaxppo.analysis.plotting import draw_solved
-from jaxppo.check import article, parity
+from jaxppo.check import article, learning, parity
 from jaxppo.check.parity import Section
-from jaxppo.config import Config, HyperParams
-from jaxppo.errors import ConfigError, RunFolderError
+from jaxppo.config import Config
+from jaxppo.errors import ConfigError
 from jaxppo.presets import PRESETS, preset_for_env
-from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.system.machine import describe, machine_info
-from jaxppo.system.peers import find_peers_dir
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,113 +93,6 @@ def _x64_sections(proc: subprocess.Popen) -> list[Section]:
         tail = stderr.strip().splitlines()[-1:] or ["no output"]
         return [Section("x64 parity", False, {"error": tail[0]})]
     return [Section(**d) for d in json.loads(stdout.strip().splitlines()[-1])]
-
-
-def _system_name(env_id: str, env_kwargs) -> str:
-    """The env and its parameters as a folder name (`Pendulum-v1-g=12.0`): one set of the
-    check's runs per system."""
-    return env_id + "".join(f"-{k}={v}" for k, v in env_kwargs)
-
-
-def _replace_learning_runs(root: Path) -> None:
-    """Makes way for this check's learning runs in `root`: an earlier check's (folders
-    `seed-K` holding a run, nothing else) are removed; anything else there is refused."""
-    if root.is_symlink() or (root.exists() and not root.is_dir()):
-        raise RunFolderError(f"{str(root)!r} is not a folder of the check's learning runs")
-    if not root.exists():
-        return
-    for entry in root.iterdir():
-        ours = entry.name.startswith("seed-") and not entry.is_symlink() and entry.is_dir()
-        if not (ours and RunFolder(entry).holds_run()):
-            raise RunFolderError(
-                f"{str(root)!r} holds {entry.name!r}, which no check wrote; pick another --out"
-            )
-    shutil.rmtree(root)
-
-
-def _train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
-    from jaxppo.training.trainer import train
-
-    _replace_learning_runs(root)
-    curves, finals = [], []
-    for seed in range(seeds):
-        result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
-        curves.append((result.metrics["env_steps"][0], result.metrics["episode_return"][0]))
-        policy = parity.policy_functions(str(result.run_dir))
-        final = evaluate_gymnasium(*policy, config.env, eval_eps, 10_000, config.env_kwargs)
-        finals.append(final.mean)
-    return curves, np.asarray(finals)
-
-
-def _torch_curve(steps: int) -> tuple[np.ndarray, np.ndarray] | None:
-    peers_dir = find_peers_dir()
-    python = peers_dir / ".venvs" / "torch" / "bin" / "python" if peers_dir else None
-    if python is None or not python.is_file():
-        return None
-    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"jaxppo-torch-curve-{os.getpid()}.csv"
-    subprocess.run(
-        [
-            str(python),
-            str(peers_dir / "torch_article.py"),
-            "--total-steps",
-            str(steps),
-            "--curve",
-            str(out),
-        ],
-        check=True,
-        capture_output=True,
-    )
-    data = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
-    return data[:, 0], data[:, 1]
-
-
-def _mean_std(values: np.ndarray) -> str:
-    return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
-
-
-def learning_parity(
-    plan: CheckPlan, out: Path, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID
-) -> tuple[Section, dict]:
-    preset_name = preset_for_env(env_id)
-    preset = PRESETS[preset_name]
-    config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
-    if plan.learn_steps is not None:
-        config = dataclasses.replace(config, total_steps=plan.learn_steps)
-    # Each env (and its parameters) has its own learning runs, which the next check of it
-    # replaces: a check of another env in the same --out keeps them.
-    runs = out / "runs" / f"learning-{_system_name(env_id, env_kwargs)}"
-    jax_curves, jax_final = _train_seeds(
-        config, preset.hparams, plan.seeds, runs / "jax", plan.final_eval_episodes
-    )
-    gym_config = dataclasses.replace(config, env_backend="gymnasium")
-    gym_curves, gym_final = _train_seeds(
-        gym_config, preset.hparams, plan.seeds, runs / "gymnasium", plan.final_eval_episodes
-    )
-    welch = parity.welch(jax_final, gym_final, 0.95)
-    diff = float(jax_final.mean() - gym_final.mean())
-    section = Section(
-        "Learning parity (jax vs gymnasium backend)",
-        bool(welch.pvalue > 0.01),
-        {
-            "config": f"{preset_name} preset on {env_id}, {config.total_steps:,} steps",
-            "seeds": plan.seeds,
-            "final return, jax (mean ± std)": _mean_std(jax_final),
-            "final return, gymnasium (mean ± std)": _mean_std(gym_final),
-            "difference of means": diff,
-            "95% CI": f"[{welch.low:.1f}, {welch.high:.1f}]",
-            "Welch t": welch.statistic,
-            "Welch df": welch.df,
-            "Welch p": welch.pvalue,
-        },
-        f"final return: deterministic policy, {plan.final_eval_episodes} gymnasium episodes "
-        "per seed; PASS when Welch p > 0.01",
-    )
-    curves = {"jaxppo (jax env)": jax_curves, "jaxppo (gymnasium env)": gym_curves}
-    if plan.torch_curve and env_id == parity.DEFAULT_ENV_ID:  # the article trains Pendulum
-        torch = _torch_curve(1_048_576)
-        if torch is not None:
-            curves["article PyTorch trainer (1 seed)"] = [torch]
-    return section, curves
 
 
 def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = None) -> None:
@@ -307,7 +197,6 @@ def run(
     """
     from jaxppo.reference import twins
     from jaxppo.reference.gym_env import check_twin, gymnasium_kwargs
-    from jaxppo.training.trainer import train
 
     plan = PLANS[mode]
     check_twin(env_id, instead=f"jaxppo check verifies jaxppo's twins: {', '.join(twins.ids())}")
@@ -322,8 +211,25 @@ def run(
             )
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+    on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
+    runs = learning.learning_runs(plan, out, **on_env)
+    # The gymnasium side of learning parity needs nothing the other sections make: it trains
+    # beside them from the start, on the core this process leaves free.
+    gymnasium_seeds = learning.start_gymnasium_seeds(runs)
+    try:
+        return _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, **on_env)
+    finally:
+        if gymnasium_seeds.poll() is None:  # this process failed: its seeds are not wanted
+            gymnasium_seeds.kill()
+            gymnasium_seeds.wait()
+
+
+def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_kwargs, env_id):
+    """`run`'s sections, once its learning runs' gymnasium side has started."""
+    from jaxppo.training.trainer import train
+
     if run_dir is None:
-        run_dir = out / "runs" / f"policy-{_system_name(env_id, env_kwargs)}"
+        run_dir = out / "runs" / f"policy-{learning.system_name(env_id, env_kwargs)}"
         if not RunFolder(run_dir).checkpoint_path.exists():
             say(f"training the policy under test ({preset_for_env(env_id)} preset) ...")
             preset = PRESETS[preset_for_env(env_id)]
@@ -342,14 +248,14 @@ def run(
             policy, plan.injected_starts, plan.eval_episodes, **on_env
         )
         say(f"learning parity: {plan.seeds} seeds on each backend ...")
-        learning, curves = learning_parity(plan, out, **on_env)
+        learned, curves = learning.learning_parity(runs, gymnasium_seeds, plan.torch_curve, env_id)
         say("the x64 sections (their own process, started first) ...")
         x64 = _x64_sections(x64_process)
     finally:
         if x64_process.poll() is None:  # this process failed: the x64 one is not wanted
             x64_process.kill()
             x64_process.wait()
-    sections = [dynamics, x64[0], resets, evaluation, *x64[1:], learning]
+    sections = [dynamics, x64[0], resets, evaluation, *x64[1:], learned]
     if plan.article is not None and env_id == parity.DEFAULT_ENV_ID:  # the article's env
         say("the article reference ...")
         sections += article.sections(plan.article, out, env_kwargs=env_kwargs)

@@ -7,6 +7,7 @@ gymnax's parity tests do, so that every comparison starts from the same state; t
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -158,16 +159,9 @@ def jaxppo_episode(
     dtype = float_dtype()
     state = env.state_from({f: jnp.asarray([start[f]], dtype) for f in fields}, params)
     state = jax.tree_util.tree_map(lambda x: x[0], state)
-
-    def body(state, inputs):
-        key, action = inputs
-        obs, state, reward, terminated, truncated, _ = env.step(key, state, action, params)
-        values = {f: getattr(state, f) for f in fields}
-        return state, (values, reward, obs, terminated, truncated)
-
     keys = jax.random.split(jax.random.key(1), len(actions))
-    run = jax.jit(lambda s, xs: jax.lax.scan(body, s, xs))
-    _, (values, reward, obs, terminated, truncated) = run(state, (keys, jnp.asarray(actions)))
+    run = _open_loop(env, tuple(fields))
+    values, reward, obs, terminated, truncated = run(state, keys, jnp.asarray(actions), params)
     terminated, truncated = np.asarray(terminated), np.asarray(truncated)
     ends = np.flatnonzero(terminated | truncated)
     length = int(ends[0]) + 1 if ends.size else len(actions)
@@ -178,6 +172,24 @@ def jaxppo_episode(
         terminated[:length],
         truncated[:length],
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _open_loop(env: Environment, fields: tuple[str, ...]):
+    """`run(state, keys [T], actions [T, ...], params) -> (fields' values, reward, obs,
+    terminated, truncated)`, each `[T, ...]`: one jitted scan per env, so that a check's
+    episodes of one length compile once (a scan built per episode compiled per episode)."""
+
+    def run(state, keys, actions, params):
+        def body(state, inputs):
+            key, action = inputs
+            obs, state, reward, terminated, truncated, _ = env.step(key, state, action, params)
+            values = {f: getattr(state, f) for f in fields}
+            return state, (values, reward, obs, terminated, truncated)
+
+        return jax.lax.scan(body, state, (keys, actions))[1]
+
+    return jax.jit(run)
 
 
 def episode_errors(ours: EpisodeTrace, ref: EpisodeTrace) -> ParityErrors:

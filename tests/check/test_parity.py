@@ -74,7 +74,7 @@ def test_a_check_replaces_its_own_learning_runs_and_nothing_else(tmp_path, finis
     removing the earlier check's; a folder holding anything else is refused, untouched."""
     import shutil
 
-    from jaxppo.check.suite import _replace_learning_runs
+    from jaxppo.check.learning import replace_learning_runs as _replace_learning_runs
     from jaxppo.errors import RunFolderError
 
     root = tmp_path / "runs" / "learning-Pendulum-v1" / "jax"
