@@ -15,7 +15,7 @@ from jaxppo.analysis.policy import load_policy
 from jaxppo.config import HyperParams
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.update import make_components, make_init
-from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.training.gymnasium_rollout import GymnasiumRollout
 from jaxppo.training.trainer import train
 from tests import helpers
 from tests.launch import in_process

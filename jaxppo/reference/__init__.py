@@ -1,1 +1,1 @@
-"""Everything that talks to gymnasium: twin envs, state injection, rollouts, evaluation, renders."""
+"""Gymnasium as the reference: twin envs, state injection, evaluation, renders."""

@@ -27,7 +27,7 @@ from jaxppo.ppo.update import (
     make_learn,
     split_update_key,
 )
-from jaxppo.reference.rollout import GymnasiumRollout, make_act
+from jaxppo.training.gymnasium_rollout import GymnasiumRollout, make_act
 from jaxppo.store.spec import RunSpec
 from jaxppo.training.program import KeptPrograms, Program
 

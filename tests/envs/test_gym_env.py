@@ -177,7 +177,7 @@ def test_the_gymnasium_backend_bootstraps_at_a_gym_env_s_time_limit():
     import jax
 
     from jaxppo.ppo.update import make_components
-    from jaxppo.reference.rollout import GymnasiumRollout
+    from jaxppo.training.gymnasium_rollout import GymnasiumRollout
 
     config = Config(env=CORRIDOR, num_envs=3, num_steps=100, minibatch_size=50).validate()
     parts = make_components(config)

@@ -11,7 +11,7 @@ from jaxppo.errors import ConfigError
 from jaxppo.ppo.update import make_components
 from jaxppo.reference import gym_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
-from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.training.gymnasium_rollout import GymnasiumRollout
 
 
 def test_default_env_needs_no_kwargs():

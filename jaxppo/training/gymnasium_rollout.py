@@ -1,6 +1,6 @@
 """Rollouts from gymnasium's own vector env, feeding the same jitted `learn` as the jax backend.
 
-This is the reference backend (`env_backend="gymnasium"`): gymnasium's twin of the env with its
+The gymnasium backend's rollout (`env_backend="gymnasium"`): gymnasium's twin of the env with its
 own RNG, float64 state and `TimeLimit`, stepped from Python (or, for a `gym:<id>`, gymnasium's
 env itself, its observations flattened). The vector env runs in gymnasium's
 SAME_STEP auto-reset mode, so every stored transition is a real one and the observation a

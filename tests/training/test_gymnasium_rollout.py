@@ -11,7 +11,7 @@ from jaxppo.envs import angle_normalize
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.rollout import rollout
 from jaxppo.ppo.update import _bootstrap_values, make_components, make_init, make_train
-from jaxppo.reference.rollout import GymnasiumRollout
+from jaxppo.training.gymnasium_rollout import GymnasiumRollout
 from tests.helpers import PAST_TRUNCATION as CONFIG
 
 
