@@ -27,8 +27,8 @@ from jaxppo.ppo.update import (
     make_learn,
     split_update_key,
 )
-from jaxppo.training.gymnasium_rollout import GymnasiumRollout, make_act
 from jaxppo.store.spec import RunSpec
+from jaxppo.training.gymnasium_rollout import GymnasiumRollout, make_act
 from jaxppo.training.program import KeptPrograms, Program
 
 KEPT = KeptPrograms()
