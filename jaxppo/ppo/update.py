@@ -67,21 +67,6 @@ class UpdateMetrics(NamedTuple):
     params_finite: jax.Array  # bool: every parameter is finite after the update
 
 
-# What a run logs per update and agent (metrics.csv, TensorBoard), in column order; env_steps
-# is the step axis and params_finite only a check, so neither is among them.
-LOGGED_METRICS = (
-    "episode_return",
-    "episodes",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "approx_kl",
-    "clip_frac",
-    "explained_variance",
-    "learning_rate",
-)
-
-
 @dataclasses.dataclass(frozen=True)
 class Components:
     """The static pieces a config determines, built once per config."""

@@ -2,7 +2,7 @@
 rows into per-agent column arrays, and back.
 
 A row is one (update, agent): the agent's combination and seed, the update, its env steps,
-the wall time when the row was written, then `ppo.update.LOGGED_METRICS`. Rows are
+the wall time when the row was written, then `LOGGED_METRICS`. Rows are
 update-major (every agent of update u, then u + 1).
 """
 
@@ -14,10 +14,23 @@ from typing import Any
 import numpy as np
 
 from jaxppo.errors import RunFolderError
-from jaxppo.ppo.update import LOGGED_METRICS, UpdateMetrics
+from jaxppo.ppo.update import UpdateMetrics
 from jaxppo.store.spec import Member
 
 KEY_COLUMNS = ("combo", "seed", "update", "env_steps", "wall_s")
+# The fields of `UpdateMetrics` a run logs per update and agent (metrics.csv, TensorBoard), in
+# column order; env_steps is the step axis and params_finite only a check, so neither is here.
+LOGGED_METRICS = (
+    "episode_return",
+    "episodes",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_frac",
+    "explained_variance",
+    "learning_rate",
+)
 COLUMNS = (*KEY_COLUMNS, *LOGGED_METRICS)
 INTEGER_COLUMNS = frozenset(("combo", "seed", "update", "env_steps"))
 
