@@ -33,7 +33,7 @@ RANKS = {
 
 
 def _layer(module: str) -> str:
-    """`jaxppo.training.trainer` -> `runs`; `jaxppo` itself -> `__init__`."""
+    """`jaxppo.training.trainer` -> `training`; `jaxppo` itself -> `__init__`."""
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "__init__"
 

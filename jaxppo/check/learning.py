@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxppo.check import parity
 from jaxppo.check.parity import Section
+from jaxppo.check.stats import welch
 from jaxppo.config import Config, HyperParams, from_dict, to_dict
 from jaxppo.errors import RunFolderError
 from jaxppo.presets import PRESETS, preset_for_env
@@ -174,21 +175,21 @@ def learning_parity(
     if isinstance(theirs, str):
         return Section(TITLE, False, {"error": f"the gymnasium backend's seeds: {theirs}"}), {}
     gym_curves, gym_final = theirs
-    welch = parity.welch(jax_final, gym_final, 0.95)
+    test = welch(jax_final, gym_final, 0.95)
     diff = float(jax_final.mean() - gym_final.mean())
     section = Section(
         TITLE,
-        bool(welch.pvalue > 0.01),
+        bool(test.pvalue > 0.01),
         {
             "config": f"{runs.preset_name} preset on {env_id}, {config.total_steps:,} steps",
             "seeds": runs.seeds,
             "final return, jax (mean ± std)": _mean_std(jax_final),
             "final return, gymnasium (mean ± std)": _mean_std(gym_final),
             "difference of means": diff,
-            "95% CI": f"[{welch.low:.1f}, {welch.high:.1f}]",
-            "Welch t": welch.statistic,
-            "Welch df": welch.df,
-            "Welch p": welch.pvalue,
+            "95% CI": f"[{test.low:.1f}, {test.high:.1f}]",
+            "Welch t": test.statistic,
+            "Welch df": test.df,
+            "Welch p": test.pvalue,
         },
         f"final return: deterministic policy, {runs.final_eval_episodes} gymnasium episodes "
         "per seed; PASS when Welch p > 0.01",

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import sys
 from collections.abc import Mapping
 from typing import Any, NamedTuple
@@ -25,6 +24,7 @@ from scipy import stats
 
 from jaxppo import envs
 from jaxppo.analysis.evaluate import evaluate_jax
+from jaxppo.check.stats import welch
 from jaxppo.ppo.acting import ActFn
 from jaxppo.reference import bridge, gym_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
@@ -74,35 +74,6 @@ def _jax_env(env_id: str, env_kwargs) -> envs.Environment:
 def describe_env_kwargs(env_kwargs) -> str:
     """`"g=9.81, max_episode_steps=300"`, or `"gymnasium's defaults"`."""
     return ", ".join(f"{k}={v}" for k, v in _items(env_kwargs)) or "gymnasium's defaults"
-
-
-class Welch(NamedTuple):
-    """Welch's t-test of two samples' means, with the interval of their difference."""
-
-    statistic: float
-    df: float
-    pvalue: float
-    low: float
-    high: float
-
-
-def welch(a: np.ndarray, b: np.ndarray, confidence: float) -> Welch:
-    """scipy's Welch test, and its limit where both samples are constant (a discrete env's
-    returns often are: every episode 500): equal constants agree (p = 1, interval [0, 0]),
-    different ones do not (p = 0), where scipy would answer NaN."""
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    if np.ptp(a) == 0 and np.ptp(b) == 0:
-        diff = float(a[0] - b[0])
-        return Welch(
-            0.0 if diff == 0 else math.copysign(math.inf, diff),
-            math.nan,
-            1.0 if diff == 0 else 0.0,
-            diff,
-            diff,
-        )
-    test = stats.ttest_ind(a, b, equal_var=False)
-    ci = test.confidence_interval(confidence)
-    return Welch(float(test.statistic), float(test.df), float(test.pvalue), ci.low, ci.high)
 
 
 # --- 1. dynamics ---------------------------------------------------------------------------

@@ -2,7 +2,7 @@
 
 File layout: an 8-byte magic, the SHA-256 of the body, then the body: one msgpack map (flax
 serialization) holding `{"format", "versions", "config", "update", "state"}`, where `state`
-has a leading seed axis `[S, ...]`. It is written through `run_folder.write_atomic`, so a
+has a leading seed axis `[S, ...]`. It is written through `files.write_atomic`, so a
 reader sees the previous checkpoint or the new one, never half of one; the checksum makes a
 flipped byte a refused checkpoint (kept in place for inspection) instead of a corrupt policy.
 """
@@ -24,7 +24,7 @@ from jaxppo._version import __version__
 from jaxppo.errors import CheckpointError, ConfigError, RunFolderError
 from jaxppo.ppo.stacking import over_seeds
 from jaxppo.ppo.update import TrainState, make_init
-from jaxppo.store.run_folder import read_bounded, write_atomic
+from jaxppo.store.files import read_bounded, write_atomic
 from jaxppo.store.spec import RunSpec, member_inputs
 
 FORMAT = 2  # 2: checksummed, seed axis; 1 (unchecksummed, one seed) is no longer read

@@ -27,14 +27,13 @@ import io
 import json
 import os
 import re
-import stat
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from jaxppo.envs import env_modules
 from jaxppo.errors import RunFolderError
+from jaxppo.store.files import FILE_MODE, read_bounded, read_json, refuse_link, write_atomic
 from jaxppo.store.metrics import COLUMNS, parse_row
 from jaxppo.store.spec import RunSpec
 
@@ -48,8 +47,6 @@ TB_DIR = "tb"  # TensorBoard's event files (store.tensorboard)
 SHARDS_DIR = "shards"  # the shares of a run over processes (store.shards)
 LOCK_ATTEMPTS = 5
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE)
-
-FILE_MODE = 0o644
 
 
 RUNS_DIR = "runs"  # where a run without --out goes
@@ -88,28 +85,6 @@ def _same_file(fd: int, path: Path) -> bool:
     return (there.st_dev, there.st_ino) == (here.st_dev, here.st_ino)
 
 
-# --- writing files ---------------------------------------------------------------------------
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Writes `data` to `path` via a same-folder temporary file, fsync and atomic rename.
-
-    A reader (or a process killed at any instant) sees the old file or the new one, never a
-    mix; the temporary file of a killed writer is named `.NAME.*.tmp` and never read.
-    """
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, FILE_MODE)  # mkstemp's 0600 would differ from the folder's other files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _oserror(action: str, path: Path, e: OSError) -> RunFolderError:
     reason = "disk full" if e.errno == errno.ENOSPC else (e.strerror or str(e))
     return RunFolderError(f"cannot {action} {str(path)!r}: {reason}")
@@ -122,39 +97,6 @@ def _oserror(action: str, path: Path, e: OSError) -> RunFolderError:
 # 1 GB metrics.csv of short lines would otherwise take gigabytes of memory).
 MAX_JSON_BYTES = 1 << 20  # config.json, summary.json: a few KiB even for a sizeable sweep
 MAX_FIELD_BYTES = 32  # of one metrics.csv value: a 64-bit seed (20 digits), a float's repr
-
-
-def read_bounded(path: Path, limit: int) -> bytes:
-    """The bytes of the plain file `path`, never followed through a symlink, refused in one
-    line (`RunFolderError`) when it holds more than `limit` bytes."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
-    except OSError as e:
-        if e.errno == errno.ELOOP:
-            refuse_link(path)
-        raise RunFolderError(f"cannot read {str(path)!r} ({e.strerror or e})") from None
-    info = os.fstat(fd)
-    if not stat.S_ISREG(info.st_mode):
-        os.close(fd)
-        raise RunFolderError(f"{str(path)!r} is not a file")
-    with os.fdopen(fd, "rb") as f:
-        if info.st_size > limit:
-            raise RunFolderError(
-                f"{str(path)!r} holds {info.st_size:,} bytes, more than the {limit:,} its run "
-                "can write; refused before reading (a damaged or planted file)"
-            )
-        return f.read(limit + 1)[:limit]
-
-
-def read_json(path: Path, limit: int) -> Any:
-    """The JSON value in `path`, read as `read_bounded` reads; one line when it is not text
-    or not JSON."""
-    try:
-        return json.loads(read_bounded(path, limit).decode())
-    except UnicodeDecodeError as e:
-        raise RunFolderError(f"cannot read {str(path)!r} ({e})") from None
-    except json.JSONDecodeError as e:
-        raise RunFolderError(f"{str(path)!r} is not valid JSON ({e})") from None
 
 
 def admit_env_module(data: Any, folder: Path, where: Path) -> None:
@@ -173,15 +115,6 @@ def metrics_limit(spec: RunSpec) -> int:
     agent, each field at most `MAX_FIELD_BYTES`."""
     rows = 1 + spec.config.num_updates * spec.agents
     return rows * (MAX_FIELD_BYTES + 1) * len(COLUMNS)
-
-
-def refuse_link(path: Path) -> None:
-    """A one-line `RunFolderError` when `path` is a symlink (never followed by a writer)."""
-    if path.is_symlink():
-        raise RunFolderError(
-            f"{str(path)!r} is a symlink; a run folder's files must be plain files "
-            "(remove it if you trust the folder)"
-        )
 
 
 class LockedFolder:

@@ -17,7 +17,8 @@ import numpy as np
 
 from jaxppo.errors import RunFolderError
 from jaxppo.store import checkpoint
-from jaxppo.store.run_folder import SHARDS_DIR, RunFolder, refuse_link
+from jaxppo.store.files import refuse_link
+from jaxppo.store.run_folder import SHARDS_DIR, RunFolder
 from jaxppo.store.spec import RunSpec
 
 SHARDS = SHARDS_DIR

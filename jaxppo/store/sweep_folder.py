@@ -8,7 +8,7 @@
                  the reports (`analysis.sweep_report`), written once every group finished
     .lock        held (flock) while one process writes the folder
 
-Every file is written through `run_folder.write_atomic` inside `lock()`; symlinks among the
+Every file is written through `files.write_atomic` inside `lock()`; symlinks among the
 folder's own entries are refused, and every failure is a one-line `RunFolderError`.
 """
 
@@ -19,15 +19,8 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from jaxppo.errors import RunFolderError
-from jaxppo.store.run_folder import (
-    LOCK_FILE,
-    LockedFolder,
-    RunFolder,
-    admit_env_module,
-    read_json,
-    refuse_link,
-    write_atomic,
-)
+from jaxppo.store.files import read_json, refuse_link, write_atomic
+from jaxppo.store.run_folder import LOCK_FILE, LockedFolder, RunFolder, admit_env_module
 from jaxppo.store.spec import RunSpec
 
 # sweep.json: every group's spec; far past what a sweep of the most agents a run allows needs,

@@ -51,7 +51,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from jaxppo.store.run_folder import TB_DIR, refuse_link
+from jaxppo.store.files import refuse_link
+from jaxppo.store.run_folder import TB_DIR
 from jaxppo.store.spec import RUN_FIELDS
 
 # metrics.csv column -> TensorBoard tag, as CleanRL's ppo_continuous_action.py names it.

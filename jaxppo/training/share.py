@@ -15,7 +15,8 @@ import time
 from pathlib import Path
 
 from jaxppo.errors import RunFolderError, report_errors
-from jaxppo.store.run_folder import RunFolder, refuse_link
+from jaxppo.store.files import refuse_link
+from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.shards import SHARDS, shard_folder
 from jaxppo.store.spec import RunSpec
 from jaxppo.system import compile_cache, signals, threads

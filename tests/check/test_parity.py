@@ -1,7 +1,6 @@
 """`jaxppo check`'s numbers: they pass on the real env and fail on a perturbed one."""
 
 import jax
-import numpy as np
 import pytest
 
 from jaxppo.check import parity
@@ -56,17 +55,6 @@ def test_jaxppo_check_quick_passes(tmp_path):
     assert (tmp_path / "check" / "report.md").is_file()
     assert (tmp_path / "check" / "learning_parity.png").is_file()
     assert "FAIL" not in proc.stdout
-
-
-def test_welch_handles_constant_samples():
-    # A discrete env's returns are often constant (every CartPole episode 500): scipy's
-    # answer is NaN there; equal constants agree, different ones do not.
-    same = parity.welch(np.full(5, 500.0), np.full(5, 500.0), 0.95)
-    assert same.pvalue == 1.0 and same.low == same.high == 0.0
-    apart = parity.welch(np.full(5, 500.0), np.full(5, 499.0), 0.95)
-    assert apart.pvalue == 0.0 and apart.low == apart.high == 1.0
-    spread = parity.welch(np.arange(5.0), np.arange(5.0) + 0.1, 0.95)
-    assert 0.5 < spread.pvalue < 1.0 and spread.low < 0.0 < spread.high
 
 
 def test_a_check_replaces_its_own_learning_runs_and_nothing_else(tmp_path, finished_run):
