@@ -178,3 +178,15 @@ def test_public_names_are_not_shadowed_by_subpackages():
                     raise
     shadowed = [n for n in jaxppo._EXPORTS if isinstance(getattr(jaxppo, n), type(jaxppo))]
     assert not shadowed, shadowed
+
+
+MAX_MODULE_LINES = 400  # past this a module holds more than one job: split it
+
+
+def test_no_module_is_over_400_lines():
+    long = {
+        str(path.relative_to(ROOT)): n
+        for path in ROOT.rglob("*.py")
+        if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    }
+    assert not long, f"split these modules: {long}"
