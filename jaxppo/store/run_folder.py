@@ -224,9 +224,10 @@ class RunFolder(LockedFolder):
     def holds_run(self) -> bool:
         return any((self.path / name).exists() for name in RUN_FILES)
 
-    def resume_hint(self, env_backend: str) -> str:
-        """How a stopped run of `env_backend` in this folder goes on: advice that works."""
-        if env_backend == "jax":
+    def resume_hint(self, resumable: bool) -> str:
+        """How a stopped run in this folder goes on, for a backend whose runs are
+        `resumable` or not: advice that works."""
+        if resumable:
             return f"resume with: jaxppo train --resume {self.path}"
         return "gymnasium-backend runs cannot be resumed"
 

@@ -24,6 +24,7 @@ from jaxppo.store.metrics import chunk_rows, rows_to_columns
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.spec import RunSpec
 from jaxppo.store.tensorboard import TensorBoardLog
+from jaxppo.training.backends import backend_of, resume_hint
 from jaxppo.training.clock import RunClock
 from jaxppo.training.program import Program, chunk_length
 from jaxppo.training.progress import Progress, UpdateLog
@@ -34,15 +35,8 @@ def compile_program(
     spec: RunSpec, length: int, before_compile: Callable[[], None] | None = None
 ) -> Program:
     """The run's program for its backend, chunks of at most `length` updates
-    (`before_compile`: see `jax_program.compile_pair`; the gymnasium backend trains no
-    shares and compiles at once)."""
-    if spec.config.env_backend == "jax":
-        from jaxppo.training.jax_program import compile_jax
-
-        return compile_jax(spec, length, before_compile)
-    from jaxppo.training.gymnasium_program import compile_gymnasium  # gymnasium only when asked
-
-    return compile_gymnasium(spec, length)
+    (`before_compile`: see `jax_program.compile_pair`)."""
+    return backend_of(spec).compile(spec, length, before_compile)
 
 
 def _import_meanwhile() -> None:
@@ -207,7 +201,7 @@ def _what_is_kept(folder: RunFolder, saved: int) -> str:
 
 def _interrupted(spec: RunSpec, folder: RunFolder, saved: int) -> TrainingInterrupted:
     """What an interrupted run says: the update its checkpoint holds and how to go on."""
-    how = folder.resume_hint(spec.config.env_backend)
+    how = resume_hint(spec, folder)
     if saved:
         kept = f"the checkpoint of update {saved} is kept in {folder.path}"
     else:

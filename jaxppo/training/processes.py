@@ -208,7 +208,7 @@ def _run_wall(folder: RunFolder, spec: RunSpec) -> float:
 def _interrupted(folder: RunFolder, spec: RunSpec) -> str:
     """What an interrupted multi-process run says: what its shards hold, and how to go on."""
     saved = [k for k in range(spec.processes) if shard_folder(folder, k).checkpoint_path.exists()]
-    resume = folder.resume_hint("jax")  # runs over processes are the jax backend's
+    resume = folder.resume_hint(resumable=True)  # runs over processes are the jax backend's
     if not saved:
         return f"interrupted before any share finished an update ({resume})"
     return (

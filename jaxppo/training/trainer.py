@@ -20,6 +20,7 @@ from jaxppo.store.run_folder import RunFolder, default_run_path
 from jaxppo.store.shards import check_shards
 from jaxppo.store.spec import Combo, RunSpec
 from jaxppo.system import compile_cache
+from jaxppo.training.backends import check_backend, resume_hint
 from jaxppo.training.local import train_locked
 from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
 from jaxppo.training.result import TrainResult
@@ -113,7 +114,7 @@ def train(
         except TrainingInterrupted:
             raise
         except KeyboardInterrupt:  # while compiling: the folder holds the run, no update
-            how = folder.resume_hint(spec.config.env_backend)
+            how = resume_hint(spec, folder)
             raise TrainingInterrupted(
                 f"interrupted before the first update; {folder.path} holds the run's "
                 f"settings ({how})"
@@ -132,19 +133,5 @@ def config_of_name(name: str) -> tuple[Config, HyperParams]:
 
 def check_trainable(spec: RunSpec, resume: bool) -> None:
     """What is refused before anything is written or compiled (one line each)."""
-    if resume and spec.config.env_backend != "jax":
-        raise ConfigError(
-            "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
-        )
-    if spec.config.env_backend == "gymnasium":
-        from jaxppo.reference.gym_env import check_gymnasium_can_run
-
-        if spec.agents != 1:
-            raise ConfigError(
-                "env_backend='gymnasium' trains one agent at a time: one seed and no swept "
-                f"hyperparameters (got {spec.num_seeds} seed(s) x {len(spec.combos)} "
-                "combination(s)); sweep its static fields only, or use a jax env"
-            )
-        config = spec.config
-        check_gymnasium_can_run(config.env, "train with env_backend='jax'", config.env_kwargs)
+    check_backend(spec, resume)
     check_training_fits(spec.config, spec.agents, spec.processes)
