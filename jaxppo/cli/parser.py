@@ -126,6 +126,17 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jaxppo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
+    _add_train(sub, defaults)
+    _add_sweep(sub, defaults)
+    _add_eval(sub)
+    _add_plot(sub)
+    _add_bench(sub)
+    _add_check(sub)
+    return parser
+
+
+def _add_train(sub, defaults) -> None:
+    """`jaxppo train`: a run from a preset, a TOML file and one flag per field."""
     train = sub.add_parser("train", help="train an agent (Pendulum-v1, default preset)")
     train.add_argument(
         "--preset",
@@ -181,6 +192,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     _add_trust_flag(train)
     add_train_field_flags(train, defaults)
 
+
+def _add_sweep(sub, defaults) -> None:
+    """`jaxppo sweep`: a grid or random search of fields x seeds, ranked."""
     sweep = sub.add_parser(
         "sweep",
         help="train a grid (or random search) of hyperparameters x seeds, ranked",
@@ -223,6 +237,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     _add_trust_flag(sweep)
     add_sweep_field_flags(sweep, defaults)
 
+
+def _add_eval(sub) -> None:
+    """`jaxppo eval`: a trained run's policy, evaluated or rendered."""
     ev = sub.add_parser("eval", help="evaluate a trained run's policy")
     ev.add_argument(
         "run_dir", type=Path, metavar="RUN_DIR", help="a folder written by jaxppo train"
@@ -259,6 +276,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         metavar="PX",
         help="frame width in pixels (default: as gymnasium renders, 500 for Pendulum)",
     )
+
+
+def _add_plot(sub) -> None:
+    """`jaxppo plot`: runs' learning curves in one figure."""
     plot = sub.add_parser("plot", help="compare runs' learning curves in one figure")
     plot.add_argument(
         "run_dirs",
@@ -281,6 +302,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         help="the figure (default curves.png); its data goes next to it as .csv",
     )
     _add_trust_flag(plot)
+
+
+def _add_bench(sub) -> None:
+    """`jaxppo bench`: steps per second, jaxppo's and its peers'."""
     bench = sub.add_parser("bench", help="measure steps per second (jaxppo and its peers)")
     _add_size_flags(
         bench,
@@ -306,6 +331,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         help="only the classic-control rows: CartPole-v1 against its peers, env-only "
         "throughput of every native env (classic_<mode>.md)",
     )
+
+
+def _add_check(sub) -> None:
+    """`jaxppo check`: parity with gymnasium, as a report and plots."""
     check = sub.add_parser(
         "check",
         help="verify parity with gymnasium (report + plots)",
@@ -344,4 +373,3 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         help="check this system: " + CONFIG_FIELDS["env_kwargs"].metadata["help"],
     )
     _add_trust_flag(check)
-    return parser
