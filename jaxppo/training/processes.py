@@ -83,107 +83,37 @@ def train_local_processes(
     having traced theirs meanwhile, then load the same program from the persistent
     compilation cache instead of compiling it again.
     """
-
-    cores = available_cores()
     env = dict(os.environ)
     own_cache = None
     if env.get("JAXPPO_COMPILE_CACHE", "").lower() in ("0", "off", "false", "no"):
         # The processes share their one compile through a cache, so give them one.
         own_cache = tempfile.TemporaryDirectory(prefix="jaxppo-xla-")
         env["JAXPPO_COMPILE_CACHE"] = own_cache.name
-    children: list[subprocess.Popen] = []
-    logs = []
     # One clock for every share: the run's seconds since this call started, after the
     # seconds its earlier calls took (the shards would otherwise each count from their own
     # start, and process 0 starts before the others).
-    clock = clock_since(start, _run_wall(folder, spec))
-
-    def launch(k: int) -> subprocess.Popen:
-        log = tempfile.TemporaryFile(mode="w+")
-        logs.append(log)
-        # -P: the working directory is not searched first (envs.env_modules), as in the parent.
-        cmd = [sys.executable, "-P", "-m", "jaxppo.training.share", str(folder.path)]
-        cmd += ["--share", str(k), "--core", str(cores[k % len(cores)])]
-        cmd += ["--parent", str(os.getpid())]  # a child dies with this process
-        cmd += clock.to_args()
-        child = subprocess.Popen(
-            cmd,
-            env=env,
-            stdin=subprocess.PIPE if k else subprocess.DEVNULL,  # the go to load the program
-            stdout=subprocess.PIPE,
-            stderr=log,
-            text=True,
-        )
-        children.append(child)
-        return child
-
-    steps_per_row = spec.config.batch_size
-    total = spec.config.num_updates * steps_per_row * spec.agents
-    bar = Progress(total, 0, enabled=progress)
-    tails = [ShardTail(shard_folder(folder, k)) for k in range(spec.processes)]
-    shown = 0  # rows the bar has counted
-
-    def report() -> None:
-        nonlocal shown
-        for tail in tails:
-            tail.poll()
-        rows = sum(t.rows for t in tails)
-        if rows > shown:
-            # Every process's newest chunk: the mean of their mean returns.
-            recent = [t.recent_return for t in tails if math.isfinite(t.recent_return)]
-            sps = rows * steps_per_row / (time.perf_counter() - start)
-            bar.update(
-                (rows - shown) * steps_per_row,
-                sps=sps,
-                episode_return=float(np.mean(recent)) if recent else math.nan,
-            )
-            shown = rows
-
+    shares = _Shares(folder, env, clock_since(start, _run_wall(folder, spec)))
+    watch = _SharesProgress(folder, spec, start, progress)
     failed: int | None = None  # the first process seen to fail (the others are then stopped)
     try:
-        first = launch(0)
-        for k in range(1, spec.processes):
-            launch(k)  # they trace while process 0 compiles, then wait for its program
-        compiled = False
-        for line in first.stdout:  # until process 0 has compiled (or ended)
-            if line.strip() == COMPILED:
-                compiled = True
-                break
-        for child in children[1:]:  # the go (a line), or, if process 0 failed, an end
-            with contextlib.suppress(OSError):  # a child that has already ended
-                if compiled:
-                    child.stdin.write("go\n")
-                child.stdin.close()
-        while any(c.poll() is None for c in children):
-            failed = next((k for k, c in enumerate(children) if c.poll() not in (None, 0)), None)
+        shares.start(spec.processes)
+        while shares.running():
+            failed = shares.first_failed()
             if failed is not None:
                 break  # stop the others rather than merge a partial run
             time.sleep(1.0)
-            report()
-        report()  # the rows of the last second
+            watch.report()
+        watch.report()  # the rows of the last second
     except KeyboardInterrupt:
-        # Ctrl-C reached the whole process group; a SIGTERM reached only this process: pass
-        # it on. Each process stops at its next chunk boundary and keeps its last checkpoint.
-        for c in children:
-            if c.poll() is None:
-                c.send_signal(signal.SIGTERM)
-        for c in children:
-            c.wait()
+        shares.stop()
         raise TrainingInterrupted(_interrupted(folder, spec)) from None
     finally:
-        bar.close()
-        for c in children:
-            if c.poll() is None and any(other.poll() for other in children):
-                c.terminate()
-        for c in children:
-            c.wait()
-            if c.stdout is not None:
-                c.stdout.close()
-        messages = [_last_message(log) for log in logs]
+        watch.close()
+        messages = shares.end()
         if own_cache is not None:
             own_cache.cleanup()
-    codes = [c.returncode for c in children]
-    if any(codes) or len(children) < spec.processes:
+    codes = [c.returncode for c in shares.children]
+    if any(codes) or len(codes) < spec.processes:
         k = failed if failed is not None else next((i for i, c in enumerate(codes) if c), 0)
         if codes[k] == 130:
             raise TrainingInterrupted(_interrupted(folder, spec))
@@ -192,6 +122,108 @@ def train_local_processes(
         return merge_shards(folder, spec, start)
     except KeyboardInterrupt:  # the shares are complete: a resume merges them again
         raise TrainingInterrupted(_interrupted(folder, spec)) from None
+
+
+class _Shares:
+    """A run's share processes: started together, watched, and ended together."""
+
+    def __init__(self, folder: RunFolder, env: dict[str, str], clock) -> None:
+        self.folder, self.env, self.clock = folder, env, clock
+        self.cores = available_cores()
+        self.children: list[subprocess.Popen] = []
+        self.logs = []  # each child's stderr, read for its last one-line message
+
+    def _launch(self, k: int) -> subprocess.Popen:
+        log = tempfile.TemporaryFile(mode="w+")
+        self.logs.append(log)
+        # -P: the working directory is not searched first (envs.env_modules), as in the parent.
+        cmd = [sys.executable, "-P", "-m", "jaxppo.training.share", str(self.folder.path)]
+        cmd += ["--share", str(k), "--core", str(self.cores[k % len(self.cores)])]
+        cmd += ["--parent", str(os.getpid())]  # a child dies with this process
+        cmd += self.clock.to_args()
+        child = subprocess.Popen(
+            cmd,
+            env=self.env,
+            stdin=subprocess.PIPE if k else subprocess.DEVNULL,  # the go to load the program
+            stdout=subprocess.PIPE,
+            stderr=log,
+            text=True,
+        )
+        self.children.append(child)
+        return child
+
+    def start(self, processes: int) -> None:
+        """Starts every share; once process 0 has compiled (or ended), gives the others the
+        go to load its program (a line), or, if it failed, an end of input."""
+        first = self._launch(0)
+        for k in range(1, processes):
+            self._launch(k)  # they trace while process 0 compiles, then wait for its program
+        compiled = False
+        for line in first.stdout:  # until process 0 has compiled (or ended)
+            if line.strip() == COMPILED:
+                compiled = True
+                break
+        for child in self.children[1:]:
+            with contextlib.suppress(OSError):  # a child that has already ended
+                if compiled:
+                    child.stdin.write("go\n")
+                child.stdin.close()
+
+    def running(self) -> bool:
+        return any(c.poll() is None for c in self.children)
+
+    def first_failed(self) -> int | None:
+        """The first share whose process has ended with an error, if any."""
+        return next((k for k, c in enumerate(self.children) if c.poll() not in (None, 0)), None)
+
+    def stop(self) -> None:
+        """Ctrl-C reached the whole process group; a SIGTERM reached only this process: pass
+        it on. Each process stops at its next chunk boundary and keeps its last checkpoint."""
+        for c in self.children:
+            if c.poll() is None:
+                c.send_signal(signal.SIGTERM)
+        for c in self.children:
+            c.wait()
+
+    def end(self) -> list[str]:
+        """Ends what still runs once one has failed, waits for all; each one's last message."""
+        for c in self.children:
+            if c.poll() is None and any(other.poll() for other in self.children):
+                c.terminate()
+        for c in self.children:
+            c.wait()
+            if c.stdout is not None:
+                c.stdout.close()
+        return [_last_message(log) for log in self.logs]
+
+
+class _SharesProgress:
+    """The run's progress bar, fed from the shards' metrics.csv as the shares write them."""
+
+    def __init__(self, folder: RunFolder, spec: RunSpec, start: float, progress: bool) -> None:
+        self.start, self.steps_per_row = start, spec.config.batch_size
+        total = spec.config.num_updates * self.steps_per_row * spec.agents
+        self.bar = Progress(total, 0, enabled=progress)
+        self.tails = [ShardTail(shard_folder(folder, k)) for k in range(spec.processes)]
+        self.shown = 0  # rows the bar has counted
+
+    def report(self) -> None:
+        for tail in self.tails:
+            tail.poll()
+        rows = sum(t.rows for t in self.tails)
+        if rows > self.shown:
+            # Every process's newest chunk: the mean of their mean returns.
+            recent = [t.recent_return for t in self.tails if math.isfinite(t.recent_return)]
+            sps = rows * self.steps_per_row / (time.perf_counter() - self.start)
+            self.bar.update(
+                (rows - self.shown) * self.steps_per_row,
+                sps=sps,
+                episode_return=float(np.mean(recent)) if recent else math.nan,
+            )
+            self.shown = rows
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def _run_wall(folder: RunFolder, spec: RunSpec) -> float:
