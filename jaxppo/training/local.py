@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import jax
 import numpy as np
@@ -29,6 +29,7 @@ from jaxppo.training.clock import RunClock
 from jaxppo.training.program import Program, chunk_length
 from jaxppo.training.progress import Progress, UpdateLog
 from jaxppo.training.result import TrainResult, final_returns, write_outputs
+from jaxppo.training.sinks import Bar, Chunk, Lines, RunFiles, Sink, TensorBoard
 
 
 def compile_program(
@@ -74,6 +75,7 @@ def train_locked(
     shard: bool = False,
     clock: RunClock | None = None,
     log_every: int | None = None,
+    sinks: Sequence[Sink] = (),
 ) -> TrainResult:
     """Trains `spec` in this process into `folder`, whose lock the caller holds.
 
@@ -82,7 +84,7 @@ def train_locked(
     says the folder is one share of a multi-process run (its TensorBoard series name their
     agents) and `clock` the run's clock its `wall_s` follows (else this call's seconds after
     the last row's `wall_s`); `log_every` prints one line every that many updates
-    (`progress.UpdateLog`).
+    (`progress.UpdateLog`); `sinks` get every chunk after the run's own (`training.sinks`).
     """
     config, members = spec.config, spec.members
     flat_config = spec.to_json()
@@ -104,27 +106,29 @@ def train_locked(
 
     rows = _covered_rows(folder, done_updates, len(members))
     wall_offset = float(rows[-1]["wall_s"]) if rows else 0.0
+    batch = config.batch_size * len(members)
+    bar = Progress(num_updates * batch, done_updates * batch, enabled=progress)
+    files = RunFiles(folder, flat_config, saved=done_updates)
     # Written between chunks from the host copies of the rows (a small part of a chunk).
     tb_log = TensorBoardLog(
         folder.path, members, flat_config, previous_rows=rows, name_agents=shard
     )
-
-    batch = config.batch_size * len(members)
-    bar = Progress(num_updates * batch, done_updates * batch, enabled=progress)
-    lines = UpdateLog(log_every, num_updates, bar) if log_every else None
+    outputs = [files, TensorBoard(tb_log), Bar(bar)]
+    if log_every:
+        outputs.append(Lines(UpdateLog(log_every, num_updates, bar)))
+    outputs += sinks
     run_start = time.perf_counter()
     updates_this_call = 0
-    saved = done_updates  # the update the checkpoint on disk holds
-    recent = math.nan  # mean training return of the last chunk's finished episodes
+    recent = math.nan  # mean return of the last chunk's finished episodes
+    host_state = checkpoint.to_host(state)  # the last good state, kept for a divergence
     try:
         while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
             count = min(length, num_updates - done_updates)
-            last_good = checkpoint.to_host(state)
             state, metrics = program.run(state, count)
             metrics = jax.device_get(metrics)
             bad = _first_bad_update(metrics, count)
             if bad is not None:
-                checkpoint.save(folder.checkpoint_path, last_good, flat_config, done_updates)
+                checkpoint.save(folder.checkpoint_path, host_state, flat_config, done_updates)
                 raise TrainingDiverged(
                     f"non-finite loss or parameters at update {done_updates + bad + 1}; "
                     f"kept the last good checkpoint (update {done_updates}) in {folder.path}"
@@ -134,26 +138,25 @@ def train_locked(
             else:
                 wall = wall_offset + time.perf_counter() - start
             new_rows = chunk_rows(metrics, members, done_updates + 1, count, wall)
-            folder.append_metrics(new_rows)  # rows first: the checkpoint never runs ahead
-            tb_log.write(new_rows)
             done_updates += count
             updates_this_call += count
-            checkpoint.save(folder.checkpoint_path, state, flat_config, done_updates)
-            saved = done_updates
+            host_state = checkpoint.to_host(state)
             rows.extend(new_rows)
             recent = _mean_return(metrics, count, recent)
             sps = updates_this_call * batch / (time.perf_counter() - run_start)
-            bar.update(count * batch, sps=sps, episode_return=recent)
-            if lines is not None:
-                lines.write(new_rows, sps)
+            chunk = Chunk(
+                new_rows, host_state, done_updates, num_updates, count * batch, sps, recent
+            )
+            for sink in outputs:
+                sink.write(chunk)
     except KeyboardInterrupt:
-        raise _interrupted(spec, folder, saved) from None
+        raise _interrupted(spec, folder, files.saved) from None
     except EnvFailed as e:
-        raise EnvFailed(f"{e}; {_what_is_kept(folder, saved)}") from None
+        raise EnvFailed(f"{e}; {_what_is_kept(folder, files.saved)}") from None
     finally:
-        bar.close()
         program.close()
-        tb_log.close()
+        for sink in outputs:
+            sink.close()
     run_s = time.perf_counter() - run_start
 
     columns = rows_to_columns(rows, members)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from jaxppo.config import Config, HyperParams
@@ -24,6 +25,7 @@ from jaxppo.training.backends import check_backend, resume_hint
 from jaxppo.training.local import train_locked
 from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
 from jaxppo.training.result import TrainResult
+from jaxppo.training.sinks import Sink
 
 
 def train(
@@ -39,6 +41,7 @@ def train(
     progress: bool = True,
     stop_after: int | None = None,
     log_every: int | None = None,
+    sinks: Sequence[Sink] = (),
 ) -> TrainResult:
     """Trains `num_seeds` agents (seeds `seed`, `seed + 1`, ...) of every sweep combination in
     one compile, writing the run folder `out_dir` (default
@@ -63,6 +66,10 @@ def train(
         checkpoint lets a later `resume=True` call finish the run (one process only).
       log_every: print one line (update, env steps, recent return, losses, entropy, SPS)
         every this many updates, terminal or not (one process only; None: none).
+      sinks: objects with `write(chunk)` and `close()`, handed each finished chunk after the
+        run's own outputs (`training.sinks.Chunk`: its metrics rows, the agents' state on
+        the host, the updates done, SPS, the recent return): a live plot, a logger. They run
+        in this process, so a run with sinks trains here (`processes` None or 1).
 
     Raises:
       ConfigError (and its RunFolderError, CheckpointError): bad input, one line.
@@ -94,10 +101,17 @@ def train(
         if out_dir is None:
             out_dir = default_run_path(config.env, preset_of(config, hparams), seed, num_seeds)
         folder = RunFolder(out_dir)
+        if processes is None and sinks:
+            processes = 1  # the sinks are this process's objects
         if processes is None:
             processes = default_processes(spec)
             choice = describe_processes(spec, processes)
+
         spec = dataclasses.replace(spec, processes=processes).validate()
+    if sinks and spec.processes != 1:
+        raise ConfigError(
+            f"sinks run in this process: train them with processes=1 (got {spec.processes})"
+        )
     check_trainable(spec, resume)
     if not resume and progress and choice:  # said once the run is known to be trainable
         print(f"jaxppo: {choice}", file=sys.stderr)
@@ -109,7 +123,14 @@ def train(
             if spec.processes > 1:
                 return train_local_processes(folder, spec, start, progress)
             return train_locked(
-                folder, spec, start, resume, progress, stop_after, log_every=log_every
+                folder,
+                spec,
+                start,
+                resume,
+                progress,
+                stop_after,
+                log_every=log_every,
+                sinks=tuple(sinks),
             )
         except TrainingInterrupted:
             raise
