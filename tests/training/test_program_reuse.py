@@ -10,7 +10,6 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.config import HyperParams
-from jaxppo.ppo.update import make_components
 from jaxppo.training import gymnasium_program, jax_program
 from jaxppo.training.program import KeptPrograms
 from jaxppo.training.trainer import train
@@ -34,22 +33,22 @@ def count_compiles(fresh_compiles):
 
 
 def test_a_second_train_of_an_equal_static_config_compiles_nothing(tmp_path, count_compiles):
-    # As in a fresh process: no component built and no small program compiled before.
-    make_components.cache_clear()
-    jax.clear_caches()
-    first = train(TINY, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
+    # A config no other test builds: as in a fresh process, no component of it is built and
+    # no small program of its shapes compiled before.
+    config = dataclasses.replace(TINY, hidden_sizes=(16, 12))
+    first = train(config, HyperParams(), seed=0, out_dir=tmp_path / "a", progress=False)
     # init and the chunk, and nothing eager before them (each would be a compile of its own)
     assert len(count_compiles) == 2
     count_compiles.clear()
     second = train(
-        TINY, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "b", progress=False
+        config, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "b", progress=False
     )
     assert count_compiles == []
     assert second.compile_s < first.compile_s
     # The reused program ran the second run's own seed and hyperparameters.
     assert not np.array_equal(first.state.params, second.state.params)
     alone = train(
-        TINY, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "c", progress=False
+        config, HyperParams(ent_coef=0.01, lr=1e-3), seed=5, out_dir=tmp_path / "c", progress=False
     )
     np.testing.assert_array_equal(second.state.params, alone.state.params)
 

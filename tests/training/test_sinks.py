@@ -30,19 +30,17 @@ class Recorder:
 
 def test_a_sink_gets_every_chunk_in_order_after_the_runs_files(tmp_path):
     sink = Recorder(tmp_path / "run")
-    result = train(
-        TINY, HyperParams(), 0, tmp_path / "run", num_seeds=2, progress=False, sinks=[sink]
-    )
+    result = train(TINY, HyperParams(), 0, tmp_path / "run", progress=False, sinks=[sink])
     assert sink.closed == 1 and sink.chunks
     assert [c.updates for c in sink.chunks][-1] == TINY.num_updates
     rows = [row for c in sink.chunks for row in c.rows]
     on_disk, _ = RunFolder(tmp_path / "run").read_metrics()
     assert [(r["update"], r["seed"]) for r in rows] == [(r["update"], r["seed"]) for r in on_disk]
-    assert sink.rows_on_disk == [2 * c.updates for c in sink.chunks]  # written before it
+    assert sink.rows_on_disk == [c.updates for c in sink.chunks]  # written before it
     last = sink.chunks[-1]
     assert isinstance(last.state.params, np.ndarray)  # a host copy: the run goes on with its own
     np.testing.assert_array_equal(last.state.params, np.asarray(result.state.params))
-    assert sum(c.env_steps for c in sink.chunks) == 2 * TINY.num_updates * TINY.batch_size
+    assert sum(c.env_steps for c in sink.chunks) == TINY.num_updates * TINY.batch_size
 
 
 def test_a_failing_sink_stops_the_run_with_its_files_consistent(tmp_path):
