@@ -137,17 +137,31 @@ def evaluate_gymnasium(
                 for i, sub in enumerate(env.envs):
                     twin.inject(sub, {f: float(getattr(rows, f)[i]) for f in twin.fields})
                 obs = np.stack([twin.observe(sub) for sub in env.envs])
+            obs = np.array(obs, env.single_observation_space.dtype)
             total, alive, t = np.zeros(n), np.ones(n, bool), 0
             while alive.any():  # until gymnasium's TimeLimit (or a termination) ends each one
                 action = act(params, stats, jnp.asarray(obs), act_key(keys, t))
                 # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
                 action = np.asarray(action, env.single_action_space.dtype)
                 with env_call(env_id, "step"):
-                    obs, reward, terminated, truncated, _ = env.step(action)
-                    total += np.where(alive, np.asarray(reward, np.float64).reshape(n), 0.0)
-                    alive &= ~(np.asarray(terminated, bool) | np.asarray(truncated, bool))
+                    _step_alive(env, action, alive, obs, total)
                 t += 1
         finally:
             env.close()
         returns.append(total)
     return EvalResult(np.concatenate(returns), "gymnasium")
+
+
+def _step_alive(env, action: np.ndarray, alive: np.ndarray, obs: np.ndarray, total: np.ndarray):
+    """Steps the vector env's episodes still running, in place: `obs [N, ...]`, `total [N]`
+    (float64 returns) and `alive [N]`.
+
+    An ended episode's env is left alone (the vector env's own step would reset and step it
+    for nothing); the policy still sees the whole batch, its ended rows frozen, so that each
+    running row's action is the one a call on the same batch shape gives.
+    """
+    for i in np.flatnonzero(alive):
+        sub_obs, reward, terminated, truncated, _ = env.envs[i].step(action[i])
+        obs[i] = sub_obs
+        total[i] += float(reward)
+        alive[i] = not (terminated or truncated)

@@ -155,3 +155,28 @@ def test_x64_host_loop_matches_gymnasium_episode_by_episode(untrained, stochasti
     ours = evaluate_jax(act, params, None, ENV, 12, 0, host_loop=True, **starts).returns
     ref = evaluate_gymnasium(act, params, None, "Pendulum-v1", 12, 0, **starts).returns
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9)
+
+
+def test_each_episode_is_stepped_until_it_ends_and_no_further(monkeypatch):
+    """Episodes of different lengths in one batch: each return is that of the same episode
+    played alone in gymnasium, and an ended episode's env is not stepped again."""
+    import gymnasium
+    from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+
+    steps = []
+    step = CartPoleEnv.step
+    monkeypatch.setattr(CartPoleEnv, "step", lambda self, a: steps.append(1) or step(self, a))
+
+    def lean(params, stats, obs, key):  # push towards the pole's lean: episodes that vary
+        return (obs[:, 2] > 0).astype(jnp.int32)
+
+    returns = evaluate_gymnasium(lean, None, None, "CartPole-v1", 6, seed=10).returns
+    assert len(set(returns.tolist())) > 1  # the batch's episodes end at different steps
+    assert len(steps) == returns.sum()  # CartPole pays 1 per step: no step after an end
+    for i, expected in enumerate(returns):
+        alone, total, done = gymnasium.make("CartPole-v1"), 0.0, False
+        obs, _ = alone.reset(seed=10 + i)
+        while not done:
+            obs, reward, terminated, truncated, _ = alone.step(int(obs[2] > 0))
+            total, done = total + reward, terminated or truncated
+        assert total == expected
