@@ -157,13 +157,16 @@ def dynamics(
     same_end_count = 0
     rng = np.random.default_rng(seed + 1)  # the episodes' own stream
     ended = {"terminated": 0, "truncated": 0}
+    episodes = []  # (start, actions), drawn in turn from the episodes' stream
     for _ in range(num_episodes):
         start = twin.episode_start(rng, params)
         if not x64:
             start = {f: float(np.float32(v)) for f, v in start.items()}
-        actions = twin.episode_actions(rng, horizon + 10, env.action_space)
+        episodes.append((start, twin.episode_actions(rng, horizon + 10, env.action_space)))
+    states = bridge.episode_states(env, params, twin.fields, [start for start, _ in episodes])
+    for (start, actions), state in zip(episodes, states, strict=True):
         g = bridge.gymnasium_episode(twin, reference, start, actions)
-        j = bridge.jaxppo_episode(env, params, twin.fields, start, actions)
+        j = bridge.jaxppo_episode(env, params, twin.fields, start, actions, state)
         ended["terminated"] += int(g.terminated[-1])
         ended["truncated"] += int(g.truncated[-1] and not g.terminated[-1])
         err = bridge.episode_errors(j, g)

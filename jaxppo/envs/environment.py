@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from typing import Any, Generic, TypeVar
 
@@ -81,7 +82,7 @@ class Environment(Generic[TState, TParams]):
         values = {k: jnp.asarray(v) for k, v in values.items()}
         n = int(next(iter(values.values())).shape[0])
         keys = jax.random.split(jax.random.key(0), n)
-        _, template = jax.vmap(self.reset, in_axes=(0, None))(keys, params)
+        _, template = _batch_reset(self)(keys, params)
         unknown = sorted(set(values) - {f.name for f in dataclasses.fields(template)})
         if unknown:
             raise ValueError(f"{self.id}: the state has no field {unknown[0]!r}")
@@ -98,3 +99,11 @@ class Environment(Generic[TState, TParams]):
           `(obs, state, reward, terminated, truncated, info)`, as gymnasium's `step` does.
         """
         raise NotImplementedError
+
+
+@functools.lru_cache(maxsize=32)
+def _batch_reset(env: Environment):
+    """`env.reset` vmapped over keys and jitted, once per env: `state_from`'s template, one
+    compiled program per batch size (run eagerly, every one of a reset's operations would be
+    traced and compiled on its own for each new batch size)."""
+    return jax.jit(jax.vmap(env.reset, in_axes=(0, None)))

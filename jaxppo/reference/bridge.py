@@ -151,14 +151,30 @@ def gymnasium_episode(
     )
 
 
+def episode_states(
+    env: Environment, params: Any, fields: tuple[str, ...], starts: list[dict[str, float]]
+) -> list[Any]:
+    """Each start (`field -> value`) as jaxppo's state for `jaxppo_episode`, the batch built
+    by one `state_from` (a call per episode would trace and dispatch a reset each time)."""
+    dtype = float_dtype()
+    values = {f: jnp.asarray([start[f] for start in starts], dtype) for f in fields}
+    batch = jax.device_get(env.state_from(values, params))
+    return [jax.tree_util.tree_map(lambda x, i=i: x[i], batch) for i in range(len(starts))]
+
+
 def jaxppo_episode(
-    env: Environment, params: Any, fields: tuple[str, ...], start: dict[str, float], actions
+    env: Environment,
+    params: Any,
+    fields: tuple[str, ...],
+    start: dict[str, float],
+    actions,
+    state: Any = None,
 ) -> EpisodeTrace:
     """The same open-loop episode with jaxppo's env, as one `lax.scan`, cut where gymnasium
-    would stop (at the first terminated or truncated step)."""
-    dtype = float_dtype()
-    state = env.state_from({f: jnp.asarray([start[f]], dtype) for f in fields}, params)
-    state = jax.tree_util.tree_map(lambda x: x[0], state)
+    would stop (at the first terminated or truncated step); `state`, when given, is `start`
+    as `episode_states` built it."""
+    if state is None:
+        (state,) = episode_states(env, params, fields, [start])
     keys = jax.random.split(jax.random.key(1), len(actions))
     run = _open_loop(env, tuple(fields))
     values, reward, obs, terminated, truncated = run(state, keys, jnp.asarray(actions), params)
