@@ -42,23 +42,23 @@ def empty_transition(
     num_envs: int,
     obs_shape: tuple[int, ...],
     distribution: ActionDistribution,
+    zeros=jnp.zeros,
 ) -> Transition:
     """Zeros shaped and typed like one rollout, leaves `[T, B, ...]` (e.g. to compile `learn`
-    ahead of time without collecting a rollout)."""
+    ahead of time without collecting a rollout); `zeros=np.zeros` gives host buffers to fill
+    in place, one array per leaf."""
     batch = (num_steps, num_envs)
-    obs = jnp.zeros(batch + tuple(obs_shape), jnp.float32)
-    scalar = jnp.zeros(batch, jnp.float32)
-    flag = jnp.zeros(batch, bool)
+    obs = batch + tuple(obs_shape)
     return Transition(
-        obs=obs,
-        action=jnp.zeros(batch + distribution.action_shape, distribution.action_dtype),
-        log_prob=scalar,
-        value=scalar,
-        reward=scalar,
-        terminated=flag,
-        truncated=flag,
-        final_obs=obs,
-        episode_return=scalar,
+        obs=zeros(obs, jnp.float32),
+        action=zeros(batch + distribution.action_shape, distribution.action_dtype),
+        log_prob=zeros(batch, jnp.float32),
+        value=zeros(batch, jnp.float32),
+        reward=zeros(batch, jnp.float32),
+        terminated=zeros(batch, bool),
+        truncated=zeros(batch, bool),
+        final_obs=zeros(obs, jnp.float32),
+        episode_return=zeros(batch, jnp.float32),
     )
 
 

@@ -23,7 +23,7 @@ from jaxppo.errors import EnvFailed, env_call
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats
-from jaxppo.ppo.rollout import EnvCarry, Transition
+from jaxppo.ppo.rollout import EnvCarry, Transition, empty_transition
 from jaxppo.reference.gym_env import make_gymnasium
 
 
@@ -150,47 +150,34 @@ class GymnasiumRollout:
         noise = np.asarray(self.distribution.draw_noise(noise_key, (num_steps, self.num_envs)))
         obs = np.asarray(carry.obs, np.float32)
         running = np.asarray(carry.episode_return, np.float32).copy()
-        rows = {name: [] for name in Transition._fields}
-        for t in range(num_steps):
-            action, env_action, log_prob, value = (
-                np.asarray(x) for x in self._act(params, stats, obs, noise[t])
-            )
-            # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
-            env_action = env_action.astype(self.env.single_action_space.dtype)
-            with env_call(self.env_id, "step"), _no_worker_reports():
-                next_obs, reward, terminated, truncated, info = self.env.step(env_action)
-                reward = np.asarray(reward, np.float32).reshape(self.num_envs)
-                terminated = np.asarray(terminated, bool).reshape(self.num_envs)
-                truncated = np.asarray(truncated, bool).reshape(self.num_envs)
-                next_obs = self._checked_obs(next_obs, "step")
-                final_obs = next_obs.copy()  # and the final observations of ended episodes
-                ended = np.flatnonzero(info.get("_final_obs", np.zeros(self.num_envs, bool)))
-                for i in ended:
-                    final_obs[i] = info["final_obs"][i]
-            running += reward
-            done = terminated | truncated
-            for name, value_t in (
-                ("obs", obs),
-                ("action", action),
-                ("log_prob", log_prob),
-                ("value", value),
-                ("reward", reward),
-                ("terminated", terminated),
-                ("truncated", truncated),
-                ("final_obs", final_obs),
-                ("episode_return", np.where(done, running, 0.0)),
-            ):
-                rows[name].append(value_t)
-            running = np.where(done, 0.0, running).astype(np.float32)
-            obs = next_obs
-        dtypes = {"terminated": bool, "truncated": bool, "action": self.distribution.action_dtype}
-        traj = Transition(
-            **{
-                name: jnp.asarray(np.stack(values).astype(dtypes.get(name, np.float32)))
-                for name, values in rows.items()
-            }
+        # Host buffers `[T, B, ...]` filled row by row, then moved to the device in one call.
+        rows = empty_transition(
+            num_steps, self.num_envs, self._obs_shape[1:], self.distribution, zeros=np.zeros
         )
-        return EnvCarry((), jnp.asarray(obs), jnp.asarray(running)), traj
+        action_dtype = self.env.single_action_space.dtype
+        with _no_worker_reports():
+            for t in range(num_steps):
+                action, env_action, rows.log_prob[t], rows.value[t] = self._act(
+                    params, stats, obs, noise[t]
+                )
+                rows.obs[t], rows.action[t] = obs, action
+                # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a
+                # Box).
+                env_action = np.asarray(env_action).astype(action_dtype)
+                with env_call(self.env_id, "step"):
+                    next_obs, reward, terminated, truncated, info = self.env.step(env_action)
+                    rows.reward[t] = np.asarray(reward, np.float32).reshape(self.num_envs)
+                    rows.terminated[t] = np.asarray(terminated, bool).reshape(self.num_envs)
+                    rows.truncated[t] = np.asarray(truncated, bool).reshape(self.num_envs)
+                    obs = self._checked_obs(next_obs, "step")
+                    rows.final_obs[t] = obs  # and the final observations of ended episodes:
+                    for i in np.flatnonzero(info.get("_final_obs", ())):
+                        rows.final_obs[t, i] = info["final_obs"][i]
+                running += rows.reward[t]
+                done = rows.terminated[t] | rows.truncated[t]
+                rows.episode_return[t] = np.where(done, running, 0.0)
+                running[done] = 0.0
+        return EnvCarry((), jnp.asarray(obs), jnp.asarray(running)), jax.device_put(rows)
 
     def close(self) -> None:
         """Closes the envs; after a worker of an async vector env failed, its processes are
