@@ -52,6 +52,7 @@ sys.exit(main(["bench", "--quick", "--classic", "--out", sys.argv[1]]))
 
 _CHECK = """
 import dataclasses, sys
+from jaxppo import presets
 from jaxppo.check import suite
 from jaxppo.cli import main
 from jaxppo.check.parity import X64Sizes
@@ -60,8 +61,8 @@ suite.PLANS["quick"] = suite.CheckPlan(500, 2, 1000, 10, 20, None, 2, 2, False,
                                        x64=X64Sizes(100, 2, 5, 10))
 # Learning parity trains the env's preset for its own budget: the shared run's config, whose
 # program the run's cache holds.
-name = suite.preset_for_env("Pendulum-v1")
-suite.PRESETS[name] = dataclasses.replace(suite.PRESETS[name], config=TINY_RUN)
+name = presets.preset_for_env("Pendulum-v1")
+presets.PRESETS[name] = dataclasses.replace(presets.PRESETS[name], config=TINY_RUN)
 sys.exit(main(["check", "--quick", "--run", sys.argv[1], "--out", sys.argv[2]]))
 """
 

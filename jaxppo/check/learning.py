@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,6 +68,12 @@ class LearningRuns:
     seeds: int
     final_eval_episodes: int
 
+    @property
+    def at_preset_budget(self) -> bool:
+        """Whether the runs learn for the preset's own budget: their seed 0 is then the
+        preset's run of seed 0."""
+        return self.config.total_steps == PRESETS[self.preset_name].config.total_steps
+
 
 def learning_runs(plan, out: Path, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID):
     """The check's `LearningRuns` for `plan` (a `CheckPlan`); makes way for them (an earlier
@@ -87,19 +94,40 @@ def learning_runs(plan, out: Path, env_kwargs=(), env_id: str = parity.DEFAULT_E
     return runs
 
 
-def train_seeds(config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int):
-    """Trains seeds `0..seeds-1` into `root/seed-K` and scores each on gymnasium: `(curves
-    [(env_steps, episode_return)], final returns [seeds])`."""
+class SeedResult(NamedTuple):
+    """One trained seed of learning parity."""
+
+    run_dir: Path
+    curve: tuple[np.ndarray, np.ndarray]  # (env_steps [U], episode_return [U])
+    final: float  # its deterministic policy's mean return on gymnasium
+
+
+def train_seed(config: Config, hparams: HyperParams, seed: int, root: Path, eval_eps: int):
+    """Trains `seed` into `root/seed-K` and scores it on gymnasium: a `SeedResult`."""
     from jaxppo.training.trainer import train
 
-    curves, finals = [], []
-    for seed in range(seeds):
-        result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
-        curves.append((result.metrics["env_steps"][0], result.metrics["episode_return"][0]))
-        policy = parity.policy_functions(str(result.run_dir))
-        final = evaluate_gymnasium(*policy, config.env, eval_eps, 10_000, config.env_kwargs)
-        finals.append(final.mean)
-    return curves, np.asarray(finals)
+    result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
+    curve = (result.metrics["env_steps"][0], result.metrics["episode_return"][0])
+    policy = parity.policy_functions(str(result.run_dir))
+    final = evaluate_gymnasium(*policy, config.env, eval_eps, 10_000, config.env_kwargs)
+    return SeedResult(result.run_dir, curve, final.mean)
+
+
+def train_seeds(
+    config: Config, hparams: HyperParams, seeds: int, root: Path, eval_eps: int, done=()
+):
+    """Trains seeds `0..seeds-1` into `root/seed-K` (but those `done` already holds, the
+    `SeedResult`s of seeds `0..len(done)-1`) and scores each on gymnasium: `(curves
+    [(env_steps, episode_return)], final returns [seeds])`."""
+    results = [*done]
+    results += [train_seed(config, hparams, k, root, eval_eps) for k in range(len(done), seeds)]
+    return [r.curve for r in results], np.asarray([r.final for r in results])
+
+
+def train_first_jax_seed(runs: LearningRuns) -> SeedResult:
+    """The jax side's seed 0, trained ahead of the others: the check's policy under test when
+    none is given (`learning_parity(..., first=)` then trains only the rest)."""
+    return train_seed(runs.config, runs.hparams, 0, runs.root / "jax", runs.final_eval_episodes)
 
 
 def start_gymnasium_seeds(runs: LearningRuns) -> subprocess.Popen:
@@ -164,12 +192,15 @@ def learning_parity(
     gymnasium: subprocess.Popen,
     torch_curve: bool = False,
     env_id: str = parity.DEFAULT_ENV_ID,
+    first: SeedResult | None = None,
 ) -> tuple[Section, dict]:
-    """Trains the jax side's seeds here, then waits for the `gymnasium` process's; the
-    section passes when Welch's test of their final returns has p > 0.01."""
+    """Trains the jax side's seeds here (`first`, when given, is its seed 0, already
+    trained), then waits for the `gymnasium` process's; the section passes when Welch's test
+    of their final returns has p > 0.01."""
     config = runs.config
+    done = () if first is None else (first,)
     jax_curves, jax_final = train_seeds(
-        config, runs.hparams, runs.seeds, runs.root / "jax", runs.final_eval_episodes
+        config, runs.hparams, runs.seeds, runs.root / "jax", runs.final_eval_episodes, done
     )
     theirs = _gymnasium_result(gymnasium)
     if isinstance(theirs, str):

@@ -52,7 +52,7 @@ class CheckPlan:
 
 
 PLANS = {
-    "quick": CheckPlan(10_000, 50, 20_000, 100, 1000, 100_000, 5, 20, False),
+    "quick": CheckPlan(10_000, 50, 20_000, 100, 500, 50_000, 5, 20, False),
     "full": CheckPlan(
         10_000,
         50,
@@ -191,7 +191,9 @@ def run(
     """Runs the check of `env_id`; `env_kwargs` (a mapping or pairs) are its parameters;
     `say(line)` is told each section as it starts (the command prints them on stderr).
 
-    The policy under test is `run_dir`'s, or the env's preset trained first (in `out/runs/`).
+    The policy under test is `run_dir`'s, or else the env's preset trained first (in
+    `out/runs/`): learning parity's first jax seed when the plan learns for the preset's own
+    budget (the same run, trained once).
     Raises `ConfigError` before any work when the env has no twin, the kwargs are unknown or
     gymnasium cannot express them, or `run_dir` trained another env.
     """
@@ -228,11 +230,16 @@ def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_k
     """`run`'s sections, once its learning runs' gymnasium side has started."""
     from jaxppo.training.trainer import train
 
-    if run_dir is None:
+    first = None  # learning parity's first jax seed, when it is the policy under test
+    if run_dir is None and runs.at_preset_budget:  # the same run: trained once
+        say(f"training the policy under test (learning parity's seed 0, {runs.preset_name}) ...")
+        first = learning.train_first_jax_seed(runs)
+        run_dir = first.run_dir
+    elif run_dir is None:
         run_dir = out / "runs" / f"policy-{learning.system_name(env_id, env_kwargs)}"
         if not RunFolder(run_dir).checkpoint_path.exists():
-            say(f"training the policy under test ({preset_for_env(env_id)} preset) ...")
-            preset = PRESETS[preset_for_env(env_id)]
+            say(f"training the policy under test ({runs.preset_name} preset) ...")
+            preset = PRESETS[runs.preset_name]
             config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
     policy = parity.policy_functions(str(run_dir))
@@ -248,7 +255,9 @@ def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_k
             policy, plan.injected_starts, plan.eval_episodes, **on_env
         )
         say(f"learning parity: {plan.seeds} seeds on each backend ...")
-        learned, curves = learning.learning_parity(runs, gymnasium_seeds, plan.torch_curve, env_id)
+        learned, curves = learning.learning_parity(
+            runs, gymnasium_seeds, plan.torch_curve, env_id, first
+        )
         say("the x64 sections (their own process, started first) ...")
         x64 = _x64_sections(x64_process)
     finally:
