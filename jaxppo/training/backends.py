@@ -22,13 +22,9 @@ class Backend(NamedTuple):
 
     name: str
     resumable: bool
-    check: Callable[[RunSpec], None]  # one-line ConfigError for what it cannot train
+    check: Callable[[RunSpec], None] | None  # one-line ConfigError for what it cannot train
     # (spec, chunk length, before_compile) -> the run's program
     compile: Callable[[RunSpec, int, Callable[[], None] | None], Program]
-
-
-def _check_jax(spec: RunSpec) -> None:
-    del spec  # any config `Config.validate` admits
 
 
 def _compile_jax(spec, length, before_compile) -> Program:
@@ -58,7 +54,7 @@ def _compile_gymnasium(spec, length, before_compile) -> Program:
 
 
 BACKENDS = {
-    "jax": Backend("jax", True, _check_jax, _compile_jax),
+    "jax": Backend("jax", True, None, _compile_jax),  # trains any config `validate` admits
     "gymnasium": Backend("gymnasium", False, _check_gymnasium, _compile_gymnasium),
 }
 
@@ -76,7 +72,8 @@ def check_backend(spec: RunSpec, resume: bool) -> None:
         raise ConfigError(
             "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
         )
-    backend.check(spec)
+    if backend.check is not None:
+        backend.check(spec)
 
 
 def resume_hint(spec: RunSpec, folder) -> str:

@@ -8,6 +8,7 @@ checkpoint (in that order: see `store.run_folder`), and stops on NaN/inf.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -154,9 +155,11 @@ def train_locked(
     except EnvFailed as e:
         raise EnvFailed(f"{e}; {_what_is_kept(folder, files.saved)}") from None
     finally:
-        program.close()
-        for sink in outputs:
-            sink.close()
+        # Every one is closed even if one's close raises (the first error then propagates).
+        with contextlib.ExitStack() as closing:
+            closing.callback(program.close)
+            for sink in outputs:
+                closing.callback(sink.close)
     run_s = time.perf_counter() - run_start
 
     columns = rows_to_columns(rows, members)

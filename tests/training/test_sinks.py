@@ -58,3 +58,18 @@ def test_sinks_over_processes_are_refused_before_anything_is_written(tmp_path):
         train(TINY, HyperParams(), 0, tmp_path / "run", num_seeds=2, processes=2,
               progress=False, sinks=[Recorder()])  # fmt: skip
     assert not (tmp_path / "run").exists()
+
+
+class BreaksOnClose(Recorder):
+    def close(self):
+        super().close()
+        raise RuntimeError("its close broke")
+
+
+def test_a_sink_whose_close_raises_leaves_every_other_sink_closed(tmp_path):
+    broken, after = BreaksOnClose(), Recorder()
+    with pytest.raises(RuntimeError, match="its close broke"):
+        train(TINY, HyperParams(), 0, tmp_path / "run", progress=False, sinks=[broken, after])
+    assert broken.closed == 1 and after.closed == 1
+    rows, _ = RunFolder(tmp_path / "run").read_metrics()
+    assert len(rows) == TINY.num_updates  # the run had finished: its files are whole
