@@ -134,6 +134,11 @@ def load_run_curves(path: str | Path, name: str, x_axis: str = "steps") -> list[
         rows = read_shard_rows(folder, spec)
     members = set(spec.members)
     rows = [r for r in rows if (r["combo"], r["seed"]) in members]
+    if not rows and folder.checkpoint_path.exists():  # it trained: its metrics went missing
+        state = "is missing" if not folder.metrics_path.exists() else "holds no rows"
+        raise RunFolderError(
+            f"{str(folder.path)!r} has a checkpoint but its metrics.csv {state}: no curve to draw"
+        )
     if not rows:
         raise RunFolderError(f"{str(folder.path)!r} has no metrics yet (no update has finished)")
     updates = sorted({r["update"] for r in rows})

@@ -214,6 +214,25 @@ def test_plot_refuses_a_run_whose_config_json_was_edited(finished_run, tmp_path,
     assert not (tmp_path / "plot.png").exists()
 
 
+def test_a_run_with_its_checkpoint_but_no_metrics_says_so(finished_sweep, tmp_path, capsys):
+    """A sweep's run folder whose metrics.csv went missing (or was emptied) after training:
+    the message names the missing file, not an update that never finished."""
+    import shutil
+
+    sweep, _ = finished_sweep
+    group = shutil.copytree(sweep / "runs" / "all", tmp_path / "group")
+    assert RunFolder(group).checkpoint_path.exists()
+    (group / "metrics.csv").unlink()
+    assert main(["plot", str(group), "--out", str(tmp_path / "a.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "metrics.csv" in err and "no update" not in err, err
+    (group / "metrics.csv").write_text("")
+    assert main(["plot", str(group), "--out", str(tmp_path / "b.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "metrics.csv" in err and "no update" not in err, err
+    assert not (tmp_path / "a.png").exists() and not (tmp_path / "b.png").exists()
+
+
 def test_plot_of_a_sweep_folder_draws_its_runs(finished_sweep, tmp_path, capsys):
     sweep, _ = finished_sweep
     out = tmp_path / "sweep_plot.png"
