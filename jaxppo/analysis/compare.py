@@ -228,13 +228,18 @@ def plot_curves(
     return save_figure(curves_figure(curves, x_axis, title), out)
 
 
-def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = ""):
-    """Each curve's mean return in its own colour (and, past ten, line style), a band
-    across seeds for multi-seed ones; the legend outside the axes. Returns the open figure."""
+BANDED_CURVES = 4  # past this many curves their bands hide one another: lines only
+
+
+def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = "", colors=None):
+    """Each curve's mean return in its own colour (`colors`, one per curve, or distinct
+    ones) and, past ten, line style; a band across seeds for multi-seed ones when there are
+    at most `BANDED_CURVES`; the legend outside the axes. Returns the open figure."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(9.0, 4.2), dpi=120)
-    colors = distinct_colors(len(curves))
+    colors = distinct_colors(len(curves)) if colors is None else list(colors)
     banded = False
+    bands = len(curves) <= BANDED_CURVES
     for k, c in enumerate(curves):
         color, style = colors[k], LINESTYLES[(k // 10) % len(LINESTYLES)]
         keep = np.isfinite(c.mean)
@@ -242,7 +247,7 @@ def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = "
         few = keep.sum() < 3  # a line of one point would not show: mark the points
         ax.plot(c.x[keep], c.mean[keep], lw=1.6, color=color, ls=style, label=label,
                 marker="o" if few else None, ms=3)  # fmt: skip
-        if len(c.seeds) > 1:
+        if len(c.seeds) > 1 and bands:
             band_label = None if banded else BAND_LABEL  # once: every band is the same kind
             banded = True
             ax.fill_between(
@@ -254,6 +259,8 @@ def curves_figure(curves: Sequence[Curve], x_axis: str = "steps", title: str = "
                 lw=0,
                 label=band_label,
             )
+    if not bands and any(len(c.seeds) > 1 for c in curves):
+        ax.plot([], [], ls="", label=f"(no seed bands past {BANDED_CURVES} curves)")
     draw_solved(ax, _solved_line({c.env for c in curves}))
     ax.set_xlabel(X_LABELS[x_axis])
     if x_axis == "steps":

@@ -1,10 +1,10 @@
 """sweep.png: a sweep's final returns against each swept field, one panel per field.
 
-Every combination has its own colour and marker in every panel (named in one legend beside
-the panels), so the points of a grid that share a value, say `lr=1e-3` with two entropy
-coefficients, are told apart; they are also set a little apart sideways. Traced
-hyperparameters are numeric axes (log-scaled when they span a decade); static fields
-(`num_envs`, `hidden_sizes`) are categories, one tick per group.
+Every combination has its own colour (the one curves.png gives it) and marker in every panel
+(named in one legend beside the panels), so the points of a grid that share a value, say
+`lr=1e-3` with two entropy coefficients, are told apart; they are also set a little apart
+sideways. Traced hyperparameters are numeric axes (log-scaled when they span a decade);
+static fields (`num_envs`, `hidden_sizes`) are categories, one tick per group.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def sweep_figure(report: Report, title: str = "jaxppo sweep"):
         squeeze=False,
         gridspec_kw={"width_ratios": [1.0] * len(panels) + [0.8]},
     )
-    styles = list(zip(distinct_colors(len(shown)), _markers(len(shown)), strict=True))
+    colors = combination_colors(report)
+    styles = [(colors[r.label()], m) for r, m in zip(shown, _markers(len(shown)), strict=True)]
     for ax, name in zip(axes[0], panels, strict=False):
         if name in report.static:
             _static_panel(ax, name, shown, styles)
@@ -56,6 +57,13 @@ def sweep_figure(report: Report, title: str = "jaxppo sweep"):
     fig.suptitle(title)
     _thin_tick_labels(fig)
     return fig
+
+
+def combination_colors(report: Report) -> dict:
+    """Each combination's colour by its label, from its place in the report (ranked best
+    first, then the unranked): sweep.png and curves.png draw a combination in the same one."""
+    labels = [r.label() for r in report.results]
+    return dict(zip(labels, distinct_colors(len(labels)), strict=True))
 
 
 def _order(value) -> tuple:

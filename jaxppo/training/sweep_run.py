@@ -196,8 +196,10 @@ def sweep_title(plan: SweepPlan) -> str:
 
 
 def _curves_figure(folder: SweepFolder, plan: SweepPlan, report, title: str):
-    """Every combination's learning curve (mean over its seeds), every group in one figure."""
+    """Every combination's learning curve (mean over its seeds), every group in one figure,
+    in the report's order (best first) and in the colour sweep.png gives it."""
     from jaxppo.analysis.compare import curves_figure, load_run_curves
+    from jaxppo.analysis.sweep_plot import combination_colors
 
     labels = {(r.group, tuple(sorted(r.combo.items()))): r.label() for r in report.results}
     curves = []
@@ -205,4 +207,7 @@ def _curves_figure(folder: SweepFolder, plan: SweepPlan, report, title: str):
         mine = load_run_curves(folder.run_folder(group.label).path, "")
         for combo, curve in zip(group.spec.combos, mine, strict=True):
             curves.append(curve._replace(name=labels[(group.label, combo)]))
-    return curves_figure(curves, "steps", title)
+    colors = combination_colors(report)
+    order = list(colors)
+    curves.sort(key=lambda c: order.index(c.name))
+    return curves_figure(curves, "steps", title, [colors[c.name] for c in curves])

@@ -145,3 +145,62 @@ def test_a_sweep_runs_curve_title_names_what_was_swept():
     assert "sweep of ent_coef x lr" in title and "2 combinations" in title and "seeds 0-3" in title
     plain = RunSpec(preset.config, preset.hparams)
     assert curve_title(plain) == f"{preset.config.env} (seed 0)"
+
+
+def _line_colors(fig) -> dict:
+    ax = fig.axes[0]
+    return {
+        line.get_label(): matplotlib.colors.to_hex(line.get_color())
+        for line in ax.get_lines()
+        if not line.get_label().startswith("_")
+    }
+
+
+def test_a_combination_has_the_same_colour_in_sweep_png_and_curves_png(finished_sweep):
+    """A finished 2 x 2 sweep of 2 seeds: each combination's colour in sweep.png's legend is
+    its line's in curves.png, whose curves come best first."""
+    from jaxppo.store.sweep_folder import SweepFolder
+    from jaxppo.training import sweep_run
+
+    folder = SweepFolder(finished_sweep[0])
+    plan = folder.read_plan()
+    report = sweep_run.read_report(folder, plan)
+    fig = sweep_figure(report)
+    (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    in_sweep = {
+        text.get_text(): matplotlib.colors.to_hex(handle.get_color())
+        for text, handle in zip(legend.get_texts(), legend.legend_handles, strict=True)
+    }
+    pyplot().close(fig)
+    fig = sweep_run._curves_figure(folder, plan, report, "title")
+    labels = [r.label() for r in report.results]
+    in_curves = {  # the combinations' lines (the solved line aside), by combination
+        name.split(" (mean of")[0]: color
+        for name, color in _line_colors(fig).items()
+        if name.split(" (mean of")[0] in labels
+    }
+    pyplot().close(fig)
+    assert list(in_curves) == labels  # best first
+    assert len(in_sweep) == 4 and len(set(in_sweep.values())) == 4
+    assert in_curves == in_sweep
+
+
+def test_past_four_curves_there_are_lines_and_no_seed_bands():
+    """Six combinations' bands hid one another: past four curves, lines only, and the legend
+    says the bands were left out."""
+    from jaxppo.analysis.compare import BANDED_CURVES, Curve, curves_figure
+
+    x = np.arange(1.0, 11.0)
+
+    def curve(k):
+        return Curve(f"c{k}", "Pendulum-v1", (0, 1), x, -x * k, -x * k - 5, -x * k + 5)
+
+    for n in (BANDED_CURVES, BANDED_CURVES + 2):
+        fig = curves_figure([curve(k) for k in range(n)])
+        ax = fig.axes[0]
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        if n <= BANDED_CURVES:
+            assert len(ax.collections) == n and not any("no seed bands" in t for t in labels)
+        else:
+            assert not ax.collections and any("no seed bands" in t for t in labels)
+        pyplot().close(fig)
