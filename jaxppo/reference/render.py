@@ -144,6 +144,7 @@ def check_dependencies() -> None:
     # rgb_array rendering needs no display: SDL's dummy driver keeps it from looking for one
     # (and from printing about it); pygame's import banner is hidden as well.
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # a headless machine's ALSA complains
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
         importlib.import_module("pygame")
@@ -172,30 +173,54 @@ def annotate(frame: np.ndarray, label: str, size: int | None) -> np.ndarray:
         image = image.resize((size, height), Image.Resampling.LANCZOS)
     draw = ImageDraw.Draw(image)
     text_size = max(10, image.width // 22)
-    draw.text((text_size // 2, text_size // 3), label, fill=(0, 0, 0), font=_font(text_size))
+    # White with a black outline: readable on a light scene and on a dark one alike.
+    draw.text(
+        (text_size // 2, text_size // 3),
+        label,
+        fill=(255, 255, 255),
+        font=_font(text_size),
+        stroke_width=max(1, text_size // 8),
+        stroke_fill=(0, 0, 0),
+    )
     return np.asarray(image)
 
 
-def add_caption(frame: np.ndarray, lines: tuple[str, ...]) -> np.ndarray:
-    """`frame [H, W, 3]` with `lines` on a light band at its foot, each line's font shrunk
-    until the longest fits the width (a run folder's name is long)."""
+def caption_band(width: int, lines: tuple[str, ...]) -> np.ndarray:
+    """`[h, width, 3]`: `lines` on a light band (`h` even, for MP4), each line's font shrunk
+    until the longest fits the width (a run folder's name is long); no lines, a blank band
+    of the same height."""
     from PIL import Image, ImageDraw
 
-    image = Image.fromarray(np.ascontiguousarray(frame))
-    draw = ImageDraw.Draw(image)
-    margin = max(2, image.width // 50)
-    size = max(8, image.width // 30)
-    while size > 6 and max(draw.textlength(line, font=_font(size)) for line in lines) > (
-        image.width - 2 * margin
+    margin = max(2, width // 50)
+    size = max(8, width // 30)
+    # The band's height follows the width alone, so that a blank band matches a captioned one.
+    height = (2 * margin + (size + size // 3) * max(1, len(lines)) + 1) // 2 * 2
+    draw = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    shown = [line for line in lines if line]
+    while (
+        size > 6
+        and shown
+        and max(draw.textlength(t, font=_font(size)) for t in shown) > (width - 2 * margin)
     ):
         size -= 1
-    font = _font(size)
-    step = size + size // 3
-    top = image.height - margin - step * len(lines)
-    draw.rectangle((0, top - margin, image.width, image.height), fill=(225, 225, 225))
+    font, step = _font(size), size + size // 3
+    band = Image.new("RGB", (width, height), (225, 225, 225))
+    draw = ImageDraw.Draw(band)
     for i, line in enumerate(lines):
-        draw.text((margin, top + i * step), line, fill=(0, 0, 0), font=font)
-    return np.asarray(image)
+        draw.text((margin, margin + i * step), line, fill=(0, 0, 0), font=font)
+    return np.asarray(band)
+
+
+def add_caption(frames: list[np.ndarray], lines: tuple[str, ...]) -> list[np.ndarray]:
+    """Each frame `[H, W, 3]` over a band at its foot, below the scene rather than over it:
+    the first frame's band holds `lines`, the others' are blank (a GIF's frames share one
+    size)."""
+    if not frames:
+        return frames
+    width = frames[0].shape[1]
+    first = caption_band(width, lines)
+    blank = caption_band(width, ("",) * len(lines))
+    return [np.concatenate([f, first if i == 0 else blank]) for i, f in enumerate(frames)]
 
 
 def gif_durations(frames: int, fps: float) -> list[int]:
@@ -210,8 +235,9 @@ def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
     frame on its own costs ten times as long, and makes colours flicker)."""
     from PIL import Image
 
-    images = [Image.fromarray(frame) for frame in frames]
-    sample = images[:: max(1, len(images) // 8)]
+    # A sample of the frames sets the palette; each frame is then coded as it is read (a
+    # list of every frame as an RGB image beside the frames held the episode twice more).
+    sample = [Image.fromarray(frame) for frame in frames[:: max(1, len(frames) // 8)]]
     sheet = Image.new("RGB", (sum(im.width for im in sample), max(im.height for im in sample)))
     x = 0
     for im in sample:
@@ -224,7 +250,10 @@ def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
         if min(rgb[i : i + 3]) >= 250:
             rgb[i : i + 3] = [255, 255, 255]
     palette.putpalette(rgb)
-    coded = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    coded = [
+        Image.fromarray(frame).quantize(palette=palette, dither=Image.Dither.NONE)
+        for frame in frames
+    ]
     coded[0].save(
         path,
         save_all=True,
@@ -295,7 +324,6 @@ def render_episode(
     finally:
         env.close()
     caption = caption_lines(config.env, seed, run_name, trained_seed)
-    if frames:
-        frames[0] = add_caption(frames[0], caption)
+    frames = add_caption(frames, caption)
     _write(path, frames, fps)
     return RenderResult(path, len(frames), float(fps), total, tuple(labels), caption)

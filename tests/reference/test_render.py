@@ -70,14 +70,15 @@ def test_gif_of_one_episode(run_dir, tmp_path, capsys):
     assert main(["eval", str(run_dir), "--render", str(out), "--seed", "1"]) == 0
     printed = capsys.readouterr().out
     frames, durations = gif_frames(out)
-    assert len(frames) == 200 and frames[0].shape == (500, 500, 3)
+    # gymnasium's 500 x 500 scene over the caption's band (below it, not over it).
+    assert len(frames) == 200 and frames[0].shape[1:] == (500, 3) and frames[0].shape[0] > 500
     # GIF durations are whole centiseconds: 30 and 40 ms, averaging 30 fps.
     assert set(durations) <= {30, 40}
     assert len(frames) / (sum(durations) / 1000) == pytest.approx(30, abs=0.05)
     expected, frame_100 = played(run_dir, trained_seed=0, reset_seed=1, steps=100)
     assert f"episode return {expected:.1f}" in printed and str(out) in printed
     # Frame 100 is gymnasium's drawing after step 100 (below the label; up to the palette).
-    below = slice(60, None)
+    below = slice(60, 500)
     diff = np.abs(frames[99][below].astype(int) - frame_100[below].astype(int))
     assert diff.mean() < 2.0
     assert (frames[99][:40] < 100).any()  # the label is drawn at the top
@@ -91,15 +92,18 @@ def test_first_frame_names_the_run_env_and_seeds(run_dir, tmp_path, capsys):
     caption = json.loads(capsys.readouterr().out)["caption"]
     assert caption == [f"run {run_dir.name}", "Pendulum-v1, trained seed 1, reset seed 3"]
     frames, _ = gif_frames(out)
-    # gymnasium's own frames after steps 1 and 2, uncaptioned; the caption is at the foot.
+    # gymnasium's own frames after steps 1 and 2: the caption's band is below the scene,
+    # which it leaves whole, and only the first frame's band holds it.
     plain = [played(run_dir, trained_seed=1, reset_seed=3, steps=t)[1] for t in (1, 2)]
-    foot = slice(-40, None)
+    foot = slice(440, 500)  # the scene's own foot
 
     def foot_diff(a, b):
         return np.abs(a[foot].astype(int) - b[foot].astype(int)).mean()
 
-    assert foot_diff(frames[0], plain[0]) > 10.0  # the caption's band and text
-    assert foot_diff(frames[1], plain[1]) < 2.0  # only the first frame is captioned
+    assert foot_diff(frames[0], plain[0]) < 2.0 and foot_diff(frames[1], plain[1]) < 2.0
+    first_band, second_band = frames[0][500:], frames[1][500:]
+    assert (first_band < 100).any()  # the caption's text
+    assert (second_band == second_band[0, 0]).all()  # a blank band of the same height
     # Without a run name or trained seed (a script's call): the env and the reset seed.
     run = load_run(run_dir)
     result = render.render_episode(
@@ -137,7 +141,8 @@ def test_render_size_scales_the_frames(run_dir, tmp_path, capsys):
     out = tmp_path / "small.gif"
     assert main(["eval", str(run_dir), "--render", str(out), "--render-size", "250"]) == 0
     frames, _ = gif_frames(out)
-    assert frames[0].shape == (250, 250, 3)
+    band = render.caption_band(250, ("a", "b")).shape[0]  # the caption's two lines
+    assert frames[0].shape == (250 + band, 250, 3)
 
 
 @pytest.mark.skipif(
@@ -211,3 +216,11 @@ def test_env_kwargs_are_respected_or_refused(run_dir, tmp_path):
     with pytest.raises(ConfigError, match="max_torque") as info:
         render.render_episode(stronger, state, tmp_path / "t.gif", seed=1)
     assert "\n" not in str(info.value) and not (tmp_path / "t.gif").exists()
+
+
+def test_the_label_reads_on_a_dark_scene_and_a_light_one():
+    """The step and return were drawn black, lost on a night sky: white, outlined in black."""
+    for shade in (0, 255):
+        frame = np.full((400, 600, 3), shade, np.uint8)
+        top = render.annotate(frame, "step 1/500   return 1.0", None)[:40]
+        assert (top > 200).all(axis=-1).any() and (top < 55).all(axis=-1).any()
