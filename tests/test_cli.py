@@ -429,3 +429,31 @@ def test_print_config_of_a_run_folder(tmp_path, capsys):
     path = tmp_path / "again.toml"
     path.write_text(printed)
     assert resolve(None, path, {}) == (preset.config, preset.hparams)
+
+
+def test_an_env_gymnasium_cannot_draw_is_refused_before_any_install_advice(
+    finished_run, tmp_path, monkeypatch, capsys
+):
+    """A gymnax run without pygame said "install .[render]" first, and only once that was
+    done that gymnax envs are not drawn: the refusal that holds whatever is installed comes
+    first."""
+    import shutil
+
+    pytest.importorskip("gymnax", reason="a gymnax run needs the gymnax extra")
+    run = shutil.copytree(finished_run, tmp_path / "run")
+    config = json.loads((run / "config.json").read_text())
+    config["env"] = "gymnax:Catch-bsuite"
+    (run / "config.json").write_text(json.dumps(config))
+
+    def no_pygame():
+        from jaxppo.errors import ConfigError
+
+        raise ConfigError("rendering needs pygame")
+
+    from jaxppo.reference import render
+
+    monkeypatch.setattr(render, "check_dependencies", no_pygame)
+    assert main(["eval", str(run), "--render", str(tmp_path / "e.gif")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no twin of gymnax:Catch-bsuite" in err, err
+    assert not (tmp_path / "e.gif").exists()

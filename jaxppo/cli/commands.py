@@ -215,6 +215,7 @@ def run_plot(args: argparse.Namespace) -> int:
 def run_render(args: argparse.Namespace) -> int:
     from jaxppo.analysis.policy import Policy, load_run
     from jaxppo.reference import render
+    from jaxppo.store.run_folder import RunFolder
     from jaxppo.store.spec import check_seed
 
     if args.stochastic:
@@ -224,9 +225,10 @@ def run_render(args: argparse.Namespace) -> int:
     check_seed(args.seed)
     render.check_output(args.render)  # refusals before the run is read
     render.check_size(args.render_size)
+    # What cannot be drawn at all is said before what to install to draw it.
+    render.check_renderable(RunFolder(args.run_dir).read_spec().config.env)
     render.check_dependencies()
     run = load_run(args.run_dir)
-    render.check_renderable(run.config.env)
     policy = Policy(run.config, run.seed_state(args.render_seed))
     trained = args.render_seed if args.render_seed is not None else run.spec.seeds[0]
     result = render.render_episode(
