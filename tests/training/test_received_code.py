@@ -76,3 +76,23 @@ def test_python_m_jaxppo_imports_no_module_lying_in_the_folder_it_runs_in(tmp_pa
     proc = jaxppo("train", *TINY_RUN_FLAGS, *args, cwd=work)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not marker.exists()
+
+
+def test_a_received_sweeps_plan_chooses_no_module_either(tmp_path, finished_sweep):
+    """sweep.json names each group's run (its env id included): `sweep --resume` and `plot`
+    of a received sweep admit its module as a run folder's commands do."""
+    import shutil
+
+    work, marker = tmp_path / "work", tmp_path / "imported"
+    work.mkdir()
+    _plant(work, "evil", marker)
+    sweep = tmp_path / "received"
+    shutil.copytree(finished_sweep[0], sweep, symlinks=True)
+    plan = json.loads((sweep / "sweep.json").read_text())
+    for group in plan["groups"]:
+        group["run"]["env"] = "gym:evil:Env"
+    (sweep / "sweep.json").write_text(json.dumps(plan))
+    for command in (("sweep", "--resume", sweep), ("plot", sweep, "--out", tmp_path / "p.png")):
+        line = one_line_error(jaxppo(*command, cwd=work), (2,))
+        assert "module 'evil' is not an installed package" in line, (command, line)
+        assert not marker.exists(), command
