@@ -203,7 +203,12 @@ def dynamics(
             "env parameters": describe_env_kwargs(env_kwargs),
             "injected steps": errors.steps,
             "of which hard cases": hard.size,
-            "max state error": errors.state,
+            # Scaled first: a hard case's state may be so large that its float32 spacing
+            # dwarfs any tolerance in the state's own units.
+            "max state error / the twin's float32 scale": float(
+                max((np.abs(ours.state[f] - ref.state[f]) / scale).max() for f in twin.fields)
+            ),
+            "max state error (unscaled, in the state's units)": errors.state,
             "states not bit-identical": errors.state_mismatches,
             "max reward error" + ("" if x64 else " (off knife edges)"): float(reward_gap.max()),
             "max obs error": errors.obs,
@@ -211,10 +216,7 @@ def dynamics(
             "terminated differs": errors.termination_mismatches,
             "of which at float32 knife edges": errors.termination_mismatches - flips,
             "cases at float32 knife edges (not compared)": int(edges.sum()),
-            "max state error, hard cases": hard_errors.state,
-            "max state error / the twin's float32 scale": float(
-                max((np.abs(ours.state[f] - ref.state[f]) / scale).max() for f in twin.fields)
-            ),
+            "max state error, hard cases (unscaled)": hard_errors.state,
             "episodes": num_episodes,
             "episodes ended by termination / truncation": (
                 f"{ended['terminated']} / {ended['truncated']}"

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxppo import envs
-from jaxppo.analysis.plotting import draw_solved
+from jaxppo.analysis.plotting import BAND_LABEL, draw_solved
+from jaxppo.analysis.stats import mean_band
 from jaxppo.check import article, learning, parity
 from jaxppo.check.parity import Section
 from jaxppo.config import Config
@@ -112,14 +113,15 @@ def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = No
         for steps, returns in runs:
             keep = np.isfinite(returns)
             ys.append(np.interp(grid, np.asarray(steps)[keep], np.asarray(returns)[keep]))
-        ys = np.asarray(ys)
-        mean, std = ys.mean(axis=0), ys.std(axis=0)
+        # A bootstrap band of the mean stays within the seeds' own returns (mean ± std went
+        # past CartPole's 500, a return no episode can reach).
+        mean, low, high = mean_band(np.asarray(ys))
         ax.plot(grid, mean, label=f"{name}, n={len(runs)}")
-        ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
+        ax.fill_between(grid, low, high, alpha=0.2)
     draw_solved(ax, solved)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("mean episode return (training)")
-    ax.set_title("Learning parity: mean ± std over seeds")
+    ax.set_title(f"Learning parity: mean over seeds, {BAND_LABEL}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
