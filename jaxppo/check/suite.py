@@ -96,6 +96,25 @@ def _x64_sections(proc: subprocess.Popen) -> list[Section]:
     return [Section(**d) for d in json.loads(stdout.strip().splitlines()[-1])]
 
 
+def learning_band(runs: list) -> tuple[np.ndarray, ...] | None:
+    """`(grid, mean, low, high)` over one side's seeds, `runs` being `(env_steps, returns)`
+    per seed, each seed on the first one's steps; None when no seed finished an episode.
+
+    A bootstrap band of the mean stays within the seeds' own returns (mean ± std went past
+    CartPole's 500, a return no episode can reach).
+    """
+    # A seed that finished no episode (a budget shorter than one) has no curve to draw.
+    runs = [(steps, returns) for steps, returns in runs if np.isfinite(returns).any()]
+    if not runs:
+        return None
+    grid = np.asarray(runs[0][0], float)
+    ys = []
+    for steps, returns in runs:
+        keep = np.isfinite(returns)
+        ys.append(np.interp(grid, np.asarray(steps)[keep], np.asarray(returns)[keep]))
+    return grid, *mean_band(np.asarray(ys))
+
+
 def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = None) -> None:
     import matplotlib
 
@@ -104,19 +123,11 @@ def _plot_curves(curves: dict, path: Path, solved: tuple[float, str] | None = No
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     for name, runs in curves.items():
-        # A seed that finished no episode (a budget shorter than one) has no curve to draw.
-        runs = [(steps, returns) for steps, returns in runs if np.isfinite(returns).any()]
-        if not runs:
+        band = learning_band(runs)
+        if band is None:
             continue
-        grid = np.asarray(runs[0][0], float)
-        ys = []
-        for steps, returns in runs:
-            keep = np.isfinite(returns)
-            ys.append(np.interp(grid, np.asarray(steps)[keep], np.asarray(returns)[keep]))
-        # A bootstrap band of the mean stays within the seeds' own returns (mean ± std went
-        # past CartPole's 500, a return no episode can reach).
-        mean, low, high = mean_band(np.asarray(ys))
-        ax.plot(grid, mean, label=f"{name}, n={len(runs)}")
+        grid, mean, low, high = band
+        ax.plot(grid, mean, label=f"{name}, n={sum(np.isfinite(r).any() for _, r in runs)}")
         ax.fill_between(grid, low, high, alpha=0.2)
     draw_solved(ax, solved)
     ax.set_xlabel("environment steps")

@@ -37,7 +37,12 @@ def test_evaluation_parity_detects_a_perturbed_env(finished_run):
 
 
 def test_dynamics_and_reset_sections_pass():
-    assert parity.dynamics(num_random=500, num_episodes=3).passed
+    section = parity.dynamics(num_random=500, num_episodes=3)
+    assert section.passed
+    # The report leads with the scaled error: a hard case's huge state makes the unscaled one
+    # read as a failure (CartPole's 1.4e20 is 1.4e-7 of its float32 spacing).
+    errors = [name for name in section.figures if "error" in name]
+    assert errors[0] == "max state error / the twin's float32 scale", errors
     section = parity.reset_distribution(5_000)
     assert section.passed, section.figures
 
@@ -78,3 +83,19 @@ def test_a_check_replaces_its_own_learning_runs_and_nothing_else(tmp_path, finis
     link.symlink_to(root)
     with pytest.raises(RunFolderError, match="is not a folder of the check's learning runs"):
         _replace_learning_runs(link)
+
+
+def test_learning_bands_stay_within_what_the_seeds_returned():
+    """Four seeds at CartPole's 500 and one at 9.3: mean ± std reached 640; the band of the
+    mean stays within [9.3, 500] at every step."""
+    import numpy as np
+
+    from jaxppo.check.suite import learning_band
+
+    steps = np.arange(1.0, 51.0)
+    runs = [(steps, np.full(50, 500.0)) for _ in range(4)] + [(steps, np.full(50, 9.3))]
+    grid, mean, low, high = learning_band(runs)
+    assert np.array_equal(grid, steps)
+    assert (low >= 9.3).all() and (high <= 500.0).all() and (low <= mean).all()
+    assert (mean <= high).all() and (high > low).all()
+    assert learning_band([(steps, np.full(50, np.nan))]) is None  # no finished episode
