@@ -20,6 +20,7 @@ import importlib
 import importlib.util
 import os
 import warnings
+import zlib
 from pathlib import Path
 from typing import NamedTuple
 
@@ -211,16 +212,47 @@ def caption_band(width: int, lines: tuple[str, ...]) -> np.ndarray:
     return np.asarray(band)
 
 
-def add_caption(frames: list[np.ndarray], lines: tuple[str, ...]) -> list[np.ndarray]:
-    """Each frame `[H, W, 3]` over a band at its foot, below the scene rather than over it:
-    the first frame's band holds `lines`, the others' are blank (a GIF's frames share one
-    size)."""
-    if not frames:
-        return frames
-    width = frames[0].shape[1]
-    first = caption_band(width, lines)
-    blank = caption_band(width, ("",) * len(lines))
-    return [np.concatenate([f, first if i == 0 else blank]) for i, f in enumerate(frames)]
+class Frames:
+    """An episode's frames `[H, W, 3]` uint8 held zlib-compressed (a drawn scene is mostly
+    one colour: a few KB instead of the frame's hundreds), each decoded when it is read, the
+    caption's band then put at its foot, below the scene rather than over it: the first
+    frame's band holds the caption, the others' are blank (a GIF's frames share one size)."""
+
+    def __init__(self) -> None:
+        self._packed: list[bytes] = []
+        self._shape: tuple[int, ...] | None = None
+        self._bands: tuple[np.ndarray, np.ndarray] | None = None
+
+    def append(self, frame: np.ndarray) -> None:
+        frame = np.ascontiguousarray(frame, np.uint8)
+        if self._shape is None:
+            self._shape = frame.shape
+        elif frame.shape != self._shape:
+            raise ValueError(f"a frame of shape {frame.shape} after {self._shape}")
+        self._packed.append(zlib.compress(frame.tobytes(), 1))
+
+    def caption(self, lines: tuple[str, ...]) -> None:
+        """Puts `lines` on the first frame's band."""
+        if self._shape is not None:
+            width = self._shape[1]
+            self._bands = (caption_band(width, lines), caption_band(width, ("",) * len(lines)))
+
+    def __len__(self) -> int:
+        return len(self._packed)
+
+    @property
+    def nbytes(self) -> int:
+        """The bytes the frames take as held."""
+        return sum(len(packed) for packed in self._packed)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        frame = np.frombuffer(zlib.decompress(self._packed[i]), np.uint8).reshape(self._shape)
+        if self._bands is None:
+            return frame
+        return np.concatenate([frame, self._bands[0] if i == 0 else self._bands[1]])
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
 
 
 def gif_durations(frames: int, fps: float) -> list[int]:
@@ -230,14 +262,14 @@ def gif_durations(frames: int, fps: float) -> list[int]:
     return [10 * (end - start) for start, end in zip([0, *ends[:-1]], ends, strict=True)]
 
 
-def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
-    """A looping GIF in one palette, taken from a sample of the frames (quantizing each
-    frame on its own costs ten times as long, and makes colours flicker)."""
+def write_gif(path: Path, frames, fps: float) -> None:
+    """A looping GIF of `frames` (a sequence of `[H, W, 3]` arrays) in one palette, taken
+    from a sample of them (quantizing each frame on its own costs ten times as long, and
+    makes colours flicker); each frame is coded as it is read."""
     from PIL import Image
 
-    # A sample of the frames sets the palette; each frame is then coded as it is read (a
-    # list of every frame as an RGB image beside the frames held the episode twice more).
-    sample = [Image.fromarray(frame) for frame in frames[:: max(1, len(frames) // 8)]]
+    step = max(1, len(frames) // 8)
+    sample = [Image.fromarray(frames[i]) for i in range(0, len(frames), step)]
     sheet = Image.new("RGB", (sum(im.width for im in sample), max(im.height for im in sample)))
     x = 0
     for im in sample:
@@ -250,31 +282,33 @@ def write_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
         if min(rgb[i : i + 3]) >= 250:
             rgb[i : i + 3] = [255, 255, 255]
     palette.putpalette(rgb)
-    coded = [
+    coded = (
         Image.fromarray(frame).quantize(palette=palette, dither=Image.Dither.NONE)
         for frame in frames
-    ]
-    coded[0].save(
+    )
+    next(coded).save(
         path,
         save_all=True,
-        append_images=coded[1:],
-        duration=gif_durations(len(coded), fps),
+        append_images=coded,
+        duration=gif_durations(len(frames), fps),
         loop=0,
         disposal=1,
     )
 
 
-def write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
+def write_mp4(path: Path, frames, fps: float) -> None:
     """An H.264 MP4 through imageio's ffmpeg plugin (imageio-ffmpeg ships the binary)."""
     import imageio.v2 as imageio
 
     with warnings.catch_warnings():
         # ffmpeg runs as a subprocess: fork + exec, which JAX warns about needlessly.
         warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
-        imageio.mimwrite(path, frames, format="FFMPEG", fps=fps, macro_block_size=2)
+        with imageio.get_writer(path, format="FFMPEG", fps=fps, macro_block_size=2) as writer:
+            for frame in frames:  # one at a time, as they are decoded
+                writer.append_data(frame)
 
 
-def _write(path: Path, frames: list[np.ndarray], fps: float) -> None:
+def _write(path: Path, frames, fps: float) -> None:
     try:
         (write_gif if path.suffix.lower() == ".gif" else write_mp4)(path, frames, fps)
     except OSError as e:
@@ -309,7 +343,7 @@ def render_episode(
         with env_call(config.env, "reset"):
             obs, _ = env.reset(seed=seed)
         check_frames_fit(_rendered(env, config.env), size, limit)
-        frames, labels = [], []
+        frames, labels = Frames(), []
         total, step, done = 0.0, 0, False
         while not done:
             action = policy(obs)
@@ -324,6 +358,6 @@ def render_episode(
     finally:
         env.close()
     caption = caption_lines(config.env, seed, run_name, trained_seed)
-    frames = add_caption(frames, caption)
+    frames.caption(caption)
     _write(path, frames, fps)
     return RenderResult(path, len(frames), float(fps), total, tuple(labels), caption)

@@ -224,3 +224,21 @@ def test_the_label_reads_on_a_dark_scene_and_a_light_one():
         frame = np.full((400, 600, 3), shade, np.uint8)
         top = render.annotate(frame, "step 1/500   return 1.0", None)[:40]
         assert (top > 200).all(axis=-1).any() and (top < 55).all(axis=-1).any()
+
+
+def test_an_episodes_frames_are_held_compressed_and_read_back_whole():
+    """A 500-frame CartPole GIF peaked at 1.4 GB: every frame was held raw, twice or more."""
+    rng = np.random.default_rng(0)
+    frames, raw = render.Frames(), []
+    for t in range(50):
+        frame = np.full((400, 600, 3), 255, np.uint8)  # a scene: mostly background
+        frame[150 + t : 250 + t, 280:320] = rng.integers(0, 255, 3, dtype=np.uint8)
+        frames.append(frame)
+        raw.append(frame)
+    assert len(frames) == 50 and frames.nbytes < 0.02 * sum(f.nbytes for f in raw)
+    assert all(np.array_equal(a, b) for a, b in zip(frames, raw, strict=True))
+    frames.caption(("run r", "CartPole-v1, reset seed 0"))
+    first, second = frames[0], frames[1]
+    assert first.shape == second.shape and first.shape[0] > 400
+    assert np.array_equal(first[:400], raw[0]) and (first[400:] < 100).any()
+    assert (second[400:] == second[400, 0]).all()  # the others' bands are blank
