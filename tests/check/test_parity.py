@@ -40,7 +40,7 @@ def test_dynamics_and_reset_sections_pass():
     section = parity.dynamics(num_random=500, num_episodes=3)
     assert section.passed
     # The report leads with the scaled error: a hard case's huge state makes the unscaled one
-    # read as a failure (CartPole's 1.4e20 is 1.4e-7 of its float32 spacing).
+    # read as a failure when it is within that state's own float32 spacing.
     errors = [name for name in section.figures if "error" in name]
     assert errors[0] == "max state error / the twin's float32 scale", errors
     section = parity.reset_distribution(5_000)

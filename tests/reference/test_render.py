@@ -227,7 +227,7 @@ def test_the_label_reads_on_a_dark_scene_and_a_light_one():
 
 
 def test_an_episodes_frames_are_held_compressed_and_read_back_whole():
-    """A 500-frame CartPole GIF peaked at 1.4 GB: every frame was held raw, twice or more."""
+    """Every frame of an episode was held raw, twice or more, until the GIF was written."""
     rng = np.random.default_rng(0)
     frames, raw = render.Frames(), []
     for t in range(50):
