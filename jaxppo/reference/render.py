@@ -214,7 +214,7 @@ def caption_band(width: int, lines: tuple[str, ...]) -> np.ndarray:
 
 class Frames:
     """An episode's frames `[H, W, 3]` uint8 held zlib-compressed (a drawn scene is mostly
-    one colour: a few KB instead of the frame's hundreds), each decoded when it is read, the
+    one colour, so it packs to a small share of its size), each decoded when it is read, the
     caption's band then put at its foot, below the scene rather than over it: the first
     frame's band holds the caption, the others' are blank (a GIF's frames share one size)."""
 
