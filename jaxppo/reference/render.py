@@ -342,7 +342,8 @@ def render_episode(
         limit = env.spec.max_episode_steps if env.spec is not None else None
         with env_call(config.env, "reset"):
             obs, _ = env.reset(seed=seed)
-        check_frames_fit(_rendered(env, config.env), size, limit)
+        first = _rendered(env, config.env)
+        check_frames_fit(first, size, limit)
         frames, labels = Frames(), []
         total, step, done = 0.0, 0, False
         while not done:
@@ -354,7 +355,13 @@ def render_episode(
             done = bool(terminated or truncated)
             label = f"step {step}" + (f"/{limit}" if limit else "") + f"   return {total:.1f}"
             labels.append(label)
-            frames.append(annotate(_rendered(env, config.env), label, size))
+            frame = _rendered(env, config.env)
+            if frame.shape != first.shape:  # one episode, one picture size
+                raise EnvFailed(
+                    f"{config.env}: its render returned a frame of shape {frame.shape} after "
+                    f"one of {first.shape}"
+                )
+            frames.append(annotate(frame, label, size))
     finally:
         env.close()
     caption = caption_lines(config.env, seed, run_name, trained_seed)

@@ -301,10 +301,11 @@ def test_an_env_that_raises_or_returns_garbage_is_one_line(tmp_path, fault, vect
 
 
 @pytest.mark.integration
-def test_an_env_that_renders_no_frame_is_one_line(tmp_path):
+@pytest.mark.parametrize("fault", ["render", "resize"])
+def test_an_env_that_renders_no_frame_is_one_line(tmp_path, fault):
     pytest.importorskip("pygame", reason="rendering needs pygame (pip install -e '.[render]')")
     run = tmp_path / "run"
-    flags = ["--env", _MISBEHAVING, "--env-kwargs", "fault=render,max_episode_steps=20",
+    flags = ["--env", _MISBEHAVING, "--env-kwargs", f"fault={fault},max_episode_steps=20",
              "--total-steps", "128", "--num-envs", "2", "--num-steps", "64", "--minibatch-size",
              "64", "--no-progress", "--out", run]  # fmt: skip
     done = jaxppo("train", *flags, cwd=ROOT)
@@ -313,5 +314,6 @@ def test_an_env_that_renders_no_frame_is_one_line(tmp_path):
     quiet = {"PYTHONWARNINGS": "ignore"}  # gymnasium's env checker warns first (its line)
     eval_render = ("eval", run, "--render", gif, "--trust-env-module")
     line = one_line_error(jaxppo(*eval_render, env=quiet, cwd=ROOT), 1)
-    assert f"{_MISBEHAVING}: its render returned None" in line, line
+    said = {"render": "its render returned None", "resize": "its render returned a frame of"}
+    assert f"{_MISBEHAVING}: {said[fault]}" in line, line
     assert not gif.exists()

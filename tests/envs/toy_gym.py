@@ -92,7 +92,8 @@ class TwoButtons(gymnasium.Env):
 class Misbehaving(Drift):
     """`Drift` that misbehaves as `fault` says: "step" raises from its 30th step on, "exit"
     ends its process there, "reset" raises, "shape" and "text" return observations of
-    another shape or of no numbers, "render" draws None."""
+    another shape or of no numbers, "render" draws None, "resize" draws frames that grow
+    after its first step."""
 
     def __init__(self, fault: str = "step", render_mode: str | None = None):
         super().__init__(render_mode=render_mode)
@@ -118,7 +119,12 @@ class Misbehaving(Drift):
         return obs, *rest
 
     def render(self):
-        return None if self.fault == "render" else super().render()
+        if self.fault == "render":
+            return None
+        frame = super().render()
+        if self.fault == "resize" and frame is not None and self.t > 1:
+            frame = np.concatenate([frame, frame])
+        return frame
 
 
 gymnasium.register("jaxppo-test/Corridor-v0", entry_point=Corridor, max_episode_steps=40)
