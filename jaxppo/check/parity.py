@@ -121,6 +121,58 @@ def tolerance_failures(
     )
 
 
+class _Episodes(NamedTuple):
+    """What `dynamics` finds over its whole open-loop episodes."""
+
+    same_ends: int  # episodes ending on gymnasium's step with its flags
+    state: float  # max state error over the episodes that ended alike
+    reward: float  # max reward error over them
+    terminated: int  # gymnasium's episodes ended by a termination
+    truncated: int  # and by the time limit alone
+
+
+def _episodes(env, twin, params, reference, num_episodes: int, seed: int, x64: bool):
+    """Whole open-loop episodes from the twin's starts, each side played to its own end."""
+    horizon = int(params.max_episode_steps)
+    rng = np.random.default_rng(seed + 1)  # the episodes' own stream
+    episodes = []  # (start, actions), drawn in turn from it
+    for _ in range(num_episodes):
+        start = twin.episode_start(rng, params)
+        if not x64:
+            start = {f: float(np.float32(v)) for f, v in start.items()}
+        episodes.append((start, twin.episode_actions(rng, horizon + 10, env.action_space)))
+    states = bridge.episode_states(env, params, twin.fields, [start for start, _ in episodes])
+    same_ends, state_error, reward_error, terminated, truncated = 0, 0.0, 0.0, 0, 0
+    for (start, actions), state in zip(episodes, states, strict=True):
+        g = bridge.gymnasium_episode(twin, reference, start, actions)
+        j = bridge.jaxppo_episode(env, params, twin.fields, start, actions, state)
+        terminated += int(g.terminated[-1])
+        truncated += int(g.truncated[-1] and not g.terminated[-1])
+        err = bridge.episode_errors(j, g)
+        if err.termination_mismatches == 0 and len(j.reward) == len(g.reward):
+            same_ends += 1
+            state_error, reward_error = max(state_error, err.state), max(reward_error, err.reward)
+    return _Episodes(same_ends, state_error, reward_error, terminated, truncated)
+
+
+def _dynamics_criterion(twin, x64: bool) -> str:
+    tol = twin.x64 if x64 else twin.float32
+    if x64:
+        bounds = (
+            f"x64: state ≤ {tol.state:g}, obs ≤ {tol.obs:g} (0: bit-identical), reward within "
+            f"the twin's bound (≤ {tol.reward:g}), terminated identical; episodes end on the same "
+            f"step with the same flags, state ≤ {tol.episode_state:g}"
+        )
+        return bounds + (f". Not bit-exact: {twin.exactness}" if twin.exactness else "")
+    return (
+        f"float32: state ≤ {tol.state:g}, obs ≤ {tol.obs:g}, reward ≤ {tol.reward:g} (scaled "
+        f"where a state's own float32 spacing is coarser), terminated identical, except at "
+        f"the twin's float32 knife edges (counted, not compared); at least "
+        f"{twin.float32_same_ends:.0%} of episodes end on gymnasium's step, drift ≤ "
+        f"{tol.episode_state:g}"
+    )
+
+
 def dynamics(
     num_random: int = 10_000,
     num_episodes: int = 50,
@@ -130,11 +182,11 @@ def dynamics(
 ) -> Section:
     """Injected single steps (random and the twin's hard cases) and whole open-loop episodes
     against gymnasium, with the twin's tolerances (x64: bit-exact wherever gymnasium's numpy
-    arithmetic allows, the reason stated where not)."""
+    arithmetic allows, the reason stated where not). Most of its length is the section's
+    figures, one a line."""
     env = _jax_env(env_id, env_kwargs)
     twin = gym_env.check_twin(env_id)
     params = env.default_params
-    horizon = int(params.max_episode_steps)
     reference = gym_env.make_gymnasium(env_id, env_kwargs)
     rng = np.random.default_rng(seed)
     hard = twin.hard_cases(params)
@@ -149,52 +201,14 @@ def dynamics(
     hard_mask = np.arange(cases.size) >= cases.size - hard.size
     hard_errors = bridge.compare(ours.select(hard_mask), ref.select(hard_mask))
     failed = tolerance_failures(twin, cases, params, ours, ref, x64)
-    edges, reward_gap, scale = failed.knife_edges, failed.reward_gap, failed.scale
     flips = int(failed.ends.sum())
     steps_ok = not (failed.state.any() or failed.obs.any() or failed.reward.any() or flips)
-
-    episode_state = episode_reward = 0.0
-    same_end_count = 0
-    rng = np.random.default_rng(seed + 1)  # the episodes' own stream
-    ended = {"terminated": 0, "truncated": 0}
-    episodes = []  # (start, actions), drawn in turn from the episodes' stream
-    for _ in range(num_episodes):
-        start = twin.episode_start(rng, params)
-        if not x64:
-            start = {f: float(np.float32(v)) for f, v in start.items()}
-        episodes.append((start, twin.episode_actions(rng, horizon + 10, env.action_space)))
-    states = bridge.episode_states(env, params, twin.fields, [start for start, _ in episodes])
-    for (start, actions), state in zip(episodes, states, strict=True):
-        g = bridge.gymnasium_episode(twin, reference, start, actions)
-        j = bridge.jaxppo_episode(env, params, twin.fields, start, actions, state)
-        ended["terminated"] += int(g.terminated[-1])
-        ended["truncated"] += int(g.truncated[-1] and not g.terminated[-1])
-        err = bridge.episode_errors(j, g)
-        if err.termination_mismatches == 0 and len(j.reward) == len(g.reward):
-            same_end_count += 1
-            episode_state = max(episode_state, err.state)
-            episode_reward = max(episode_reward, err.reward)
+    scaled = max((np.abs(ours.state[f] - ref.state[f]) / failed.scale).max() for f in twin.fields)
+    episodes = _episodes(env, twin, params, reference, num_episodes, seed, x64)
     reference.close()
     needed = 1.0 if x64 else twin.float32_same_ends
-    same_ends = same_end_count >= needed * num_episodes
-    episodes_ok = same_ends and episode_state <= tol.episode_state
-    episodes_ok &= episode_reward <= tol.episode_reward
-    if x64:
-        bounds = (
-            f"x64: state ≤ {tol.state:g}, obs ≤ {tol.obs:g} (0: bit-identical), reward within "
-            f"the twin's bound (≤ {tol.reward:g}), terminated identical; episodes end on the same "
-            f"step with the same flags, state ≤ {tol.episode_state:g}"
-        )
-        if twin.exactness:
-            bounds += f". Not bit-exact: {twin.exactness}"
-    else:
-        bounds = (
-            f"float32: state ≤ {tol.state:g}, obs ≤ {tol.obs:g}, reward ≤ {tol.reward:g} (scaled "
-            f"where a state's own float32 spacing is coarser), terminated identical, except at "
-            f"the twin's float32 knife edges (counted, not compared); at least "
-            f"{twin.float32_same_ends:.0%} of episodes end on gymnasium's step, drift ≤ "
-            f"{tol.episode_state:g}"
-        )
+    episodes_ok = episodes.same_ends >= needed * num_episodes
+    episodes_ok &= episodes.state <= tol.episode_state and episodes.reward <= tol.episode_reward
     return Section(
         f"Dynamics ({'x64' if x64 else 'float32'})",
         bool(steps_ok and episodes_ok),
@@ -205,29 +219,29 @@ def dynamics(
             "of which hard cases": hard.size,
             # Scaled first: a hard case's state may be so large that its float32 spacing
             # dwarfs any tolerance in the state's own units.
-            "max state error / the twin's float32 scale": float(
-                max((np.abs(ours.state[f] - ref.state[f]) / scale).max() for f in twin.fields)
-            ),
+            "max state error / the twin's float32 scale": float(scaled),
             "max state error (unscaled, in the state's units)": errors.state,
             "states not bit-identical": errors.state_mismatches,
-            "max reward error" + ("" if x64 else " (off knife edges)"): float(reward_gap.max()),
+            "max reward error" + ("" if x64 else " (off knife edges)"): float(
+                failed.reward_gap.max()
+            ),
             "max obs error": errors.obs,
             "obs not bit-identical": errors.obs_mismatches,
             "terminated differs": errors.termination_mismatches,
             "of which at float32 knife edges": errors.termination_mismatches - flips,
-            "cases at float32 knife edges (not compared)": int(edges.sum()),
+            "cases at float32 knife edges (not compared)": int(failed.knife_edges.sum()),
             "max state error, hard cases (unscaled)": hard_errors.state,
             "episodes": num_episodes,
             "episodes ended by termination / truncation": (
-                f"{ended['terminated']} / {ended['truncated']}"
+                f"{episodes.terminated} / {episodes.truncated}"
             ),
-            "max episode state error (episodes ending alike)": episode_state,
-            "max episode reward error (episodes ending alike)": episode_reward,
+            "max episode state error (episodes ending alike)": episodes.state,
+            "max episode reward error (episodes ending alike)": episodes.reward,
             "episodes ending on gymnasium's step with its flags": (
-                f"{same_end_count} of {num_episodes}"
+                f"{episodes.same_ends} of {num_episodes}"
             ),
         },
-        bounds,
+        _dynamics_criterion(twin, x64),
     )
 
 
