@@ -55,7 +55,7 @@ import dataclasses, sys
 from jaxppo import presets
 from jaxppo.check import suite
 from jaxppo.cli import main
-from jaxppo.check.parity import X64Sizes
+from jaxppo.check.x64 import X64Sizes
 from tests.helpers import TINY_RUN
 suite.PLANS["quick"] = suite.CheckPlan(500, 2, 1000, 10, 20, None, 2, 2, False,
                                        x64=X64Sizes(100, 2, 5, 10))

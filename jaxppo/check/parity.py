@@ -13,8 +13,6 @@ parameters on both sides: jaxppo's `envs.make(env_id, **env_kwargs)` and gymnasi
 from __future__ import annotations
 
 import dataclasses
-import json
-import sys
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
@@ -364,52 +362,3 @@ def policy_functions(run_dir: str) -> PolicyUnderTest:
 
     policy = load_policy(run_dir)
     return PolicyUnderTest(policy.act_fn, policy.params, policy.obs_stats)
-
-
-class X64Sizes(NamedTuple):
-    """How much the x64 process checks: dynamics cases and episodes, and (given a run) the
-    evaluation's injected starts and episodes."""
-
-    num_cases: int
-    num_episodes: int
-    injected_starts: int
-    eval_episodes: int
-
-    def flags(self) -> list[str]:
-        """These sizes as `main`'s flags."""
-        return [f"--{name.replace('_', '-')}={value}" for name, value in self._asdict().items()]
-
-
-def main(argv: list[str]) -> None:
-    """x64 sections as JSON (run with JAX_ENABLE_X64=1): `python -m jaxppo.check.parity
-    [RUN_DIR] --num-cases N --num-episodes N --injected-starts N --eval-episodes N [--env ID]
-    [--env-kwargs g=9.81,...]`."""
-    import argparse
-
-    from jaxppo.envs.kwargs import parse_env_kwargs
-
-    parser = argparse.ArgumentParser(prog="python -m jaxppo.check.parity")
-    parser.add_argument("run_dir", nargs="?")
-    for name in X64Sizes._fields:
-        parser.add_argument("--" + name.replace("_", "-"), type=int, required=True)
-    parser.add_argument("--env", default=DEFAULT_ENV_ID)
-    parser.add_argument("--env-kwargs", type=parse_env_kwargs, default=())
-    args = parser.parse_args(argv)
-    on_env = {"env_kwargs": args.env_kwargs, "env_id": args.env}
-    sections = [dynamics(args.num_cases, args.num_episodes, **on_env)]
-    if args.run_dir:
-        sections.append(
-            evaluation_parity(
-                policy_functions(args.run_dir),
-                num_injected=args.injected_starts,
-                num_episodes=args.eval_episodes,
-                **on_env,
-            )
-        )
-    for section in sections:
-        section.data = {}
-    print(json.dumps([dataclasses.asdict(s) for s in sections], default=float))
-
-
-if __name__ == "__main__":
-    main(sys.argv[1:])

@@ -15,10 +15,6 @@ default one: every section simulates it on both sides, and the policy it trains 
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,7 +25,9 @@ from jaxppo import envs
 from jaxppo.analysis.plotting import BAND_LABEL, draw_solved
 from jaxppo.analysis.stats import mean_band
 from jaxppo.check import article, learning, parity
+from jaxppo.check import x64 as x64_side
 from jaxppo.check.parity import Section
+from jaxppo.check.x64 import X64Sizes
 from jaxppo.config import Config
 from jaxppo.errors import ConfigError
 from jaxppo.presets import PRESETS, preset_for_env
@@ -49,7 +47,7 @@ class CheckPlan:
     final_eval_episodes: int
     torch_curve: bool
     article: article.ArticlePlan | None = None  # the article-reference sections (None: skip)
-    x64: parity.X64Sizes = parity.X64Sizes(2_000, 20, 50, 200)  # the x64 process's sections
+    x64: X64Sizes = X64Sizes(2_000, 20, 50, 200)  # the x64 process's sections
 
 
 PLANS = {
@@ -65,35 +63,9 @@ PLANS = {
         100,
         True,
         article.ArticlePlan(),
-        parity.X64Sizes(10_000, 50, 100, 1000),
+        X64Sizes(10_000, 50, 100, 1000),
     ),  # fmt: skip
 }
-
-
-def _start_x64_sections(
-    run_dir: Path | None,
-    sizes: parity.X64Sizes,
-    env_kwargs=(),
-    env_id: str = parity.DEFAULT_ENV_ID,
-) -> subprocess.Popen:
-    """Starts the x64 sections in a process of their own (x64 is process-wide), which runs
-    beside this one's float32 sections; `_x64_sections` collects them."""
-    env = {**os.environ, "JAX_ENABLE_X64": "1"}
-    cmd = [sys.executable, "-P", "-m", "jaxppo.check.parity", *([str(run_dir)] if run_dir else [])]
-    cmd += ["--env", env_id, *sizes.flags()]
-    if env_kwargs:
-        cmd += ["--env-kwargs", ",".join(f"{k}={v}" for k, v in env_kwargs)]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-
-
-def _x64_sections(proc: subprocess.Popen) -> list[Section]:
-    """The started x64 process's sections, once it has finished (one failed section if it
-    failed, with its last line of stderr)."""
-    stdout, stderr = proc.communicate()
-    if proc.returncode != 0:
-        tail = stderr.strip().splitlines()[-1:] or ["no output"]
-        return [Section("x64 parity", False, {"error": tail[0]})]
-    return [Section(**d) for d in json.loads(stdout.strip().splitlines()[-1])]
 
 
 def learning_band(runs: list) -> tuple[np.ndarray, ...] | None:
@@ -257,7 +229,7 @@ def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_k
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
     policy = parity.policy_functions(str(run_dir))
     on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
-    x64_process = _start_x64_sections(run_dir, plan.x64, **on_env)
+    x64_process = x64_side.start(run_dir, plan.x64, **on_env)
     try:
         say("dynamics (float32) ...")
         dynamics = parity.dynamics(plan.num_cases, plan.num_episodes, **on_env)
@@ -272,7 +244,7 @@ def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_k
             runs, gymnasium_seeds, plan.torch_curve, env_id, first
         )
         say("the x64 sections (their own process, started first) ...")
-        x64 = _x64_sections(x64_process)
+        x64 = x64_side.sections(x64_process)
     finally:
         if x64_process.poll() is None:  # this process failed: the x64 one is not wanted
             x64_process.kill()
