@@ -120,10 +120,10 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
 
 @pytest.mark.integration  # the check's x64 sections run in a process of their own
 def test_x64_subprocess_of_the_check_gets_the_kwargs():
-    from jaxppo.check import suite
+    from jaxppo.check import suite, x64
 
-    process = suite._start_x64_sections(None, suite.PLANS["quick"].x64, env_kwargs=(("g", 12.0),))
-    sections = suite._x64_sections(process)
+    process = x64.start(None, suite.PLANS["quick"].x64, env_kwargs=(("g", 12.0),))
+    sections = x64.sections(process)
     assert [s.title for s in sections] == ["Dynamics (x64)"], sections
     assert sections[0].passed, sections[0].figures
     assert sections[0].figures["env parameters"] == "g=12.0"
