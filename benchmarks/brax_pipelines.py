@@ -27,7 +27,7 @@ def measure(name: str, backend: str, num_envs: int, num_steps: int, repeats: int
     import jax
 
     from jaxppo import envs
-    from jaxppo.bench import env_only
+    from jaxppo.harness import env_only
 
     env = envs.make(f"brax:{name}", backend=backend)
     run = env_only.jaxppo_env_loop(env, num_envs, num_steps)
@@ -55,8 +55,8 @@ def main() -> None:
     parser.add_argument("--num-steps", type=int, default=200)
     args = parser.parse_args()
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, before JAX starts
-    from jaxppo.bench.report import bar_chart, table
     from jaxppo.envs.brax_env import BACKENDS
+    from jaxppo.harness.report import bar_chart, table
     from jaxppo.system.machine import describe, machine_info
 
     machine = machine_info()

@@ -26,9 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from jaxppo.bench import report
+from jaxppo.harness import report
+from jaxppo.harness.peers import PeerRun, find_peers_dir, run_peer
 from jaxppo.system.machine import describe, machine_info
-from jaxppo.system.peers import PeerRun, find_peers_dir, run_peer
 
 RESULTS = Path(__file__).parent / "results"
 ENV = "LunarLander-v3"

@@ -2,7 +2,7 @@
 
 For each of jaxppo's gymnax presets (`gymnax-catch`, `gymnax-four-rooms`), one whole
 `jaxppo train --preset P` process (compilation cache off) and one whole rejax process with
-the preset's hyperparameters as far as rejax takes them (`jaxppo.system.peers.rejax_flags`;
+the preset's hyperparameters as far as rejax takes them (`jaxppo.harness.peers.rejax_flags`;
 `benchmarks/peers/rejax_ppo.py` lists what it cannot take), on the same env and steps. The
 return is each side's own evaluation after training: jaxppo's `jaxppo eval RUN` (100
 deterministic episodes on jaxppo's env), rejax's own final evaluation (128 stochastic
@@ -24,10 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from jaxppo.bench import report
+from jaxppo.harness import report
+from jaxppo.harness.peers import PeerRun, find_peers_dir, rejax_flags, run_peer
 from jaxppo.presets import get_preset
 from jaxppo.system.machine import describe, machine_info
-from jaxppo.system.peers import PeerRun, find_peers_dir, rejax_flags, run_peer
 
 RESULTS = Path(__file__).parent / "results"
 PRESETS = ("gymnax-catch", "gymnax-four-rooms")

@@ -11,15 +11,15 @@ import argparse
 import json
 from pathlib import Path
 
-from jaxppo.presets import PRESETS
-from jaxppo.system.machine import machine_info
-from jaxppo.system.peers import (
+from jaxppo.harness.peers import (
     cartpole_peer_runs,
     find_peers_dir,
     peer_runs,
     peer_versions,
     run_peer,
 )
+from jaxppo.presets import PRESETS
+from jaxppo.system.machine import machine_info
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--total-steps", type=int, default=1_048_576)

@@ -236,7 +236,7 @@ def test_check_refuses_what_gymnasium_cannot_express_before_any_work(tmp_path, c
 def test_check_passes_its_env_kwargs_to_the_suite(tmp_path, monkeypatch):
     captured = {}
 
-    def fake_run(mode, out, run_dir=None, env_kwargs=(), env_id="Pendulum-v1", say=None):
+    def fake_run(mode, out, run_dir=None, env_kwargs=(), env_id="Pendulum-v1", say=None, **_):
         captured.update(mode=mode, env_kwargs=env_kwargs, env_id=env_id)
         return True, "PASS  everything"
 
@@ -404,7 +404,7 @@ def test_check_help_says_what_the_code_does(tmp_path, monkeypatch):
     assert helps["mode--full"].startswith("the default") and "article" in helps["mode--full"]
     modes = []
 
-    def fake_run(mode, out, run_dir=None, env_kwargs=(), env_id="Pendulum-v1", say=None):
+    def fake_run(mode, out, run_dir=None, env_kwargs=(), env_id="Pendulum-v1", say=None, **_):
         modes.append(mode)
         return True, "PASS  everything"
 

@@ -42,7 +42,7 @@ def test_train_eval_sweep_and_plot_as_processes(tmp_path, finished_run):
 
 _BENCH = """
 import sys
-from jaxppo.bench import suite
+from jaxppo.harness import suite
 from jaxppo.cli import main
 suite.PLANS["quick"] = suite.Plan(2048, 1, (1,), (1,), (1, 4), 8, 2, False, 2048, 4096, 2048,
                                   env_ids=("CartPole-v1",))
@@ -57,7 +57,7 @@ from jaxppo.check import suite
 from jaxppo.cli import main
 from jaxppo.check.x64 import X64Sizes
 from tests.helpers import TINY_RUN
-suite.PLANS["quick"] = suite.CheckPlan(500, 2, 1000, 10, 20, None, 2, 2, False,
+suite.PLANS["quick"] = suite.CheckPlan(500, 2, 1000, 10, 20, None, 2, 2,
                                        x64=X64Sizes(100, 2, 5, 10))
 # Learning parity trains the env's preset for its own budget: the shared run's config, whose
 # program the run's cache holds.
@@ -75,7 +75,7 @@ def test_bench_as_a_process_writes_its_tables_and_plots(tmp_path):
     text = (out / "classic_quick.md").read_text()
     assert text.startswith("# jaxppo bench --quick --classic")
     assert "## CartPole-v1: jaxppo and its peers" in text and "## Training" not in text
-    assert "## Env only: CartPole-v1" in text  # every env's row: tests/bench
+    assert "## Env only: CartPole-v1" in text  # every env's row: tests/harness
     assert (out / "classic_cartpole_quick.png").read_bytes()[:4] == b"\x89PNG"
     assert not (out / "bench_quick.md").exists()
     saved = json.loads((out / "classic_quick.json").read_text())

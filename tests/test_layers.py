@@ -18,6 +18,7 @@ RANKS = {
     "system": 0,
     "envs": 1,
     "config": 2,
+    "config_files": 2,
     "presets": 2,
     "ppo": 3,
     "reference": 4,
@@ -25,11 +26,14 @@ RANKS = {
     "analysis": 6,
     "training": 7,
     "check": 8,
-    "bench": 8,
-    "cli": 9,
-    "__main__": 10,
-    "__init__": 10,
+    "harness": 9,
+    "cli": 10,
+    "__main__": 11,
+    "__init__": 11,
 }
+# The harness (peers' rows, the article reference) sits beside the trainer: only the commands
+# that run it (`jaxppo bench`, `jaxppo check`'s full mode) import it.
+HARNESS_IMPORTED_BY = {"harness", "cli"}
 
 
 def _layer(module: str) -> str:
@@ -62,6 +66,16 @@ def test_no_import_runs_upward():
             if target in RANKS and RANKS[target] > RANKS[own]:
                 upward.append(f"{'/'.join(rel.parts)} imports {module}")
     assert not upward, "imports that run upward:\n" + "\n".join(upward)
+
+
+def test_nothing_of_the_trainer_imports_the_harness():
+    importers = sorted(
+        "/".join(path.relative_to(ROOT).parts)
+        for path in ROOT.rglob("*.py")
+        if path.relative_to(ROOT).parts[0] not in HARNESS_IMPORTED_BY
+        and any(_layer(module) == "harness" for module in _imports(path))
+    )
+    assert not importers, f"the trainer imports the harness: {importers}"
 
 
 def test_every_package_has_a_layer():
@@ -145,7 +159,7 @@ def test_no_test_hooks_in_the_package():
 _STALE_IN_CODE = ("EPYC", "Xeon", "Ryzen", "benchmarks/results/")
 # The one place a results folder is named by design: where `jaxppo bench --out` is told to
 # write the repository's own figures.
-_RESULTS_FOLDER_NAMED = {"cli/parser.py", "bench/suite.py"}
+_RESULTS_FOLDER_NAMED = {"cli/parser.py", "harness/suite.py"}
 
 
 def test_no_machine_or_results_file_is_named_in_the_package():

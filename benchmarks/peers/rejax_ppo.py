@@ -3,7 +3,7 @@ misc's FourRooms), as a benchmark peer.
 
 Pendulum-v1 (the default) uses the article's hyperparameters, the flags' defaults. For
 CartPole-v1, `jaxppo bench` passes jaxppo's `cartpole` preset as flags
-(`jaxppo.system.peers.rejax_flags`): num_envs, num_steps, minibatch size (rejax takes the
+(`jaxppo.harness.peers.rejax_flags`): num_envs, num_steps, minibatch size (rejax takes the
 number of minibatches: batch / minibatch size), epochs, learning rate (with `--anneal-lr`:
 `optax.linear_schedule` to 0 over every gradient step, as jaxppo's `anneal_lr`), gamma,
 gae_lambda, clip, ent_coef, vf_coef, max_grad_norm, hidden sizes and activation (tanh).

@@ -29,7 +29,6 @@ from jaxppo.errors import RunFolderError
 from jaxppo.presets import PRESETS, preset_for_env
 from jaxppo.reference.evaluate import evaluate_gymnasium
 from jaxppo.store.run_folder import RunFolder
-from jaxppo.system.peers import find_peers_dir
 
 TITLE = "Learning parity (jax vs gymnasium backend)"
 
@@ -161,28 +160,6 @@ def _gymnasium_result(proc: subprocess.Popen):
     return curves, np.asarray(result["finals"], float)
 
 
-def _torch_curve(steps: int) -> tuple[np.ndarray, np.ndarray] | None:
-    peers_dir = find_peers_dir()
-    python = peers_dir / ".venvs" / "torch" / "bin" / "python" if peers_dir else None
-    if python is None or not python.is_file():
-        return None
-    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"jaxppo-torch-curve-{os.getpid()}.csv"
-    subprocess.run(
-        [
-            str(python),
-            str(peers_dir / "torch_article.py"),
-            "--total-steps",
-            str(steps),
-            "--curve",
-            str(out),
-        ],
-        check=True,
-        capture_output=True,
-    )
-    data = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
-    return data[:, 0], data[:, 1]
-
-
 def _mean_std(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
 
@@ -190,7 +167,6 @@ def _mean_std(values: np.ndarray) -> str:
 def learning_parity(
     runs: LearningRuns,
     gymnasium: subprocess.Popen,
-    torch_curve: bool = False,
     env_id: str = parity.DEFAULT_ENV_ID,
     first: SeedResult | None = None,
 ) -> tuple[Section, dict]:
@@ -226,10 +202,6 @@ def learning_parity(
         "per seed; PASS when Welch p > 0.01",
     )
     curves = {"jaxppo (jax env)": jax_curves, "jaxppo (gymnasium env)": gym_curves}
-    if torch_curve and env_id == parity.DEFAULT_ENV_ID:  # the article trains Pendulum
-        torch = _torch_curve(1_048_576)
-        if torch is not None:
-            curves["article PyTorch trainer (1 seed)"] = [torch]
     return section, curves
 
 

@@ -3,9 +3,9 @@
 Four sections for the env chosen with `--env ID` (default Pendulum-v1), each PASS or FAIL
 with its figures: dynamics parity (float32 here, x64 in a subprocess), the reset distribution,
 evaluation parity of one trained policy, and learning parity of the env's preset trained on
-jaxppo's env and on gymnasium's. The full check (the default; `--quick` is the small one)
-adds, for Pendulum-v1, the article reference (`check.article`: jaxppo against the article's
-PyTorch trainer; reported as not run without the torch peer venv). Writes
+jaxppo's env and on gymnasium's. A caller may add sections
+of its own (an `Addendum`): `jaxppo check`'s full mode (the default; `--quick` is the small
+one) adds, for Pendulum-v1, the harness's article reference (`jaxppo.harness.article`). Writes
 `<out>/report.md` and plots; the exit status is 0 only if every section passes.
 
 `env_kwargs` (e.g. `(("g", 9.81),)`, as `Config.env_kwargs`) checks that system instead of the
@@ -18,13 +18,14 @@ import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from jaxppo import envs
 from jaxppo.analysis.plotting import BAND_LABEL, draw_solved
 from jaxppo.analysis.stats import mean_band
-from jaxppo.check import article, learning, parity
+from jaxppo.check import learning, parity
 from jaxppo.check import x64 as x64_side
 from jaxppo.check.parity import Section
 from jaxppo.check.x64 import X64Sizes
@@ -45,27 +46,28 @@ class CheckPlan:
     learn_steps: int | None  # None: the preset's own budget
     seeds: int
     final_eval_episodes: int
-    torch_curve: bool
-    article: article.ArticlePlan | None = None  # the article-reference sections (None: skip)
     x64: X64Sizes = X64Sizes(2_000, 20, 50, 200)  # the x64 process's sections
 
 
 PLANS = {
-    "quick": CheckPlan(10_000, 50, 20_000, 100, 500, 50_000, 5, 20, False),
+    "quick": CheckPlan(10_000, 50, 20_000, 100, 500, 50_000, 5, 20),
     "full": CheckPlan(
-        10_000,
-        50,
-        100_000,
-        100,
-        1000,
-        None,
-        5,
-        100,
-        True,
-        article.ArticlePlan(),
-        X64Sizes(10_000, 50, 100, 1000),
-    ),  # fmt: skip
+        10_000, 50, 100_000, 100, 1000, None, 5, 100, X64Sizes(10_000, 50, 100, 1000)
+    ),
 }
+
+
+class Addendum(Protocol):
+    """What a caller adds to a check from outside it; each method returns nothing for an
+    env it does not cover."""
+
+    def curves(self, env_id: str, env_kwargs) -> dict[str, list]:
+        """More learning-parity curves: label -> `[(env_steps, returns), ...]`, one per seed."""
+        ...
+
+    def sections(self, out: Path, env_id: str, env_kwargs) -> list[Section]:
+        """More sections, after the check's own (their plots go to `out`)."""
+        ...
 
 
 def learning_band(runs: list) -> tuple[np.ndarray, ...] | None:
@@ -172,9 +174,11 @@ def run(
     env_kwargs=(),
     env_id: str = parity.DEFAULT_ENV_ID,
     say: Callable[[str], None] = _quiet,
+    addendum: Addendum | None = None,
 ) -> tuple[bool, str]:
     """Runs the check of `env_id`; `env_kwargs` (a mapping or pairs) are its parameters;
-    `say(line)` is told each section as it starts (the command prints them on stderr).
+    `say(line)` is told each section as it starts (the command prints them on stderr);
+    `addendum`'s sections, if given, follow the check's own.
 
     The policy under test is `run_dir`'s, or else the env's preset trained first (in
     `out/runs/`): learning parity's first jax seed when the plan learns for the preset's own
@@ -204,14 +208,18 @@ def run(
     # beside them from the start, on the core this process leaves free.
     gymnasium_seeds = learning.start_gymnasium_seeds(runs)
     try:
-        return _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, **on_env)
+        return _sections(
+            plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, addendum, **on_env
+        )
     finally:
         if gymnasium_seeds.poll() is None:  # this process failed: its seeds are not wanted
             gymnasium_seeds.kill()
             gymnasium_seeds.wait()
 
 
-def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_kwargs, env_id):
+def _sections(
+    plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, addendum, env_kwargs, env_id
+):
     """`run`'s sections, once its learning runs' gymnasium side has started."""
     from jaxppo.training.trainer import train
 
@@ -240,9 +248,7 @@ def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_k
             policy, plan.injected_starts, plan.eval_episodes, **on_env
         )
         say(f"learning parity: {plan.seeds} seeds on each backend ...")
-        learned, curves = learning.learning_parity(
-            runs, gymnasium_seeds, plan.torch_curve, env_id, first
-        )
+        learned, curves = learning.learning_parity(runs, gymnasium_seeds, env_id, first)
         say("the x64 sections (their own process, started first) ...")
         x64 = x64_side.sections(x64_process)
     finally:
@@ -250,9 +256,9 @@ def _sections(plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, env_k
             x64_process.kill()
             x64_process.wait()
     sections = [dynamics, x64[0], resets, evaluation, *x64[1:], learned]
-    if plan.article is not None and env_id == parity.DEFAULT_ENV_ID:  # the article's env
-        say("the article reference ...")
-        sections += article.sections(plan.article, out, env_kwargs=env_kwargs)
+    if addendum is not None:
+        curves |= addendum.curves(env_id, env_kwargs)
+        sections += addendum.sections(out, env_id, env_kwargs)
     solved = envs.make(env_id, **dict(env_kwargs)).solved_return
     _plot_curves(curves, out / "learning_parity.png", solved)
     _plot_eval(evaluation.data, out / "eval_parity.png")

@@ -34,15 +34,21 @@ def run_check(args: argparse.Namespace) -> int:
     def say(line: str) -> None:  # progress on stderr: the summary alone is stdout
         print(f"jaxppo check: {line}", file=sys.stderr, flush=True)
 
+    mode = args.mode or "full"
+    addendum = None
+    if mode == "full":  # the article reference, from the harness beside the trainer
+        from jaxppo.harness.addendum import ArticleAddendum
+
+        addendum = ArticleAddendum()
     passed, summary = check.run(
-        args.mode or "full", args.out, args.run, args.env_kwargs, env_id=args.env, say=say
+        mode, args.out, args.run, args.env_kwargs, env_id=args.env, say=say, addendum=addendum
     )
     print(summary)
     return 0 if passed else 1
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    from jaxppo.bench import suite
+    from jaxppo.harness import suite
     from jaxppo.system import threads
 
     if args.peers_json is not None and not args.peers_json.is_file():

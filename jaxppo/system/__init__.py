@@ -1,2 +1,2 @@
-"""Host utilities every layer may use: the compilation cache, machine facts, peer venvs, signals,
+"""Host utilities every layer may use: the compilation cache, machine facts, signals,
 one compute thread per process."""

@@ -4,8 +4,9 @@ the torch peer venv exists) the whole section at a tiny budget."""
 import numpy as np
 import pytest
 
-from jaxppo.check import article, suite
-from jaxppo.system import peers
+from jaxppo.check import suite
+from jaxppo.harness import article, peers
+from jaxppo.harness.addendum import CURVE_LABEL, ArticleAddendum
 
 TINY = article.ArticlePlan(total_steps=4096, seeds=2, eval_episodes=5)
 STAT_KEYS = {
@@ -61,10 +62,32 @@ def test_sections_are_not_run_without_the_torch_venv(tmp_path):
     assert "default Pendulum-v1" in other[0].figures["reason"]
 
 
-def test_the_full_plan_runs_the_article_reference_and_the_quick_plan_does_not():
-    assert suite.PLANS["full"].article == article.ArticlePlan()
+def test_the_addendum_covers_the_default_pendulum_alone(tmp_path):
+    (tmp_path / "setup.sh").write_text("")  # a peers folder without the torch venv
+    addendum = ArticleAddendum(TINY, peers_dir=tmp_path)
+    assert addendum.curves("CartPole-v1", ()) == {}
+    assert addendum.sections(tmp_path / "out", "CartPole-v1", ()) == []
+    assert addendum.curves("Pendulum-v1", ()) == {}  # no torch venv: no curve to add
+    assert addendum.curves("Pendulum-v1", (("g", 9.8),)) == {}
+    sections = addendum.sections(tmp_path / "out", "Pendulum-v1", ())
+    assert [s.line().split()[:2] for s in sections] == [["NOT", "RUN"]] * 2
+    assert ArticleAddendum().plan == article.ArticlePlan()
     assert article.ArticlePlan().total_steps == 1_000_000 and article.ArticlePlan().seeds == 5
-    assert suite.PLANS["quick"].article is None
+
+
+def test_the_addendum_adds_the_torch_curve_where_the_venv_runs(tmp_path):
+    # A stand-in torch venv whose "trainer" writes a two-episode curve.
+    python = peers.peer_python(tmp_path, "torch")
+    python.parent.mkdir(parents=True)
+    python.write_text(
+        "#!/bin/sh\n"
+        'while [ "$1" != "--curve" ]; do shift; done\n'
+        'printf "env_steps,return\\n200,-1200.5\\n400,-900.25\\n" > "$2"\n'
+    )
+    python.chmod(0o755)
+    curves = ArticleAddendum(TINY, peers_dir=tmp_path).curves("Pendulum-v1", ())
+    [(steps, returns)] = curves[CURVE_LABEL]
+    assert steps.tolist() == [200, 400] and returns.tolist() == [-1200.5, -900.25]
 
 
 def test_plot_and_report_show_the_three_distributions(tmp_path):
@@ -130,3 +153,24 @@ def test_the_sections_at_a_tiny_budget_against_the_real_torch_trainer(tmp_path):
         pytest.skip("no torch peer venv (bash benchmarks/peers/setup.sh torch)")
     out = tmp_path / "out"
     _check_tiny_sections(article.sections(TINY, out, peers_dir=peers_dir), out)
+
+
+def test_jaxppo_check_adds_the_article_in_its_full_mode_alone(monkeypatch, tmp_path):
+    import argparse
+
+    from jaxppo.check import suite as check
+    from jaxppo.cli import commands
+    from jaxppo.system import compile_cache
+
+    given = {}
+
+    def run(mode, *args, addendum=None, **kwargs):
+        given[mode] = addendum
+        return True, ""
+
+    monkeypatch.setattr(check, "run", run)
+    monkeypatch.setattr(compile_cache, "enable", lambda: None)
+    for mode in (None, "quick"):  # no flag: the full check
+        args = argparse.Namespace(mode=mode, out=tmp_path, run=None, env_kwargs=(), env="x")
+        assert commands.run_check(args) == 0
+    assert isinstance(given["full"], ArticleAddendum) and given["quick"] is None

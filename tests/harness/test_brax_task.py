@@ -2,7 +2,7 @@
 
 import pytest
 
-from jaxppo.bench import brax_task
+from jaxppo.harness import brax_task
 
 
 def test_peer_row_without_its_venv_says_how_to_build_it(tmp_path):

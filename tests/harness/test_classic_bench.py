@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
-from jaxppo.bench import env_only, suite
+from jaxppo.harness import env_only, peers, suite
 from jaxppo.presets import PRESETS
-from jaxppo.system import peers
 
 PEERS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "peers"
 

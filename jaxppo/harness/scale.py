@@ -16,8 +16,8 @@ import sys
 import tempfile
 import time
 
-from jaxppo.bench import training
 from jaxppo.config import Config, HyperParams
+from jaxppo.harness import training
 from jaxppo.system.machine import available_cores
 
 
@@ -90,7 +90,7 @@ def rejax_seed_rows(updates: int, seeds: tuple[int, ...] = (1, 16)) -> list[dict
 
     Empty when the rejax peer venv is missing (`bash benchmarks/peers/setup.sh rejax`).
     """
-    from jaxppo.system.peers import PeerRun, find_peers_dir, run_peer
+    from jaxppo.harness.peers import PeerRun, find_peers_dir, run_peer
 
     peers_dir = find_peers_dir()
     if peers_dir is None or not (peers_dir / ".venvs" / "rejax" / "bin" / "python").is_file():

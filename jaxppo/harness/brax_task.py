@@ -129,7 +129,7 @@ def peer_brax_task(
     `final_return`, a deterministic evaluation, is the row's `eval_return`), or a row with
     `error` when the venv is missing or the run fails.
     """
-    from jaxppo.system import peers
+    from jaxppo.harness import peers
 
     name = env_id[len(envs.BRAX_PREFIX) :] if envs.is_brax_id(env_id) else env_id
     args = ("--env", name, "--total-steps", str(total_steps))
@@ -143,7 +143,7 @@ def peer_brax_task(
 
 def table(rows: list[dict]) -> str:
     """The rows as one Markdown table (errors in place of figures)."""
-    from jaxppo.bench.report import table as markdown
+    from jaxppo.harness.report import table as markdown
 
     shown = [{**r, "final_return": r.get("final_return", r.get("error"))} for r in rows]
     return markdown(shown, COLUMNS)

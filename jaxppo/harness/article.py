@@ -1,4 +1,4 @@
-"""`jaxppo check --full`'s article reference: jaxppo against the article's own PyTorch trainer.
+"""The article reference `jaxppo check --full` adds: jaxppo against the article's PyTorch trainer.
 
 The article's trainer (re-implemented in `benchmarks/peers/torch_article.py`, run in the
 `torch` peer venv) and jaxppo's `article` preset train the same workload for the same budget,
@@ -20,7 +20,7 @@ subprocess pinned to one core, as many at a time as this process may use cores, 
 (the slow Python loop) first. Without the torch venv both sections are reported as not run,
 with the command that builds it, and do not fail the check.
 
-    python -m jaxppo.check.article [--out DIR] [--total-steps N] [--seeds N] [--eval-episodes N]
+    python -m jaxppo.harness.article [--out DIR] [--total-steps N] [--seeds N] [--eval-episodes N]
 
 runs the two sections alone (the defaults are `jaxppo check --full`'s) and writes
 `DIR/article_reference.md` and `DIR/article_reference.png`.
@@ -45,7 +45,7 @@ import numpy as np
 from scipy import stats
 
 from jaxppo.check.parity import Section
-from jaxppo.system import peers
+from jaxppo.harness import peers
 
 TITLE = "Article reference: jaxppo (bootstrap_truncation=False) vs the article's PyTorch trainer"
 FIX_TITLE = "Time-limit fix: jaxppo (bootstrap_truncation=True) vs the article's PyTorch trainer"
@@ -147,7 +147,7 @@ def _jaxppo_job(plan: ArticlePlan, bootstrap: bool, run_dir: Path, cpus: set[int
     command = [
         sys.executable,
         "-m",
-        "jaxppo.check.article",
+        "jaxppo.harness.article",
         "--worker",
         str(run_dir),
         "--bootstrap-truncation",
@@ -232,7 +232,7 @@ def sections(
     """Trains and evaluates both sides, writes `out/article_reference.png`, returns the two
     sections (the second is informational: it always passes).
 
-    `peers_dir` defaults to `jaxppo.system.peers.find_peers_dir()`; `cores` to the cores this
+    `peers_dir` defaults to `jaxppo.harness.peers.find_peers_dir()`; `cores` to the cores this
     process may run on. jaxppo's runs go to `out/runs/article/`."""
     from jaxppo.system.machine import available_cores
 

@@ -18,9 +18,8 @@ import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
-from jaxppo.bench import env_only, scale, suite_report, training
+from jaxppo.harness import env_only, peers, scale, suite_report, training
 from jaxppo.presets import PRESETS
-from jaxppo.system import peers
 from jaxppo.system.machine import describe, machine_info
 
 
@@ -321,7 +320,7 @@ def _cartpole_rows(
 def _brax_rows(plan: Plan) -> list[dict]:
     """jaxppo (and, with the peers, brax's own PPO trainer) on brax's inverted_pendulum;
     empty when the brax extra is missing."""
-    from jaxppo.bench import brax_task
+    from jaxppo.harness import brax_task
 
     try:
         rows = [brax_task.measure_brax_task("brax:inverted_pendulum", plan.brax_steps)]

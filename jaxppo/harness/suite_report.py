@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from jaxppo.bench import env_only, report
+from jaxppo.harness import env_only, report
 from jaxppo.system.machine import describe
 
 
@@ -203,7 +203,7 @@ def env_only_section(rows: list[dict]) -> list[str]:
 def _brax_table(rows: list[dict]) -> str:
     if not rows:
         return "Not measured: the brax extra is not installed (pip install -e '.[brax]')."
-    from jaxppo.bench import brax_task
+    from jaxppo.harness import brax_task
 
     return brax_task.table(rows)
 

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 from jaxppo import envs
-from jaxppo.bench import env_only, report, scale, suite, training
+from jaxppo.harness import env_only, peers, report, scale, suite, training
 from jaxppo.presets import PRESETS
-from jaxppo.system import peers
 
 
 def test_env_only_throughputs_are_positive():
@@ -156,8 +155,8 @@ def test_table_formats_numbers():
 
 
 def test_bench_writes_outside_the_committed_results_by_default(monkeypatch, tmp_path, capsys):
-    from jaxppo.bench import suite
     from jaxppo.cli import main
+    from jaxppo.harness import suite
 
     seen = []
     monkeypatch.setattr(suite, "run", lambda mode, out, peers: seen.append(out) or "table")
