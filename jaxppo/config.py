@@ -11,11 +11,8 @@ from these declarations, so a field is documented in exactly one place.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import tomllib
 import typing
-from pathlib import Path
 from typing import Any
 
 import jax
@@ -30,6 +27,7 @@ from jaxppo.errors import ConfigError
 INT32_MAX = 2**31 - 1
 SEED_LAYOUTS = ("map", "vmap")
 ACTIVATIONS = ("tanh", "relu", "gelu", "elu", "silu")
+BACKENDS = ("jax", "gymnasium")  # what `env_backend="auto"` resolves to one of
 
 
 def _field(default: Any, help: str, **kwargs) -> Any:
@@ -75,9 +73,10 @@ class Config:
         True, "bootstrap from V(final obs) at time limits (False: treat them as termination)"
     )
     env_backend: str = _field(
-        "jax",
-        "where rollouts run: jaxppo's jitted env, or gymnasium's own vector env (the reference)",
-        choices=("jax", "gymnasium"),
+        "auto",
+        "where rollouts run: jaxppo's jitted env, or gymnasium's own vector env (the reference); "
+        "auto: gymnasium's for a gym: id, which only gymnasium can step, jax's otherwise",
+        choices=("auto", *BACKENDS),
     )
     gym_vector: str = _field(
         "sync",
@@ -97,13 +96,23 @@ class Config:
     )
 
     def __post_init__(self):
-        # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs.
-        kwargs = normalize_env_kwargs(self.env_kwargs)
+        # A dict (config.json, a TOML table) or NAME=VALUE text becomes hashable pairs; nothing
+        # else happens here (no env is built: a Config is a value).
+        object.__setattr__(self, "env_kwargs", normalize_env_kwargs(self.env_kwargs))
+
+    def resolved(self) -> Config:
+        """This config with the env's defaults made explicit: the one step a run takes, once,
+        before it records its config. `env_backend="auto"` becomes the backend it means, and
+        for a `brax:` id without a `backend` kwarg brax's own pipeline is named (config.json
+        then records what the run trained on; this builds the brax env). A resolved config
+        resolves to itself."""
+        backend = self.resolved_backend()
+        kwargs = self.env_kwargs
         if isinstance(self.env, str) and isinstance(kwargs, tuple):
-            kwargs = envs.recorded_kwargs(self.env, kwargs)  # brax's pipeline, named
-        object.__setattr__(self, "env_kwargs", kwargs)
-        if envs.is_gym_id(self.env):  # gymnasium steps it in Python: its backend is gymnasium's
-            object.__setattr__(self, "env_backend", "gymnasium")
+            kwargs = envs.recorded_kwargs(self.env, kwargs)
+        if (backend, kwargs) == (self.env_backend, self.env_kwargs):
+            return self
+        return dataclasses.replace(self, env_backend=backend, env_kwargs=kwargs)
 
     def replace(self, **changes: Any) -> Config:
         """A copy with `changes` (field name -> value) applied, validated: an unknown name or
@@ -115,6 +124,13 @@ class Config:
                 f"unknown Config field {unknown[0]!r}; known fields: {', '.join(CONFIG_FIELDS)}"
             )
         return dataclasses.replace(self, **_coerced(changes)).validate()
+
+    def resolved_backend(self) -> str:
+        """The backend this config trains on: `env_backend`, with `auto` resolved (builds
+        nothing)."""
+        if self.env_backend != "auto":
+            return self.env_backend
+        return "gymnasium" if envs.is_gym_id(self.env) else "jax"
 
     @property
     def batch_size(self) -> int:
@@ -167,7 +183,12 @@ class Config:
             if types[f.name] is bool and not isinstance(getattr(self, f.name), bool):
                 raise ConfigError(f"{f.name} must be true or false, got {getattr(self, f.name)!r}")
         self._validate_env_kwargs()
-        if self.gym_vector == "async" and self.env_backend != "gymnasium":
+        if self.env_backend == "jax" and envs.is_gym_id(self.env):
+            raise ConfigError(
+                f"env_backend: {self.env} is stepped by gymnasium in Python; it trains on the "
+                "gymnasium backend only (env_backend auto or gymnasium, not jax)"
+            )
+        if self.gym_vector == "async" and self.resolved_backend() != "gymnasium":
             raise ConfigError(
                 "gym_vector='async' is how the gymnasium backend steps its envs; this run "
                 f"steps {self.env} in jax (env_backend='jax'): drop it, or train a gym: env"
@@ -319,36 +340,6 @@ def apply_overrides(
     return dataclasses.replace(config, **config_updates), hparams.replace(**hparam_updates)
 
 
-# A config file is a few lines; a larger file is a mistake (read whole, it would fill memory).
-MAX_CONFIG_BYTES = 2**20
-
-
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Reads a flat TOML table of field names (plus an `[env_kwargs]` table of env parameters);
-    raises `ConfigError` when unreadable."""
-    path = Path(path)
-    try:
-        with path.open("rb") as f:
-            raw = f.read(MAX_CONFIG_BYTES + 1)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {str(path)!r} does not exist") from None
-    except OSError as e:
-        raise ConfigError(f"config file {str(path)!r} is not readable: {e.strerror or e}") from None
-    if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError(
-            f"config file {str(path)!r} is over {MAX_CONFIG_BYTES // 2**20} MiB: not a config"
-        )
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ConfigError(f"config file {str(path)!r} is not text (not UTF-8)") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"config file {str(path)!r} is not readable TOML: {e}") from None
-    except RecursionError:
-        raise ConfigError(f"config file {str(path)!r} nests too deep to be a config") from None
-    return {k.replace("-", "_"): v for k, v in data.items()}
-
-
 def to_dict(config: Config, hparams: HyperParams) -> dict[str, Any]:
     """A flat, JSON-ready view of both (the format of `config.json` and config files)."""
     out = dataclasses.asdict(config)
@@ -356,42 +347,6 @@ def to_dict(config: Config, hparams: HyperParams) -> dict[str, Any]:
     out["env_kwargs"] = dict(config.env_kwargs)
     out.update({name: float(getattr(hparams, name)) for name in HPARAM_FIELDS})
     return out
-
-
-def to_toml(
-    config: Config, hparams: HyperParams, header: str = "", preset: str | None = None
-) -> str:
-    """The config file `load_toml` reads back to the same `config` and `hparams`: every field
-    (each under its help as a comment), then the `[env_kwargs]` table; `header` lines go
-    first, as comments. Every field is written, so the file needs no preset; `preset`, when
-    given, is written first all the same, since it names the runs trained from the file."""
-    data = to_dict(config, hparams)
-    env_kwargs = data.pop("env_kwargs")
-    lines = [f"# {line}" for line in header.splitlines()]
-    if preset is not None:
-        lines += ["# the preset the runs are named after (every field below overrides it)"]
-        lines += [f"preset = {_toml_value(preset)}"]
-    fields = {**CONFIG_FIELDS, **HPARAM_FIELDS}
-    for name, value in data.items():
-        lines += [f"# {fields[name].metadata['help']}", f"{name} = {_toml_value(value)}"]
-    # Written even when empty: an absent table would leave the kwargs to the default preset.
-    lines += ["", f"# {CONFIG_FIELDS['env_kwargs'].metadata['help']}", "[env_kwargs]"]
-    lines += [f"{name} = {_toml_value(value)}" for name, value in env_kwargs.items()]
-    return "\n".join(lines) + "\n"
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):  # before int: a bool is an int
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest text that reads back to the same float
-    if isinstance(value, str):
-        return json.dumps(value)  # a TOML basic string (JSON's escapes are TOML's)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"no TOML form for {value!r}")
 
 
 def from_dict(data: dict[str, Any]) -> tuple[Config, HyperParams]:

@@ -8,7 +8,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from jaxppo.config import HPARAM_FIELDS, Config, HyperParams, apply_overrides, load_toml
+from jaxppo.config import HPARAM_FIELDS, Config, HyperParams, apply_overrides
+from jaxppo.config_files import load_toml
 from jaxppo.errors import ConfigError
 
 
@@ -206,7 +207,7 @@ def get_preset(name: str) -> Preset:
 def preset_of(config: Config, hparams: HyperParams) -> str | None:
     """The name of the preset that is exactly `config` and `hparams`, else None."""
     for name, preset in PRESETS.items():
-        if config != preset.config:
+        if config.resolved() != preset.config.resolved():  # `auto` is the backend it means
             continue
         try:  # traced leaves may be arrays: a batch of settings is no preset
             if all(

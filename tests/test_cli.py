@@ -428,7 +428,7 @@ def test_print_config_of_a_run_folder(tmp_path, capsys):
     assert f"(the run {folder.path})" in printed.splitlines()[0]
     path = tmp_path / "again.toml"
     path.write_text(printed)
-    assert resolve(None, path, {}) == (preset.config, preset.hparams)
+    assert resolve(None, path, {}) == (preset.config.resolved(), preset.hparams)
 
 
 def test_an_env_gymnasium_cannot_draw_is_refused_before_any_install_advice(

@@ -5,7 +5,8 @@ import json
 
 import pytest
 
-from jaxppo.config import Config, HyperParams, apply_overrides, from_dict, load_toml, to_dict
+from jaxppo.config import Config, HyperParams, apply_overrides, from_dict, to_dict
+from jaxppo.config_files import load_toml
 from jaxppo.envs.kwargs import parse_env_kwargs
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.update import make_components
@@ -177,3 +178,30 @@ def test_preset_of_names_a_preset_only_when_exact():
         preset_of(cartpole.config.replace(num_envs=4, minibatch_size=128), cartpole.hparams) is None
     )
     assert preset_of(Config(), HyperParams()) == "article"
+
+
+def test_a_config_is_a_value_and_resolving_it_is_one_explicit_step(monkeypatch):
+    from jaxppo import envs
+
+    built = []
+    real_make = envs.make
+    monkeypatch.setattr(envs, "make", lambda *a, **k: built.append(a) or real_make(*a, **k))
+    gym = Config(env="gym:CartPole-v1")
+    brax = Config(env="brax:fast", env_kwargs={"x": 1.0})  # never built: no extra needed
+    assert built == [] and gym.env_backend == "auto" and brax.env_kwargs == (("x", 1.0),)
+    assert gym == Config(env="gym:CartPole-v1") and hash(gym) == hash(Config(env=gym.env))
+    resolved = gym.resolved()
+    assert resolved.env_backend == "gymnasium" and resolved.resolved() is resolved
+    assert Config().resolved() == Config(env_backend="jax") and built == []
+    Config(env="CartPole-v1").validate()
+    assert built == [("CartPole-v1",)]  # validating builds the env once, to check its kwargs
+    with pytest.raises(ConfigError, match="env_backend: gym:CartPole-v1 is stepped by gymnasium"):
+        Config(env="gym:CartPole-v1", env_backend="jax").validate()
+
+
+def test_a_run_records_the_backend_it_trains_on_never_auto():
+    from jaxppo.store.spec import RunSpec
+
+    spec = RunSpec(Config(env="CartPole-v1"), HyperParams())
+    assert spec.config.env_backend == "jax" and spec.to_json()["env_backend"] == "jax"
+    assert RunSpec(Config(env="gym:CartPole-v1"), HyperParams()).config.env_backend == "gymnasium"

@@ -13,7 +13,8 @@ import io
 import math
 from typing import Any, NamedTuple
 
-from jaxppo.config import CONFIG_FIELDS, HPARAM_FIELDS, Config, HyperParams, to_dict
+from jaxppo.config import Config, HyperParams
+from jaxppo.config_files import to_toml
 
 JSON_FORMAT = 1  # of the --json output and results.json
 
@@ -195,25 +196,6 @@ def to_json(report: Report, sweep_dir: str) -> dict[str, Any]:
 
 def best_toml(config: Config, hparams: HyperParams) -> str:
     """The best combination as a config file for `jaxppo train --config best.toml`."""
-    data = to_dict(config, hparams)
-    lines = ["# The best combination of a jaxppo sweep: jaxppo train --config best.toml"]
-    tables = {}
-    for name in (*CONFIG_FIELDS, *HPARAM_FIELDS):
-        value = data[name]
-        if isinstance(value, dict):
-            tables[name] = value
-        else:
-            lines.append(f"{name} = {_toml_value(value)}")
-    for name, table in tables.items():
-        lines += ["", f"[{name}]", *(f"{k} = {_toml_value(v)}" for k, v in table.items())]
-    return "\n".join(lines) + "\n"
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(value)
+    return to_toml(
+        config, hparams, "The best combination of a jaxppo sweep: jaxppo train --config best.toml"
+    )

@@ -80,16 +80,6 @@ def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return overrides
 
 
-def _refuse_jax_backend_for_gym(args: argparse.Namespace, config) -> None:
-    """A `gym:` env trains on gymnasium's backend, whatever a file or preset says; asked for
-    by flag, the jax backend is refused rather than switched behind the user's back."""
-    if getattr(args, "env_backend", None) == "jax" and envs.is_gym_id(config.env):
-        raise UsageError(
-            f"jaxppo train: error: {config.env} is stepped by gymnasium in Python; it trains "
-            "on the gymnasium backend only (drop --env-backend jax)"
-        )
-
-
 def run_train(args: argparse.Namespace) -> int:
     from jaxppo.system import compile_cache, threads
     from jaxppo.training.trainer import train
@@ -131,7 +121,6 @@ def run_train(args: argparse.Namespace) -> int:
     else:
         config, hparams = resolve(args.preset, args.config, overrides)
         env_modules.trust_named(config.env)  # the user named it: the run may import it again
-        _refuse_jax_backend_for_gym(args, config)
         config.validate()
         hparams.validate()
         seed = args.seed if args.seed is not None else 0  # RunSpec checks it, before compiling
@@ -145,7 +134,7 @@ def run_train(args: argparse.Namespace) -> int:
                 )
             from jaxppo.store.spec import RunSpec
 
-            spec = RunSpec(config, hparams, seed, num_seeds).validate()  # before joining
+            spec = RunSpec(config.resolved(), hparams, seed, num_seeds).validate()  # before joining
             return train_distributed(args, spec, cluster, args.out)
         threads.start_backend()
         out = args.out
@@ -174,7 +163,7 @@ def run_train(args: argparse.Namespace) -> int:
 def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     """`train --print-config`: the resolved config as a TOML file for `--config` (a resumed
     run's own, with `--resume`), validated like a run's; nothing trains or compiles."""
-    from jaxppo.config import to_toml
+    from jaxppo.config_files import to_toml
 
     if args.resume is not None:
         from jaxppo.store.run_folder import RunFolder

@@ -138,7 +138,7 @@ def make_init(config: Config) -> Callable[[jax.Array, HyperParams], TrainState]:
     def init(key: jax.Array, hparams: HyperParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
         params = parts.network.init(net_key)
-        if config.env_backend == "jax":
+        if config.resolved_backend() == "jax":
             obs, env_state = parts.vec_env.reset(env_key, parts.env_params)
         else:
             obs = jnp.zeros((config.num_envs, parts.network.obs_dim), jnp.float32)
@@ -353,7 +353,7 @@ def make_train(
     """
     config.validate()
     compile_cache.enable_unless_configured()  # a script's second process loads the program
-    if config.env_backend != "jax":
+    if config.resolved_backend() != "jax":
         raise ConfigError(
             "make_train needs env_backend='jax'; gymnasium rollouts run from the host driver "
             "jaxppo.train"

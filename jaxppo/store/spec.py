@@ -66,6 +66,15 @@ class RunSpec:
     sweep: tuple[Combo, ...] = ()  # per combination, overrides of `hparams` (empty: one)
     processes: int = 1  # one JAX process per share of the members (shards/<k>/)
 
+    def __post_init__(self):
+        # A run records the backend it trains on, never `auto` (naming it builds nothing;
+        # the env's other defaults are `Config.resolved()`'s, which a new run calls first).
+        if isinstance(self.config, Config) and self.config.env_backend == "auto":
+            backend = self.config.resolved_backend()
+            object.__setattr__(
+                self, "config", dataclasses.replace(self.config, env_backend=backend)
+            )
+
     @property
     def seeds(self) -> tuple[int, ...]:
         return tuple(self.seed + i for i in range(self.num_seeds))

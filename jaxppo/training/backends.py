@@ -61,7 +61,7 @@ BACKENDS = {
 
 def backend_of(spec: RunSpec) -> Backend:
     """The backend `spec`'s config trains on."""
-    return BACKENDS[spec.config.env_backend]
+    return BACKENDS[spec.config.resolved_backend()]
 
 
 def check_backend(spec: RunSpec, resume: bool) -> None:

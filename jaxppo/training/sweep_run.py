@@ -49,7 +49,7 @@ def make_plan(
     planned = []
     for group in groups:
         sweep = group.combos if group.combos != ((),) else ()
-        spec = RunSpec(group.config, hparams, seed, num_seeds, sweep).validate()
+        spec = RunSpec(group.config.resolved(), hparams, seed, num_seeds, sweep).validate()
         if processes is not None:
             dataclasses.replace(spec, processes=processes).validate()
         check_trainable(spec, resume=False)  # what train refuses, before the folder

@@ -77,37 +77,16 @@ def train(
       TrainingInterrupted: Ctrl-C or SIGTERM (the last checkpoint is kept).
     """
     start = time.perf_counter()
-    choice = ""  # the processes the run chose itself, said before it starts
     compile_cache.enable_unless_configured()  # the command line's cache, for scripts too
     if resume:
         if out_dir is None:
             raise ConfigError("resume needs out_dir, the run folder to continue")
-        folder = RunFolder(out_dir)
+        folder, choice = RunFolder(out_dir), ""
         spec = folder.read_spec()
     else:
-        if config is None:
-            raise ConfigError("train needs a config (or resume=True with an existing run)")
-        if isinstance(config, str):
-            config, named_hparams = config_of_name(config)
-            hparams = hparams if hparams is not None else named_hparams
-        if not isinstance(config, Config):
-            raise ConfigError(
-                f"config must be a Config, a preset's name or an env id, got "
-                f"{type(config).__name__}"
-            )
-        hparams = hparams if hparams is not None else HyperParams()
-        spec = RunSpec(config, hparams, seed, num_seeds, tuple(sweep)).validate()
-        env_modules.trust_named(config.env)  # the caller named it: the run may import it again
-        if out_dir is None:
-            out_dir = default_run_path(config.env, preset_of(config, hparams), seed, num_seeds)
-        folder = RunFolder(out_dir)
-        if processes is None and sinks:
-            processes = 1  # the sinks are this process's objects
-        if processes is None:
-            processes = default_processes(spec)
-            choice = describe_processes(spec, processes)
-
-        spec = dataclasses.replace(spec, processes=processes).validate()
+        folder, spec, choice = _new_run(
+            config, hparams, seed, num_seeds, tuple(sweep), out_dir, processes, bool(sinks)
+        )
     if sinks and spec.processes != 1:
         raise ConfigError(
             f"sinks run in this process: train them with processes=1 (got {spec.processes})"
@@ -140,6 +119,33 @@ def train(
                 f"interrupted before the first update; {folder.path} holds the run's "
                 f"settings ({how})"
             ) from None
+
+
+def _new_run(config, hparams, seed, num_seeds, sweep, out_dir, processes, has_sinks):
+    """`train`'s new run: `(folder, spec, choice)`, `choice` saying the processes the run chose
+    itself ("" when the caller chose). Validated, nothing written."""
+    if config is None:
+        raise ConfigError("train needs a config (or resume=True with an existing run)")
+    if isinstance(config, str):
+        config, named_hparams = config_of_name(config)
+        hparams = hparams if hparams is not None else named_hparams
+    if not isinstance(config, Config):
+        raise ConfigError(
+            f"config must be a Config, a preset's name or an env id, got {type(config).__name__}"
+        )
+    hparams = hparams if hparams is not None else HyperParams()
+    # The env's defaults made explicit, once: what config.json records and compiles.
+    spec = RunSpec(config.resolved(), hparams, seed, num_seeds, sweep).validate()
+    env_modules.trust_named(config.env)  # the caller named it: the run may import it again
+    if out_dir is None:
+        out_dir = default_run_path(config.env, preset_of(config, hparams), seed, num_seeds)
+    choice = ""
+    if processes is None and has_sinks:
+        processes = 1  # the sinks are this process's objects
+    if processes is None:
+        processes = default_processes(spec)
+        choice = describe_processes(spec, processes)
+    return RunFolder(out_dir), dataclasses.replace(spec, processes=processes).validate(), choice
 
 
 def config_of_name(name: str) -> tuple[Config, HyperParams]:

@@ -221,8 +221,10 @@ def test_a_name_alone_is_brax_own_pipeline_and_runs_record_it(brax_envs, tmp_pat
     env = envs.make("brax:inverted_pendulum")
     ours = brax_envs.get_environment("inverted_pendulum").backend
     assert dict(env.kwargs)["backend"] == ours == env.brax_env.backend == "generalized"
-    config = Config(env="brax:inverted_pendulum")  # recorded in the config, so in config.json
-    assert dict(config.env_kwargs) == {"backend": "generalized"}
+    config = Config(env="brax:inverted_pendulum")  # a value: nothing is built or named yet
+    assert config.env_kwargs == ()
+    # A run resolves it, once: recorded in its config, so in config.json.
+    assert dict(config.resolved().env_kwargs) == {"backend": "generalized"}
     assert "backend" not in dict(envs.make("brax:fast").kwargs)  # brax's test env has none
     config = Config(env="brax:inverted_pendulum", env_kwargs="backend=spring")
     assert dict(config.validate().env_kwargs) == {"backend": "spring"}
@@ -235,7 +237,7 @@ def test_a_name_alone_is_brax_own_pipeline_and_runs_record_it(brax_envs, tmp_pat
 def test_a_run_folder_loads_its_recorded_pipeline(brax_envs):
     from jaxppo.store.spec import RunSpec
 
-    spec = RunSpec(Config(env="brax:inverted_pendulum"), HyperParams()).validate()
+    spec = RunSpec(Config(env="brax:inverted_pendulum").resolved(), HyperParams()).validate()
     data = json.loads(json.dumps(spec.to_json()))
     assert data["format"] == 3 and data["env_kwargs"] == {"backend": "generalized"}
     assert dict(RunSpec.from_json(data, "config.json").config.env_kwargs)["backend"] == (

@@ -55,7 +55,8 @@ def test_a_gym_env_has_no_jittable_step_and_trains_on_gymnasium_s_backend():
     env = envs.make("gym:CartPole-v1")
     with pytest.raises(ValueError, match="stepped by gymnasium in Python"):
         env.reset(None, env.default_params)
-    assert Config(env="gym:CartPole-v1").env_backend == "gymnasium"
+    assert Config(env="gym:CartPole-v1").resolved().env_backend == "gymnasium"
+    assert Config(env="CartPole-v1").resolved().env_backend == "jax"
     assert not envs.is_jittable("gym:CartPole-v1") and envs.is_jittable("CartPole-v1")
 
 

@@ -14,7 +14,8 @@ from tests.helpers import TINY
 
 def test_every_value_config_admits_has_its_backend():
     choices = CONFIG_FIELDS["env_backend"].metadata["choices"]
-    assert set(choices) == set(backends.BACKENDS)
+    assert set(choices) == {"auto", *backends.BACKENDS}  # auto: the one a run resolves it to
+    choices = tuple(backends.BACKENDS)
     assert all(backends.BACKENDS[name].name == name for name in choices)
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from jaxppo.analysis.policy import load_run
 from jaxppo.cli import main
-from jaxppo.config import load_toml
+from jaxppo.config_files import load_toml
 from jaxppo.errors import ConfigError
 from jaxppo.presets import PRESETS
 from jaxppo.training import sweep

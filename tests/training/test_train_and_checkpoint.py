@@ -65,7 +65,7 @@ def test_run_folder_contents(finished_run):
 
 def test_checkpoint_round_trip(finished_run):
     run = load_run(finished_run.run_dir)
-    assert run.config == SMALL and run.update == SMALL.num_updates
+    assert run.config == SMALL.resolved() and run.update == SMALL.num_updates
     state = run.state
     np.testing.assert_array_equal(state.params, finished_run.state.params)
     np.testing.assert_array_equal(
