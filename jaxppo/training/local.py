@@ -110,46 +110,18 @@ def train_locked(
     batch = config.batch_size * len(members)
     bar = Progress(num_updates * batch, done_updates * batch, enabled=progress)
     files = RunFiles(folder, flat_config, saved=done_updates)
-    # Written between chunks from the host copies of the rows (a small part of a chunk).
-    tb_log = TensorBoardLog(
-        folder.path, members, flat_config, previous_rows=rows, name_agents=shard
-    )
-    outputs = [files, TensorBoard(tb_log), Bar(bar)]
-    if log_every:
-        outputs.append(Lines(UpdateLog(log_every, num_updates, bar)))
-    outputs += sinks
+    outputs = [files, *_run_outputs(folder, spec, rows, bar, shard, log_every), *sinks]
+
+    def wall() -> float:  # the new rows' wall_s
+        if clock is not None:
+            return max(clock.now(), wall_offset)  # never behind the shard's last row
+        return wall_offset + time.perf_counter() - start
+
     run_start = time.perf_counter()
-    updates_this_call = 0
-    recent = math.nan  # mean return of the last chunk's finished episodes
-    host_state = checkpoint.to_host(state)  # the last good state, kept for a divergence
     try:
-        while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
-            count = min(length, num_updates - done_updates)
-            state, metrics = program.run(state, count)
-            metrics = jax.device_get(metrics)
-            bad = _first_bad_update(metrics, count)
-            if bad is not None:
-                checkpoint.save(folder.checkpoint_path, host_state, flat_config, done_updates)
-                raise TrainingDiverged(
-                    f"non-finite loss or parameters at update {done_updates + bad + 1}; "
-                    f"kept the last good checkpoint (update {done_updates}) in {folder.path}"
-                )
-            if clock is not None:
-                wall = max(clock.now(), wall_offset)  # never behind the shard's last row
-            else:
-                wall = wall_offset + time.perf_counter() - start
-            new_rows = chunk_rows(metrics, members, done_updates + 1, count, wall)
-            done_updates += count
-            updates_this_call += count
-            host_state = checkpoint.to_host(state)
-            rows.extend(new_rows)
-            recent = _mean_return(metrics, count, recent)
-            sps = updates_this_call * batch / (time.perf_counter() - run_start)
-            chunk = Chunk(
-                new_rows, host_state, done_updates, num_updates, count * batch, sps, recent
-            )
-            for sink in outputs:
-                sink.write(chunk)
+        state, done_updates, updates_this_call = _run_chunks(
+            program, state, done_updates, spec, folder, outputs, rows, wall, stop_after
+        )
     except KeyboardInterrupt:
         raise _interrupted(spec, folder, files.saved) from None
     except EnvFailed as e:
@@ -175,6 +147,56 @@ def train_locked(
     )
     write_outputs(folder, spec, result)
     return result
+
+
+def _run_outputs(folder, spec, rows, bar: Progress, shard: bool, log_every) -> list[Sink]:
+    """The run's own sinks after its files: TensorBoard, the progress bar and the lines of
+    `--log-every`. TensorBoard is written between chunks from the host copies of the rows
+    (a small part of a chunk); `rows` are the ones it already holds."""
+    members, flat_config = spec.members, spec.to_json()
+    tb_log = TensorBoardLog(
+        folder.path, members, flat_config, previous_rows=rows, name_agents=shard
+    )
+    outputs: list[Sink] = [TensorBoard(tb_log), Bar(bar)]
+    if log_every:
+        outputs.append(Lines(UpdateLog(log_every, spec.config.num_updates, bar)))
+    return outputs
+
+
+def _run_chunks(program, state, done_updates, spec, folder, outputs, rows, wall, stop_after):
+    """The chunk loop: runs chunks from `done_updates` until the run's last update (or
+    `stop_after` updates), handing each to every sink of `outputs` and appending its rows to
+    `rows`; returns `(state, done_updates, updates this call)`. A non-finite chunk saves the
+    last good state and raises `TrainingDiverged`."""
+    config, members = spec.config, spec.members
+    num_updates, length = config.num_updates, chunk_length(config.num_updates)
+    batch = config.batch_size * len(members)
+    run_start = time.perf_counter()
+    updates_this_call = 0
+    recent = math.nan  # mean return of the last chunk's finished episodes
+    host_state = checkpoint.to_host(state)  # the last good state, kept for a divergence
+    while done_updates < num_updates and (stop_after is None or updates_this_call < stop_after):
+        count = min(length, num_updates - done_updates)
+        state, metrics = program.run(state, count)
+        metrics = jax.device_get(metrics)
+        bad = _first_bad_update(metrics, count)
+        if bad is not None:
+            checkpoint.save(folder.checkpoint_path, host_state, spec.to_json(), done_updates)
+            raise TrainingDiverged(
+                f"non-finite loss or parameters at update {done_updates + bad + 1}; "
+                f"kept the last good checkpoint (update {done_updates}) in {folder.path}"
+            )
+        new_rows = chunk_rows(metrics, members, done_updates + 1, count, wall())
+        done_updates += count
+        updates_this_call += count
+        host_state = checkpoint.to_host(state)
+        rows.extend(new_rows)
+        recent = _mean_return(metrics, count, recent)
+        sps = updates_this_call * batch / (time.perf_counter() - run_start)
+        chunk = Chunk(new_rows, host_state, done_updates, num_updates, count * batch, sps, recent)
+        for sink in outputs:
+            sink.write(chunk)
+    return state, done_updates, updates_this_call
 
 
 def _covered_rows(folder: RunFolder, done_updates: int, agents: int) -> list[dict]:
