@@ -10,6 +10,7 @@ from typing import Any
 
 from jaxppo.config import HPARAM_FIELDS, Config, HyperParams, apply_overrides
 from jaxppo.config_files import load_toml
+from jaxppo.envs.native import NATIVE_ENVS
 from jaxppo.errors import ConfigError
 
 
@@ -178,13 +179,7 @@ PRESETS: dict[str, Preset] = {
 }
 DEFAULT_PRESET = "fast"
 # The preset that trains each native env (what `jaxppo check --env ID` trains and compares).
-ENV_PRESETS = {
-    "Pendulum-v1": "fast",
-    "CartPole-v1": "cartpole",
-    "Acrobot-v1": "acrobot",
-    "MountainCar-v0": "mountain-car",
-    "MountainCarContinuous-v0": "mountain-car-continuous",
-}
+ENV_PRESETS = {entry.id: entry.preset for entry in NATIVE_ENVS}
 
 
 def preset_for_env(env_id: str) -> str:

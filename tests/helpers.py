@@ -76,6 +76,33 @@ class Steps(NamedTuple):
     truncated: np.ndarray
 
 
+def as_steps(out, fields: tuple[str, ...]) -> Steps:
+    """`reference.bridge`'s `StepOutputs` as `Steps` (state rows in `fields`' order); an
+    injected case starts its episode, so no step of it is truncated."""
+    state = np.stack([np.asarray(out.state[f], np.float64) for f in fields], axis=-1)
+    no_truncation = np.zeros(len(out.reward), bool)
+    return Steps(state, np.asarray(out.obs), out.reward, out.terminated, no_truncation)
+
+
+def state_batch(state_cls, fields: tuple[str, ...], states: dict, time=None):
+    """A batch of `state_cls` with `fields` from `states` (`field -> [N]`), in the env's float
+    dtype, and its step counter `time` (default 0)."""
+    from jaxppo.envs.spaces import float_dtype
+
+    n = len(states[fields[0]])
+    time = np.zeros(n, np.int32) if time is None else time
+    values = {f: jax.numpy.asarray(states[f], float_dtype()) for f in fields}
+    return state_cls(**values, time=jax.numpy.asarray(time, np.int32))
+
+
+def stored_cases(cases):
+    """The cases as jaxppo stores them (float32-rounded without x64, unchanged with it), so
+    that both sides start from the same numbers."""
+    from jaxppo.reference import bridge
+
+    return cases if jax.config.jax_enable_x64 else bridge.float32_cases(cases)
+
+
 _SIZES = ("total_steps", "num_envs", "num_steps", "minibatch_size", "num_epochs", "hidden_sizes")
 # What `jaxppo train` starts from when no preset is named.
 DEFAULT_CONFIG = PRESETS[DEFAULT_PRESET].config

@@ -15,12 +15,11 @@ from jaxppo.envs.gymnasium_env import is_gym_id
 from jaxppo.envs.gymnax_env import PREFIX as GYMNAX_PREFIX
 from jaxppo.envs.gymnax_env import is_gymnax_id
 from jaxppo.envs.mountain_car import MountainCar, MountainCarContinuous
+from jaxppo.envs.native import NATIVE_ENVS, NativeEnv
 from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState, angle_normalize
 from jaxppo.envs.spaces import Box, Discrete, Space
 
-_REGISTRY: dict[str, type[Environment]] = {
-    env.id: env for env in (Pendulum, CartPole, Acrobot, MountainCar, MountainCarContinuous)
-}
+_REGISTRY: dict[str, type[Environment]] = {entry.id: entry.env for entry in NATIVE_ENVS}
 
 
 def registered_ids() -> tuple[str, ...]:
@@ -107,6 +106,8 @@ __all__ = [
     "GYM_PREFIX",
     "MountainCar",
     "MountainCarContinuous",
+    "NATIVE_ENVS",
+    "NativeEnv",
     "Pendulum",
     "PendulumParams",
     "PendulumState",

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxppo.envs.environment import Environment
+from jaxppo.envs.adapted import AdaptedEnv
 from jaxppo.envs.kwargs import INT32_MAX, POSITIVE_INT
 from jaxppo.envs.spaces import Box
 
@@ -178,16 +178,16 @@ def _checked_episode_length(env_id: str, value: Any) -> int:
 
 
 @dataclasses.dataclass(frozen=True)
-class BraxEnv(Environment[BraxEnvState, BraxParams]):
+class BraxEnv(AdaptedEnv[BraxEnvState, BraxParams]):
     """brax's env `name` as a jaxppo `Environment` (see the module docstring).
 
     `kwargs` are the sorted `(name, value)` pairs given to `brax.envs.get_environment`
     (`backend` among them), so the env is hashable and a valid static argument of `jit`.
     """
 
-    name: str
-    kwargs: tuple[tuple[str, Any], ...] = ()
     episode_length: int = DEFAULT_EPISODE_LENGTH
+    PREFIX = PREFIX
+    build = staticmethod(_build)
     # brax's `step(state, action)` takes no key, so the step never uses jaxppo's.
     deterministic_step = True
 
@@ -214,14 +214,6 @@ class BraxEnv(Environment[BraxEnvState, BraxParams]):
             kwargs["backend"] = chosen
             env = cls(name, tuple(kwargs.items()), episode_length)
         return env
-
-    @property
-    def id(self) -> str:  # type: ignore[override]
-        return PREFIX + self.name
-
-    @property
-    def built(self) -> _Built:
-        return _build(self.name, self.kwargs)
 
     @property
     def brax_env(self):

@@ -26,8 +26,8 @@ import numpy as np
 from flax import struct
 
 from jaxppo.envs import env_modules
+from jaxppo.envs.adapted import AdaptedEnv
 from jaxppo.envs.env_modules import PREFIX
-from jaxppo.envs.environment import Environment
 from jaxppo.envs.kwargs import POSITIVE_INT, checked_value
 from jaxppo.envs.spaces import Box, Discrete
 from jaxppo.errors import first_line
@@ -171,41 +171,27 @@ def _probe(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Probe:
 
 
 @dataclasses.dataclass(frozen=True)
-class GymnasiumEnv(Environment[None, GymParams]):
+class GymnasiumEnv(AdaptedEnv[None, GymParams]):
     """gymnasium's env `name` as seen by jaxppo's learner (see the module docstring)."""
 
-    name: str
-    kwargs: tuple[tuple[str, Any], ...] = ()
-
-    @classmethod
-    def from_id(cls, env_id: str, **kwargs) -> GymnasiumEnv:
-        env = cls(env_id[len(PREFIX) :], tuple(sorted(kwargs.items())))
-        env.probe  # noqa: B018 -- a bad id or kwarg fails here, in one line
-        return env
-
-    @property
-    def id(self) -> str:  # type: ignore[override]
-        return PREFIX + self.name
-
-    @property
-    def probe(self) -> _Probe:
-        return _probe(self.name, self.kwargs)
+    PREFIX = PREFIX
+    build = staticmethod(_probe)  # gymnasium's env made once, closed, and its spaces read
 
     @property
     def reward_threshold(self) -> float | None:  # type: ignore[override]
-        return self.probe.reward_threshold
+        return self.built.reward_threshold
 
     @property
     def default_params(self) -> GymParams:
-        return GymParams(self.probe.max_episode_steps)
+        return GymParams(self.built.max_episode_steps)
 
     @property
     def observation_space(self) -> Box:
-        return self.probe.observation_space
+        return self.built.observation_space
 
     @property
     def action_space(self) -> Box | Discrete:
-        return self.probe.action_space
+        return self.built.action_space
 
     def make(self, **extra):
         """One gymnasium env (observations flattened); `extra` e.g. `render_mode`."""

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxppo.envs.environment import Environment
+from jaxppo.envs.adapted import AdaptedEnv
 from jaxppo.envs.kwargs import BOOL, INT32_MAX, NUMBER, POSITIVE_INT, checked_value
 from jaxppo.envs.spaces import Box, Discrete
 
@@ -166,27 +166,11 @@ def _build(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Built:
 
 
 @dataclasses.dataclass(frozen=True)
-class GymnaxEnv(Environment[Any, GymnaxParams]):
+class GymnaxEnv(AdaptedEnv[Any, GymnaxParams]):
     """gymnax's env `name` as a jaxppo `Environment` (see the module docstring)."""
 
-    name: str
-    kwargs: tuple[tuple[str, Any], ...] = ()
-
-    @classmethod
-    def from_id(cls, env_id: str, **kwargs) -> GymnaxEnv:
-        """`make("gymnax:<name>", **params)`; builds (and caches) gymnax's env now, so that a
-        bad name or parameter fails here, in one line."""
-        env = cls(env_id[len(PREFIX) :], tuple(sorted(kwargs.items())))
-        env.built  # noqa: B018 -- errors belong to make, not to the first trace
-        return env
-
-    @property
-    def id(self) -> str:  # type: ignore[override]
-        return PREFIX + self.name
-
-    @property
-    def built(self) -> _Built:
-        return _build(self.name, self.kwargs)
+    PREFIX = PREFIX
+    build = staticmethod(_build)  # `make("gymnax:<name>", **params)` builds it, cached
 
     @property
     def gymnax_env(self):

@@ -83,8 +83,8 @@ def jaxppo_steps(
     """One jaxppo step from each case (`fields` of the state to report), vmapped and jitted."""
     dtype = float_dtype()
     state = env.state_from({f: jnp.asarray(cases.states[f], dtype) for f in fields}, params)
-    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     keys = jax.random.split(jax.random.key(0), cases.size)
+    step = _batch_step(env)
     obs, nxt, reward, terminated, *_ = step(keys, state, jnp.asarray(cases.actions), params)
     return StepOutputs(
         {f: np.asarray(getattr(nxt, f), np.float64) for f in fields},
@@ -92,6 +92,13 @@ def jaxppo_steps(
         np.asarray(obs),
         np.asarray(terminated),
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _batch_step(env: Environment):
+    """The env's step over a batch of states, jitted once per env (a test or a check steps
+    several batches of cases)."""
+    return jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
 
 
 def compare(ours: StepOutputs, ref: StepOutputs) -> ParityErrors:

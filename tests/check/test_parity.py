@@ -36,15 +36,7 @@ def test_evaluation_parity_detects_a_perturbed_env(finished_run):
     assert section.figures["max |return difference|"] > 1.0
 
 
-def test_dynamics_and_reset_sections_pass():
-    section = parity.dynamics(num_random=500, num_episodes=3)
-    assert section.passed
-    # The report leads with the scaled error: a hard case's huge state makes the unscaled one
-    # read as a failure when it is within that state's own float32 spacing.
-    errors = [name for name in section.figures if "error" in name]
-    assert errors[0] == "max state error / the twin's float32 scale", errors
-    section = parity.reset_distribution(5_000)
-    assert section.passed, section.figures
+# The sections pass on every native env: tests/reference/test_every_native_env.py.
 
 
 def test_reset_section_detects_wrong_bounds():

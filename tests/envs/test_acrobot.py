@@ -23,9 +23,10 @@ from scipy import stats
 from jaxppo.envs import acrobot
 from jaxppo.envs.acrobot import Acrobot, AcrobotParams, AcrobotState
 from jaxppo.envs.spaces import float_dtype
+from jaxppo.reference import bridge
 from jaxppo.reference.twins.acrobot import AcrobotTwin
 from jaxppo.reference.twins.base import Cases, concat_cases
-from tests.helpers import Steps, batched_reset
+from tests.helpers import Steps, as_steps, batched_reset, state_batch, stored_cases
 
 TWIN = AcrobotTwin()
 FIELDS = TWIN.fields
@@ -45,52 +46,20 @@ def env():
 # --- the side-by-side helpers -----------------------------------------------------------------
 
 
-def _stored(cases: Cases) -> Cases:
-    """The cases as jaxppo stores them (float32-rounded without x64), so that both sides start
-    from the same numbers."""
-    dtype = np.dtype(float_dtype())
-    return Cases(
-        {f: v.astype(dtype).astype(np.float64) for f, v in cases.states.items()}, cases.actions
-    )
+_stored = stored_cases
 
 
 def _state_batch(states: dict[str, np.ndarray], time=None) -> AcrobotState:
-    dtype = float_dtype()
-    n = len(states["theta1"])
-    time = np.zeros(n, np.int32) if time is None else time
-    return AcrobotState(
-        **{f: jnp.asarray(states[f], dtype) for f in FIELDS}, time=jnp.asarray(time, jnp.int32)
-    )
+    return state_batch(AcrobotState, FIELDS, states, time)
 
 
 def gymnasium_steps(cases: Cases) -> Steps:
-    base = gymnasium.make("Acrobot-v1").unwrapped
-    base.reset(seed=0)
-    out = []
-    for i in range(cases.size):
-        TWIN.inject(base, {f: cases.states[f][i] for f in FIELDS})
-        obs, reward, terminated, truncated, _ = base.step(cases.actions[i])
-        out.append((np.asarray(base.state, np.float64), obs, reward, terminated, truncated))
-    state, obs, reward, terminated, truncated = (np.array(c) for c in zip(*out, strict=True))
-    return Steps(state, obs, reward.astype(np.float64), terminated, truncated)
-
-
-_vstep = jax.jit(jax.vmap(Acrobot().step, in_axes=(None, 0, 0, None)))
+    return as_steps(bridge.gymnasium_steps(TWIN, cases, gymnasium.make("Acrobot-v1")), FIELDS)
 
 
 def jaxppo_steps(cases: Cases, params: AcrobotParams | None = None) -> Steps:
-    params = params or AcrobotParams()
-    obs, state, reward, terminated, truncated, _ = _vstep(
-        None, _state_batch(cases.states), jnp.asarray(cases.actions), params
-    )
-    next_state = np.stack([np.asarray(getattr(state, f), np.float64) for f in FIELDS], axis=-1)
-    return Steps(
-        next_state,
-        np.asarray(obs),
-        np.asarray(reward, np.float64),
-        np.asarray(terminated),
-        np.asarray(truncated),
-    )
+    out = bridge.jaxppo_steps(Acrobot(), params or AcrobotParams(), cases, FIELDS)
+    return as_steps(out, FIELDS)
 
 
 def state_gap(ours: np.ndarray, ref: np.ndarray) -> np.ndarray:

@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-from jaxppo.reference.twins.acrobot import AcrobotTwin
-from jaxppo.reference.twins.base import Cases, Tolerances, Twin, concat_cases
-from jaxppo.reference.twins.cartpole import CartPoleTwin
-from jaxppo.reference.twins.mountain_car import MountainCarContinuousTwin, MountainCarTwin
-from jaxppo.reference.twins.pendulum import PendulumTwin
+import importlib
 
-_TWINS: dict[str, Twin] = {
-    twin.env_id: twin
-    for twin in (
-        PendulumTwin(),
-        CartPoleTwin(),
-        AcrobotTwin(),
-        MountainCarTwin(),
-        MountainCarContinuousTwin(),
-    )
-}
+from jaxppo.envs.native import NATIVE_ENVS, NativeEnv
+from jaxppo.reference.twins.base import Cases, Tolerances, Twin, concat_cases
+
+
+def _twin_of(entry: NativeEnv) -> Twin:
+    """The twin `entry` names (`module.Class` of this package, never a module from outside)."""
+    module, name = entry.twin.rsplit(".", 1)
+    twin = getattr(importlib.import_module(f"{__name__}.{module}"), name)()
+    if twin.env_id != entry.id:
+        raise TypeError(f"{entry.twin} is the twin of {twin.env_id}, not of {entry.id}")
+    return twin
+
+
+_TWINS: dict[str, Twin] = {entry.id: _twin_of(entry) for entry in NATIVE_ENVS}
 
 
 def get(env_id: str) -> Twin:

@@ -1,0 +1,73 @@
+"""Every entry of the native env table (`envs.NATIVE_ENVS`), through the generic bridge and its
+twin: one registration gives make, the twin, the preset and gymnasium's own values, and the
+dynamics and resets pass the check's sections (float32 here; bit-exact where the twin says so
+in the x64 tier). The per-env test files keep what is particular to each env."""
+
+import gymnasium
+import jax
+import numpy as np
+import pytest
+
+from jaxppo import envs
+from jaxppo.check import parity
+from jaxppo.envs import NATIVE_ENVS, Box, Discrete
+from jaxppo.presets import PRESETS, preset_for_env
+from jaxppo.reference import twins
+
+ENTRIES = pytest.mark.parametrize("entry", NATIVE_ENVS, ids=[e.id for e in NATIVE_ENVS])
+
+
+@ENTRIES
+def test_one_entry_gives_the_env_its_twin_and_its_preset(entry):
+    env = envs.make(entry.id)
+    assert type(env) is entry.env and entry.id in envs.registered_ids()
+    assert twins.has_twin(entry.id) and twins.get(entry.id).env_id == entry.id
+    assert preset_for_env(entry.id) == entry.preset
+    assert PRESETS[entry.preset].config.env == entry.id
+
+
+@ENTRIES
+def test_spaces_limit_and_threshold_are_gymnasiums(entry):
+    env, theirs = envs.make(entry.id), gymnasium.make(entry.id)
+    spec = gymnasium.spec(entry.id)
+    assert int(env.default_params.max_episode_steps) == spec.max_episode_steps
+    if spec.reward_threshold is not None:  # an env gymnasium gives none may set its own
+        assert env.reward_threshold == spec.reward_threshold
+    obs = env.observation_space
+    assert isinstance(obs, Box) and obs.shape == theirs.observation_space.shape
+    np.testing.assert_array_equal(np.asarray(obs.low), theirs.observation_space.low)
+    np.testing.assert_array_equal(np.asarray(obs.high), theirs.observation_space.high)
+    action = env.action_space
+    if isinstance(theirs.action_space, gymnasium.spaces.Discrete):
+        assert isinstance(action, Discrete) and action.n == theirs.action_space.n
+    else:
+        assert isinstance(action, Box) and action.shape == theirs.action_space.shape
+        np.testing.assert_array_equal(np.asarray(action.low), theirs.action_space.low)
+        np.testing.assert_array_equal(np.asarray(action.high), theirs.action_space.high)
+
+
+@ENTRIES
+def test_dynamics_and_resets_pass_the_checks_sections(entry):
+    if jax.config.jax_enable_x64:
+        pytest.skip("float32: the x64 tier runs the bit-exact test below")
+    dynamics = parity.dynamics(500, 50, env_id=entry.id)  # the check's own 50 episodes
+    assert dynamics.passed, dynamics.figures
+    assert dynamics.figures["injected steps"] > 500  # the twin's hard cases as well
+    # The report leads with the scaled error: a hard case's huge state makes the unscaled one
+    # read as a failure when it is within that state's own float32 spacing.
+    errors = [name for name in dynamics.figures if "error" in name]
+    assert errors[0] == "max state error / the twin's float32 scale", errors
+    resets = parity.reset_distribution(5_000, env_id=entry.id)
+    assert resets.passed, resets.figures
+
+
+@pytest.mark.x64
+@ENTRIES
+def test_x64_dynamics_are_bit_identical_where_the_twin_says_so(entry):
+    assert jax.config.jax_enable_x64
+    dynamics = parity.dynamics(2_000, 10, env_id=entry.id)
+    assert dynamics.passed, dynamics.figures
+    if not twins.get(entry.id).exactness:  # the twin states why where it is not bit-exact
+        assert dynamics.figures["states not bit-identical"] == 0
+        assert dynamics.figures["obs not bit-identical"] == 0
+        assert dynamics.figures["terminated differs"] == 0
