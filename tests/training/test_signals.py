@@ -3,6 +3,7 @@ and a parent killed under its children. Each case is a real `jaxppo train` subpr
 
 import fcntl
 import signal
+import textwrap
 import time
 
 import pytest
@@ -118,13 +119,16 @@ def test_children_die_with_a_killed_parent(tmp_path):
 
 
 # The places a stopping signal used to land badly, made to happen every time: each
-# script installs jaxppo's handler and sends itself SIGTERM from inside the place, then
-# waits in plain code, where the KeyboardInterrupt must arrive (exit 130, not "ignored").
+# script installs jaxppo's handler and sends itself SIGTERM from inside the place, which
+# then finishes (saying so in `done`, or the planted module's FINISHED); the
+# KeyboardInterrupt must arrive after it, anywhere in plain code (exit 130), never inside it
+# (exit 3) nor be lost as "Exception ignored".
 _UNSAFE_PLACES = {
     "a garbage-collection callback": (
         "import gc\n"
         "def callback(phase, info):\n"
-        "    if phase == 'start': os.kill(os.getpid(), signal.SIGTERM); sum(range(10**5))\n"
+        "    if phase == 'start':\n"
+        "        os.kill(os.getpid(), signal.SIGTERM); sum(range(10**5)); done.append(1)\n"
         "gc.callbacks.append(callback); gc.collect(); gc.callbacks.remove(callback)\n"
     ),
     "XLA's compile": (
@@ -133,7 +137,8 @@ _UNSAFE_PLACES = {
         "real = compiler.backend_compile_and_load\n"
         "def signalled(*args, **kwargs):  # from inside JAX's compile call\n"
         "    os.kill(os.getpid(), signal.SIGTERM); sum(range(10**5))\n"
-        "    return real(*args, **kwargs)\n"
+        "    compiled = real(*args, **kwargs); done.append(1)\n"
+        "    return compiled\n"
         "compiler.backend_compile_and_load = signalled\n"
         "jax.jit(lambda x: x + 1).lower(1.0).compile()\n"
         "compiler.backend_compile_and_load = real\n"
@@ -154,13 +159,17 @@ def test_a_signal_in_unsafe_code_is_delivered_once_out_of_it(tmp_path, place):
     # Before: inside a gc callback the KeyboardInterrupt was printed as "Exception ignored"
     # and the run trained on to exit 0; inside an import it could leave the import lock
     # held, and the process hung at exit waiting for a thread that imported beside it.
+    # The place runs inside the `try`: the signal is sent again moments after the place
+    # ends, which may still be before the next line (a loaded machine).
     code = (
         "import os, signal, sys, time\n"
         "from jaxppo.system import signals\n"
-        "signals.stop_on_first_signal()\n" + _UNSAFE_PLACES[place] + "try:\n"
-        "    time.sleep(30)\n"
+        "signals.stop_on_first_signal()\n"
+        "done = []\n"
+        "try:\n" + textwrap.indent(_UNSAFE_PLACES[place], "    ") + "    time.sleep(30)\n"
         "except KeyboardInterrupt:\n"
-        "    sys.exit(130)\n"
+        "    finished = done or getattr(sys.modules.get('planted'), 'FINISHED', False)\n"
+        "    sys.exit(130 if finished else 3)\n"
     )
     proc = jaxppo(tmp_path, code=code, timeout=60)
     assert proc.returncode == 130, (proc.returncode, proc.stderr)
