@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -27,7 +27,22 @@ from jaxppo.errors import ConfigError
 INT32_MAX = 2**31 - 1
 SEED_LAYOUTS = ("map", "vmap")
 ACTIVATIONS = ("tanh", "relu", "gelu", "elu", "silu")
-BACKENDS = ("jax", "gymnasium")  # what `env_backend="auto"` resolves to one of
+
+
+class BackendTraits(NamedTuple):
+    """What a training backend is, as far as the layers below the driver must know; the
+    driver's side of each (its program, its refusals) is `training.backends`."""
+
+    envs_in_state: bool  # the run's state carries its envs (else the host holds them)
+    resumable: bool  # a checkpoint restores the whole run, its envs included
+
+
+BACKEND_TRAITS = {
+    "jax": BackendTraits(envs_in_state=True, resumable=True),
+    # gymnasium's vector env lives in the host process: it cannot be checkpointed.
+    "gymnasium": BackendTraits(envs_in_state=False, resumable=False),
+}
+BACKENDS = tuple(BACKEND_TRAITS)  # what `env_backend="auto"` resolves to one of
 
 
 def _field(default: Any, help: str, **kwargs) -> Any:
@@ -132,6 +147,10 @@ class Config:
             return self.env_backend
         return "gymnasium" if envs.is_gym_id(self.env) else "jax"
 
+    def backend_traits(self) -> BackendTraits:
+        """What the backend this config trains on is (`BACKEND_TRAITS`)."""
+        return BACKEND_TRAITS[self.resolved_backend()]
+
     @property
     def batch_size(self) -> int:
         """Transitions per update: `num_envs * num_steps`."""
@@ -147,6 +166,15 @@ class Config:
 
     def validate(self) -> Config:
         """Raises `ConfigError` naming the first invalid field; returns `self` otherwise."""
+        self._validate_sizes()
+        self._validate_choices()
+        self._validate_env_kwargs()
+        self._validate_backend()
+        self._validate_budget()
+        return self
+
+    def _validate_sizes(self) -> None:
+        """Every count a positive integer, the hidden sizes one or more of them."""
         for name in (
             "total_steps",
             "num_envs",
@@ -168,6 +196,9 @@ class Config:
             raise ConfigError(
                 f"hidden_sizes must be one or more positive integers, got {self.hidden_sizes!r}"
             )
+
+    def _validate_choices(self) -> None:
+        """Every field with choices holds one of them, every bool field a bool."""
         for f in dataclasses.fields(self):
             choices = f.metadata.get("choices")
             if f.name == "env" and envs.is_env_id(self.env):
@@ -182,17 +213,23 @@ class Config:
         for f in dataclasses.fields(self):
             if types[f.name] is bool and not isinstance(getattr(self, f.name), bool):
                 raise ConfigError(f"{f.name} must be true or false, got {getattr(self, f.name)!r}")
-        self._validate_env_kwargs()
+
+    def _validate_backend(self) -> None:
+        """The backend can step the env, and `gym_vector` belongs to the backend that has it."""
         if self.env_backend == "jax" and envs.is_gym_id(self.env):
             raise ConfigError(
                 f"env_backend: {self.env} is stepped by gymnasium in Python; it trains on the "
                 "gymnasium backend only (env_backend auto or gymnasium, not jax)"
             )
-        if self.gym_vector == "async" and self.resolved_backend() != "gymnasium":
+        if self.gym_vector == "async" and self.backend_traits().envs_in_state:
             raise ConfigError(
                 "gym_vector='async' is how the gymnasium backend steps its envs; this run "
                 f"steps {self.env} in jax (env_backend='jax'): drop it, or train a gym: env"
             )
+
+    def _validate_budget(self) -> None:
+        """The batch splits into minibatches, the run is at least one update, and its step
+        and gradient-step counters fit the compiled program's int32."""
         if self.batch_size % self.minibatch_size:
             raise ConfigError(
                 f"minibatch_size must divide num_envs * num_steps = {self.batch_size}; "
@@ -217,7 +254,6 @@ class Config:
             )
         if self.scan_unroll > 64:
             raise ConfigError(f"scan_unroll must be at most 64, got {self.scan_unroll}")
-        return self
 
     def _validate_env_kwargs(self) -> None:
         kwargs = self.env_kwargs

@@ -204,3 +204,28 @@ def test_no_module_is_over_400_lines():
         if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
     }
     assert not long, f"split these modules: {long}"
+
+
+MAX_FUNCTION_LINES = 60  # past this a function does several things: split it, or say why
+LONG_BECAUSE = "One function, "  # how a docstring says why a function is longer
+
+
+def _long_functions() -> dict[str, int]:
+    """Functions whose code (after the docstring) is over `MAX_FUNCTION_LINES` lines and whose
+    docstring does not say why, as `path:line name` -> lines."""
+    long = {}
+    for path in sorted(ROOT.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            doc = ast.get_docstring(node) or ""
+            body = node.body[1:] if doc and len(node.body) > 1 else node.body
+            lines = node.end_lineno - body[0].lineno + 1
+            if lines > MAX_FUNCTION_LINES and LONG_BECAUSE not in doc:
+                long[f"{path.relative_to(ROOT)}:{node.lineno} {node.name}"] = lines
+    return long
+
+
+def test_no_function_is_over_60_lines_without_a_reason():
+    long = _long_functions()
+    assert not long, f"split these functions, or say in the docstring why not: {long}"

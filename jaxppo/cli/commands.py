@@ -81,83 +81,98 @@ def _train_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from jaxppo.system import compile_cache, threads
-    from jaxppo.training.trainer import train
-
     overrides = _train_overrides(args)
     if args.print_config:
         return _print_config(args, overrides)
-    if args.resume is not None:
-        given = [
-            flag
-            for flag, value in (
-                ("--preset", args.preset),
-                ("--config", args.config),
-                ("--seed", args.seed),
-                ("--num-seeds", args.num_seeds),
-                ("--processes", args.processes),
-                ("--out", args.out),
-                *((f"--{name.replace('_', '-')}", v) for name, v in overrides.items()),
-            )
-            if value is not None
-        ]
-        if given:
-            raise UsageError(
-                "jaxppo train: error: --resume takes everything from the run folder; "
-                f"drop {', '.join(given)}"
-            )
-        compile_cache.enable()
-        cluster = cluster_from_flags(args)
-        if cluster is not None:  # the distributed run resumes over the hosts named
-            return train_distributed(args, None, cluster, args.resume)
-        threads.start_backend()
-        result = train(
-            None,
-            out_dir=args.resume,
-            resume=True,
-            progress=not args.no_progress,
-            log_every=args.log_every,
-        )
-    else:
-        config, hparams = resolve(args.preset, args.config, overrides)
-        env_modules.trust_named(config.env)  # the user named it: the run may import it again
-        config.validate()
-        hparams.validate()
-        seed = args.seed if args.seed is not None else 0  # RunSpec checks it, before compiling
-        num_seeds = args.num_seeds if args.num_seeds is not None else 1
-        compile_cache.enable()
-        cluster = cluster_from_flags(args)
-        if cluster is not None:
-            if args.out is None:
-                raise UsageError(
-                    "jaxppo train: error: a distributed run needs --out (the same everywhere)"
-                )
-            from jaxppo.store.spec import RunSpec
-
-            spec = RunSpec(config.resolved(), hparams, seed, num_seeds).validate()  # before joining
-            return train_distributed(args, spec, cluster, args.out)
-        threads.start_backend()
-        out = args.out
-        if out is None:  # named by the preset the run started from, flags or not
-            from jaxppo.store.run_folder import default_run_path
-
-            label = starting_preset(args.preset, args.config)
-            out = default_run_path(config.env, label, seed, num_seeds)
-        result = train(
-            config,
-            hparams,
-            seed=seed,
-            num_seeds=num_seeds,
-            processes=args.processes,
-            out_dir=out,
-            progress=not args.no_progress,
-            log_every=args.log_every,
-        )
+    resuming = args.resume is not None
+    result = _resume_train(args, overrides) if resuming else _new_train(args, overrides)
+    if isinstance(result, int):  # a `jax.distributed` job's process: its exit status
+        return result
     if args.json:
         print(json.dumps(result.to_json()))
     else:
         print(result.summary())
     return 0
+
+
+def _resume_train(args: argparse.Namespace, overrides: dict[str, Any]):
+    """`train --resume RUN`: everything from the run folder (a flag that would change the run
+    is refused). Returns the `TrainResult`, or a distributed process's exit status."""
+    from jaxppo.system import compile_cache, threads
+    from jaxppo.training.trainer import train
+
+    given = [
+        flag
+        for flag, value in (
+            ("--preset", args.preset),
+            ("--config", args.config),
+            ("--seed", args.seed),
+            ("--num-seeds", args.num_seeds),
+            ("--processes", args.processes),
+            ("--out", args.out),
+            *((f"--{name.replace('_', '-')}", v) for name, v in overrides.items()),
+        )
+        if value is not None
+    ]
+    if given:
+        raise UsageError(
+            "jaxppo train: error: --resume takes everything from the run folder; "
+            f"drop {', '.join(given)}"
+        )
+    compile_cache.enable()
+    cluster = cluster_from_flags(args)
+    if cluster is not None:  # the distributed run resumes over the hosts named
+        return train_distributed(args, None, cluster, args.resume)
+    threads.start_backend()
+    return train(
+        None,
+        out_dir=args.resume,
+        resume=True,
+        progress=not args.no_progress,
+        log_every=args.log_every,
+    )
+
+
+def _new_train(args: argparse.Namespace, overrides: dict[str, Any]):
+    """`train`: the preset -> file -> flags chain, then one run. Returns the `TrainResult`, or a
+    distributed process's exit status."""
+    from jaxppo.system import compile_cache, threads
+    from jaxppo.training.trainer import train
+
+    config, hparams = resolve(args.preset, args.config, overrides)
+    env_modules.trust_named(config.env)  # the user named it: the run may import it again
+    config.validate()
+    hparams.validate()
+    seed = args.seed if args.seed is not None else 0  # RunSpec checks it, before compiling
+    num_seeds = args.num_seeds if args.num_seeds is not None else 1
+    compile_cache.enable()
+    cluster = cluster_from_flags(args)
+    if cluster is not None:
+        if args.out is None:
+            raise UsageError(
+                "jaxppo train: error: a distributed run needs --out (the same everywhere)"
+            )
+        from jaxppo.store.spec import RunSpec
+
+        spec = RunSpec(config.resolved(), hparams, seed, num_seeds).validate()  # before joining
+        return train_distributed(args, spec, cluster, args.out)
+    threads.start_backend()
+    out = args.out
+    if out is None:  # named by the preset the run started from, flags or not
+        from jaxppo.store.run_folder import default_run_path
+
+        label = starting_preset(args.preset, args.config)
+        out = default_run_path(config.env, label, seed, num_seeds)
+    return train(
+        config,
+        hparams,
+        seed=seed,
+        num_seeds=num_seeds,
+        processes=args.processes,
+        out_dir=out,
+        progress=not args.no_progress,
+        log_every=args.log_every,
+    )
 
 
 def _print_config(args: argparse.Namespace, overrides: dict[str, Any]) -> int:

@@ -164,6 +164,9 @@ class CartPole(kwargs.FromKwargs, Environment[CartPoleState, CartPoleParams]):
     ) -> tuple[jax.Array, CartPoleState, jax.Array, jax.Array, jax.Array, dict]:
         """One step of gymnasium's `CartPoleEnv.step` (Euler) plus the `TimeLimit` wrapper.
 
+        One function, as long as gymnasium's: its lines in the same order, so that the two
+        read side by side and round alike (bit for bit under x64).
+
         Args:
           key: unused (the dynamics are deterministic); kept for the common interface.
           state: the state before the step.

@@ -259,6 +259,23 @@ def sections(
     groups = {TORCH_LABEL: torch_final, NO_FIX_LABEL: no_fix_final, FIX_LABEL: fix_final}
     plot(groups, out / PLOT, plan.eval_episodes)
 
+    timing = {
+        "jaxppo steady SPS (one core, all seeds)": float(no_fix["steady_sps"]),
+        "jaxppo training wall time, all seeds, compile included (s)": float(no_fix["total_s"]),
+        "cores used": len(cores),
+        "wall time of both sections (s)": time.perf_counter() - start,
+    }
+    return _the_two_sections(plan, torch_rows, groups, timing)
+
+
+def _the_two_sections(plan: ArticlePlan, torch_rows, groups: dict, timing: dict):
+    """The main section (jaxppo without the time-limit fix against PyTorch) and the
+    informational one (with it), from the per-seed final returns of each group."""
+    torch_final, no_fix_final, fix_final = (
+        groups[TORCH_LABEL],
+        groups[NO_FIX_LABEL],
+        groups[FIX_LABEL],
+    )
     steps = torch_rows[0]["steps"]
     versions = torch_rows[0].get("versions") or {}
     common = {
@@ -282,10 +299,7 @@ def sections(
                 np.mean([r["train_s"] for r in torch_rows])
             ),
             "article PyTorch stack": ", ".join(f"{k} {v}" for k, v in versions.items()),
-            "jaxppo steady SPS (one core, all seeds)": float(no_fix["steady_sps"]),
-            "jaxppo training wall time, all seeds, compile included (s)": float(no_fix["total_s"]),
-            "cores used": len(cores),
-            "wall time of both sections (s)": time.perf_counter() - start,
+            **timing,
         },
         f"final return: each seed's deterministic policy, mean over {plan.eval_episodes} "
         "gymnasium episodes (episode i reset with seed i, on both sides); PASS when Welch p > "

@@ -95,13 +95,33 @@ def _say(text: str, progress: bool) -> None:
 
 
 def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool = True) -> str:
+    """`jaxppo bench --quick|--full`: every section of `mode`'s plan, written to `out_dir` as
+    `bench_<mode>.md`, `.json` and plots; returns the Markdown."""
     plan = PLANS[mode]
     info = machine_info()
     article = PRESETS["article"]
     out_dir.mkdir(parents=True, exist_ok=True)
     results: dict = {"mode": mode, "machine": info}
+    saved_rows = json.loads(peers_json.read_text()) if peers_json is not None else None
+    results.update(_training_rows(plan, article, saved_rows, info, progress))
+    results["seeds"] = _seed_rows(plan, article, progress)
+    if plan.every_section:
+        results.update(_full_only_rows(plan, article, progress))
+    results.update(_classic_rows(plan, saved_rows, info, progress))
 
-    # Training: the article's workload in both layouts, as a user runs it and in-process.
+    for section in SECTIONS:
+        for row in results.get(section, ()):
+            row.setdefault("machine", info)  # every row says where and when it was measured
+    text = suite_report.render(results)
+    (out_dir / f"bench_{mode}.md").write_text(text)
+    (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
+    suite_report.plots(results, out_dir, mode)
+    return text
+
+
+def _jaxppo_training_rows(plan: Plan, article, progress: bool) -> list[dict]:
+    """The article's workload in both layouts, as a user runs it (cold, then warm) and, in
+    the full plan, in-process for its compile time."""
     rows = []
     cache = tempfile.mkdtemp(prefix="jaxppo-bench-cache-")
     for num_envs, num_steps in LAYOUTS:
@@ -135,8 +155,14 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
                 "steady_sps": cold["steady_sps"],
             }
         )
+    return rows
+
+
+def _training_rows(plan: Plan, article, saved_rows, info: dict, progress: bool) -> dict:
+    """The training section: jaxppo's rows and the peers' (run now, or the article's rows of
+    `saved_rows`), each with its stack and its time against jaxppo's in the same layout."""
+    rows = _jaxppo_training_rows(plan, article, progress)
     peer_rows = []
-    saved_rows = json.loads(peers_json.read_text()) if peers_json is not None else None
     if saved_rows is not None:  # the article's rows here, CartPole's in their own table
         peer_rows = [r for r in saved_rows if r.get("env", "Pendulum-v1") == "Pendulum-v1"]
     elif plan.run_peers:
@@ -144,9 +170,7 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
         for run_spec in peers.peer_runs(plan.total_steps) if peers_dir else []:
             _say(f"peer {run_spec.name} {' '.join(run_spec.args)} ...", progress)
             peer_rows.append(peers.run_peer(peers_dir, run_spec))
-    for row in peer_rows:
-        if "error" not in row:
-            rows.append(row)
+    rows += [row for row in peer_rows if "error" not in row]
     for row in rows:
         versions = row.get("versions") or {"jax": info["jax"]}
         row["stack"] = ", ".join(f"{k} {v}" for k, v in versions.items() if k != "gymnasium")
@@ -154,10 +178,11 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
     for row in rows:
         ours = baseline.get(row["layout"]) or baseline.get("1 env x 2048")
         row["jaxppo_speedup"] = row["process_s"] / ours if ours else None
-    results["training"] = rows
-    results["peer_errors"] = [r for r in peer_rows if "error" in r]
+    return {"training": rows, "peer_errors": [r for r in peer_rows if "error" in r]}
 
-    # Scaling: seeds on one core and on all cores, a sweep, two processes; num_envs.
+
+def _seed_rows(plan: Plan, article, progress: bool) -> list[dict]:
+    """Scaling: seeds on one core and on all cores (in-process and as commands), rejax's."""
     _say("scaling ...", progress)
     seed_config = dataclasses.replace(article.config, num_envs=16, num_steps=128)
     seed_rows = scale.seed_rows(
@@ -174,19 +199,7 @@ def run(mode: str, out_dir: Path, peers_json: Path | None = None, progress: bool
         seed_rows += scale.rejax_seed_rows(plan.measure_updates)
     for row in seed_rows:  # every row against jaxppo's one seed on one core
         row.setdefault("vs_one_seed", row["steady_sps"] / seed_rows[0]["steady_sps"])
-    results["seeds"] = seed_rows
-    if plan.every_section:
-        results.update(_full_only_rows(plan, article, progress))
-    results.update(_classic_rows(plan, saved_rows, info, progress))
-
-    for section in SECTIONS:
-        for row in results.get(section, ()):
-            row.setdefault("machine", info)  # every row says where and when it was measured
-    text = suite_report.render(results)
-    (out_dir / f"bench_{mode}.md").write_text(text)
-    (out_dir / f"bench_{mode}.json").write_text(json.dumps(results, indent=1) + "\n")
-    suite_report.plots(results, out_dir, mode)
-    return text
+    return seed_rows
 
 
 # The sections of `run`'s results whose rows carry the machine they were measured on.

@@ -26,10 +26,9 @@ from jaxppo.ppo.gae import gae
 from jaxppo.ppo.losses import Minibatch, ppo_loss
 from jaxppo.ppo.networks import Network, make_network
 from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
+from jaxppo.ppo.optimizer import grad_steps_per_update, learning_rate, make_optimizer
 from jaxppo.ppo.rollout import EnvCarry, Transition, rollout
 from jaxppo.system import compile_cache
-
-ADAM_EPS = 1e-5
 
 
 @struct.dataclass
@@ -97,48 +96,20 @@ def acting_stats(config: Config, state: TrainState) -> RunningStats | None:
     return state.obs_stats if config.normalize_obs else None
 
 
-def grad_steps_per_update(config: Config) -> int:
-    return config.num_epochs * config.num_minibatches
-
-
-def learning_rate(config: Config, hparams: HyperParams, grad_step: jax.Array) -> jax.Array:
-    """The learning rate at a gradient step: constant, or linear from `lr` to 0 over the run's
-    `num_updates * num_epochs * num_minibatches` gradient steps (`optax.linear_schedule`, built
-    from the possibly traced `hparams.lr`)."""
-    if not config.anneal_lr:
-        return jnp.asarray(hparams.lr, jnp.float32)
-    total = config.num_updates * grad_steps_per_update(config)
-    return optax.linear_schedule(init_value=hparams.lr, end_value=0.0, transition_steps=total)(
-        grad_step
-    )
-
-
-def make_optimizer(config: Config, hparams: HyperParams) -> optax.GradientTransformation:
-    """Global-norm clipping, then Adam (eps 1e-5) with the run's learning-rate schedule.
-
-    Built from (possibly traced) hyperparameters each time it is needed; its state layout
-    does not depend on their values.
-    """
-    return optax.chain(
-        optax.clip_by_global_norm(hparams.max_grad_norm),
-        optax.scale_by_adam(eps=ADAM_EPS),
-        optax.scale_by_learning_rate(lambda step: learning_rate(config, hparams, step)),
-    )
-
-
 def make_init(config: Config) -> Callable[[jax.Array, HyperParams], TrainState]:
     """Returns `init(key, hparams) -> TrainState`: fresh network, optimizer and environments.
 
-    On the gymnasium backend the environments are gymnasium's (the driver puts their first
-    observations into `state.env`): the state's carry is then zeros `[num_envs, obs_dim]` and
-    no env state, and nothing of the env is traced (a `gym:` env has no jittable reset).
+    On a backend whose host holds the environments (`Config.backend_traits`; gymnasium's: the
+    driver puts their first observations into `state.env`) the state's carry is zeros
+    `[num_envs, obs_dim]` and no env state, and nothing of the env is traced (a `gym:` env has
+    no jittable reset).
     """
     parts = make_components(config)
 
     def init(key: jax.Array, hparams: HyperParams) -> TrainState:
         key, net_key, env_key = jax.random.split(key, 3)
         params = parts.network.init(net_key)
-        if config.resolved_backend() == "jax":
+        if config.backend_traits().envs_in_state:
             obs, env_state = parts.vec_env.reset(env_key, parts.env_params)
         else:
             obs = jnp.zeros((config.num_envs, parts.network.obs_dim), jnp.float32)
@@ -198,6 +169,43 @@ def _explained_variance(values: jax.Array, targets: jax.Array) -> jax.Array:
 LearnFn = Callable[[TrainState, Transition, EnvCarry, jax.Array], tuple[TrainState, UpdateMetrics]]
 
 
+def _advantages(parts: Components, state: TrainState, traj: Transition, env_carry: EnvCarry):
+    """`(GAE advantages and targets, done [T, B])` of the rollout: bootstrapped from
+    V(final obs) at a time limit when the config says so, never at a termination."""
+    config, hp = parts.config, state.hparams
+    stats = acting_stats(config, state)
+    last_value = parts.network.apply(state.params, policy_inputs(stats, env_carry.obs)).value
+    next_value = _bootstrap_values(parts, state.params, stats, traj, last_value)
+    done = jnp.logical_or(traj.terminated, traj.truncated)
+    no_bootstrap = traj.terminated if config.bootstrap_truncation else done
+    adv = gae(
+        traj.reward * hp.reward_scale,
+        traj.value,
+        next_value,
+        no_bootstrap,
+        done,
+        hp.gamma,
+        hp.gae_lambda,
+        unroll=config.scan_unroll,
+    )
+    return adv, done
+
+
+def _update_metrics(config, hp, update_step, traj, done, samples, terms, params) -> UpdateMetrics:
+    """What one update logs: its env steps, the mean return of the episodes that ended in
+    its rollout, the loss terms of the new parameters, and whether they are finite."""
+    episodes = done.sum()
+    return UpdateMetrics(
+        env_steps=update_step * config.batch_size,
+        episode_return=jnp.where(episodes > 0, traj.episode_return.sum() / episodes, jnp.nan),
+        episodes=episodes,
+        **terms._asdict(),
+        explained_variance=_explained_variance(samples.target - samples.advantage, samples.target),
+        learning_rate=learning_rate(config, hp, update_step * grad_steps_per_update(config) - 1),
+        params_finite=jnp.all(jnp.isfinite(params)),
+    )
+
+
 def make_learn(config: Config) -> LearnFn:
     """Returns `learn(state, traj, env_carry, key) -> (state, UpdateMetrics)`: everything an
     update does after its rollout (GAE, the epochs, the normaliser, the metrics).
@@ -214,21 +222,7 @@ def make_learn(config: Config) -> LearnFn:
     def learn(state: TrainState, traj: Transition, env_carry: EnvCarry, key: jax.Array):
         hp = state.hparams
         stats = acting_stats(config, state)
-        last_value = parts.network.apply(state.params, policy_inputs(stats, env_carry.obs)).value
-        next_value = _bootstrap_values(parts, state.params, stats, traj, last_value)
-        done = jnp.logical_or(traj.terminated, traj.truncated)
-        no_bootstrap = traj.terminated if config.bootstrap_truncation else done
-        adv = gae(
-            traj.reward * hp.reward_scale,
-            traj.value,
-            next_value,
-            no_bootstrap,
-            done,
-            hp.gamma,
-            hp.gae_lambda,
-            unroll=config.scan_unroll,
-        )
-
+        adv, done = _advantages(parts, state, traj, env_carry)
         flat = lambda x: x.reshape((config.batch_size,) + x.shape[2:])  # noqa: E731
         samples = Minibatch(
             obs=flat(policy_inputs(stats, traj.obs)),
@@ -252,20 +246,7 @@ def make_learn(config: Config) -> LearnFn:
             update_stats(state.obs_stats, traj.obs) if config.normalize_obs else state.obs_stats
         )
         update_step = state.update_step + 1
-        episodes = done.sum()
-        metrics = UpdateMetrics(
-            env_steps=update_step * config.batch_size,
-            episode_return=jnp.where(episodes > 0, traj.episode_return.sum() / episodes, jnp.nan),
-            episodes=episodes,
-            **terms._asdict(),
-            explained_variance=_explained_variance(
-                samples.target - samples.advantage, samples.target
-            ),
-            learning_rate=learning_rate(
-                config, hp, update_step * grad_steps_per_update(config) - 1
-            ),
-            params_finite=jnp.all(jnp.isfinite(params)),
-        )
+        metrics = _update_metrics(config, hp, update_step, traj, done, samples, terms, params)
         new_state = state.replace(
             params=params,
             opt_state=opt_state,
@@ -353,9 +334,10 @@ def make_train(
     """
     config.validate()
     compile_cache.enable_unless_configured()  # a script's second process loads the program
-    if config.resolved_backend() != "jax":
+    if not config.backend_traits().envs_in_state:
         raise ConfigError(
-            "make_train needs env_backend='jax'; gymnasium rollouts run from the host driver "
+            f"make_train steps its envs inside the program; {config.env} trains on "
+            f"env_backend={config.resolved_backend()!r}, whose envs the host steps: use "
             "jaxppo.train"
         )
     init = make_init(config)

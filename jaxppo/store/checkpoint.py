@@ -208,6 +208,6 @@ def state_template(spec: RunSpec) -> TrainState:
     config = spec.config
     keys, hparams = member_inputs(spec)
     template = jax.eval_shape(over_seeds(config, make_init(config), stacked=2), keys, hparams)
-    if config.resolved_backend() != "jax":  # gymnasium holds the environments' state itself
+    if not config.backend_traits().envs_in_state:  # the host holds the environments' state
         template = template.replace(env=template.env._replace(env_state=()))
     return template

@@ -69,11 +69,10 @@ class RunSpec:
     def __post_init__(self):
         # A run records the backend it trains on, never `auto` (naming it builds nothing;
         # the env's other defaults are `Config.resolved()`'s, which a new run calls first).
-        if isinstance(self.config, Config) and self.config.env_backend == "auto":
-            backend = self.config.resolved_backend()
-            object.__setattr__(
-                self, "config", dataclasses.replace(self.config, env_backend=backend)
-            )
+        config = self.config
+        if isinstance(config, Config) and config.resolved_backend() != config.env_backend:
+            backend = config.resolved_backend()
+            object.__setattr__(self, "config", dataclasses.replace(config, env_backend=backend))
 
     @property
     def seeds(self) -> tuple[int, ...]:

@@ -1,6 +1,7 @@
-"""The training backends (`Config.env_backend`), each the one place that says what its runs can
-do: what it refuses before anything is written, how its program is built, and whether its runs
-resume. The driver asks `backend_of(config)` and branches on nothing else.
+"""The training backends (`Config.env_backend`) as the driver sees them: what each refuses
+before anything is written and how its program is built. The driver asks `backend_of(spec)`
+and branches on nothing else; what the layers below need (whether the state carries the envs,
+whether a run resumes) is `config.BACKEND_TRAITS`.
 
 - `jax`: jaxppo's env inside the compiled update; any number of agents; resumable.
 - `gymnasium`: gymnasium's own vector env stepped from Python, feeding the same jitted update;
@@ -21,7 +22,6 @@ class Backend(NamedTuple):
     """What one `env_backend` value means to the driver."""
 
     name: str
-    resumable: bool
     check: Callable[[RunSpec], None] | None  # one-line ConfigError for what it cannot train
     # (spec, chunk length, before_compile) -> the run's program
     compile: Callable[[RunSpec, int, Callable[[], None] | None], Program]
@@ -54,8 +54,8 @@ def _compile_gymnasium(spec, length, before_compile) -> Program:
 
 
 BACKENDS = {
-    "jax": Backend("jax", True, None, _compile_jax),  # trains any config `validate` admits
-    "gymnasium": Backend("gymnasium", False, _check_gymnasium, _compile_gymnasium),
+    "jax": Backend("jax", None, _compile_jax),  # trains any config `validate` admits
+    "gymnasium": Backend("gymnasium", _check_gymnasium, _compile_gymnasium),
 }
 
 
@@ -68,7 +68,7 @@ def check_backend(spec: RunSpec, resume: bool) -> None:
     """What `spec`'s backend refuses (one line each): a resume it cannot do, or a run it
     cannot train."""
     backend = backend_of(spec)
-    if resume and not backend.resumable:
+    if resume and not spec.config.backend_traits().resumable:
         raise ConfigError(
             "resume needs env_backend='jax' (gymnasium's environments cannot be restored)"
         )
@@ -79,4 +79,4 @@ def check_backend(spec: RunSpec, resume: bool) -> None:
 def resume_hint(spec: RunSpec, folder) -> str:
     """How a stopped run of `spec` in `folder` (a `RunFolder`) goes on: advice that works
     for its backend."""
-    return folder.resume_hint(backend_of(spec).resumable)
+    return folder.resume_hint(spec.config.backend_traits().resumable)

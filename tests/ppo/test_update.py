@@ -10,14 +10,8 @@ import numpy as np
 import pytest
 
 from jaxppo.config import HyperParams, stack_hparams
-from jaxppo.ppo.update import (
-    grad_steps_per_update,
-    learning_rate,
-    make_init,
-    make_train,
-    make_update,
-    split_update_key,
-)
+from jaxppo.ppo.optimizer import grad_steps_per_update, learning_rate
+from jaxppo.ppo.update import make_init, make_train, make_update, split_update_key
 from tests.helpers import TINY
 
 # The module's one trained program (every test below that trains shares its compile): TINY for

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from jaxppo.config import CONFIG_FIELDS, HyperParams
+from jaxppo.config import BACKEND_TRAITS, CONFIG_FIELDS, HyperParams
 from jaxppo.errors import ConfigError
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.spec import RunSpec
@@ -17,6 +17,14 @@ def test_every_value_config_admits_has_its_backend():
     assert set(choices) == {"auto", *backends.BACKENDS}  # auto: the one a run resolves it to
     choices = tuple(backends.BACKENDS)
     assert all(backends.BACKENDS[name].name == name for name in choices)
+    assert set(BACKEND_TRAITS) == set(choices)  # and what the layers below need of each
+
+
+def test_make_train_refuses_a_backend_whose_host_holds_the_envs():
+    from jaxppo.ppo.update import make_train
+
+    with pytest.raises(ConfigError, match="make_train steps its envs inside the program"):
+        make_train(dataclasses.replace(TINY, env_backend="gymnasium"))
 
 
 def test_the_gymnasium_backend_refuses_a_resume_and_many_agents(tmp_path):
