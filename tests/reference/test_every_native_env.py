@@ -13,8 +13,12 @@ from jaxppo.check import parity
 from jaxppo.envs import NATIVE_ENVS, Box, Discrete
 from jaxppo.presets import PRESETS, preset_for_env
 from jaxppo.reference import twins
+from tests.helpers import env_params
 
 ENTRIES = pytest.mark.parametrize("entry", NATIVE_ENVS, ids=[e.id for e in NATIVE_ENVS])
+# The sections step gymnasium in Python: the default tier runs them on one Box and one
+# Discrete env (`helpers.DEFAULT_TIER_ENVS`), the slow tier on every other.
+SECTIONS_BY_TIER = pytest.mark.parametrize("env_id", env_params([e.id for e in NATIVE_ENVS]))
 
 
 @ENTRIES
@@ -46,18 +50,18 @@ def test_spaces_limit_and_threshold_are_gymnasiums(entry):
         np.testing.assert_array_equal(np.asarray(action.high), theirs.action_space.high)
 
 
-@ENTRIES
-def test_dynamics_and_resets_pass_the_checks_sections(entry):
+@SECTIONS_BY_TIER
+def test_dynamics_and_resets_pass_the_checks_sections(env_id):
     if jax.config.jax_enable_x64:
         pytest.skip("float32: the x64 tier runs the bit-exact test below")
-    dynamics = parity.dynamics(500, 50, env_id=entry.id)  # the check's own 50 episodes
+    dynamics = parity.dynamics(500, 50, env_id=env_id)  # the check's own 50 episodes
     assert dynamics.passed, dynamics.figures
     assert dynamics.figures["injected steps"] > 500  # the twin's hard cases as well
     # The report leads with the scaled error: a hard case's huge state makes the unscaled one
     # read as a failure when it is within that state's own float32 spacing.
     errors = [name for name in dynamics.figures if "error" in name]
     assert errors[0] == "max state error / the twin's float32 scale", errors
-    resets = parity.reset_distribution(5_000, env_id=entry.id)
+    resets = parity.reset_distribution(5_000, env_id=env_id)
     assert resets.passed, resets.figures
 
 
