@@ -95,14 +95,6 @@ def _both(which: str) -> tuple[Cases, Steps, Steps]:
 # --- constants, spaces, kwargs ------------------------------------------------------------------
 
 
-def test_spaces_match_gymnasium(env):
-    ref = gymnasium.make("Acrobot-v1")
-    assert env.observation_space.to_gymnasium() == ref.observation_space
-    assert env.action_space.to_gymnasium() == ref.action_space
-    np.testing.assert_array_equal(env.observation_space.high, ref.observation_space.high)
-    assert env.observation_space.dtype == np.float32
-
-
 def test_default_params_are_gymnasium_constants(env):
     ref = gym_acrobot.AcrobotEnv
     p = env.default_params

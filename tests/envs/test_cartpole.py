@@ -184,14 +184,6 @@ def balancing_policy(obs) -> int:
 # --- spaces, params, kwargs -------------------------------------------------------------------
 
 
-def test_spaces_match_gymnasium(env):
-    ref = gymnasium.make("CartPole-v1")
-    assert env.observation_space.to_gymnasium() == ref.observation_space
-    assert env.action_space.to_gymnasium() == ref.action_space
-    assert env.observation_space.dtype == np.float32 and env.observation_space.shape == (4,)
-    np.testing.assert_array_equal(env.observation_space.high, ref.observation_space.high)
-
-
 def test_default_params_are_gymnasium_constants(env):
     p = env.default_params
     ref = gymnasium.make("CartPole-v1").unwrapped

@@ -238,14 +238,6 @@ def _assert_same_ending(ours: Episode, ref: Episode):
 # --- spaces, params, kwargs ---------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("env_id", IDS)
-def test_spaces_match_gymnasium(env_id):
-    env, ref = ENVS[env_id](), gymnasium.make(env_id)
-    assert env.observation_space.to_gymnasium() == ref.observation_space
-    assert env.action_space.to_gymnasium() == ref.action_space
-    assert env.observation_space.dtype == np.float32
-
-
 def test_default_params_are_gymnasium_constants():
     ref = gymnasium.make(DISCRETE).unwrapped
     p = MountainCar().default_params

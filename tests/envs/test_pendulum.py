@@ -36,19 +36,6 @@ def test_default_params_are_gymnasium_constants(env):
     assert jax.tree_util.tree_leaves(p)  # a pytree: vmappable
 
 
-def test_spaces_match_gymnasium(env):
-    ref = gymnasium.make("Pendulum-v1")
-    for ours, theirs in [
-        (env.observation_space, ref.observation_space),
-        (env.action_space, ref.action_space),
-    ]:
-        assert ours.shape == theirs.shape
-        assert ours.dtype == theirs.dtype
-        np.testing.assert_array_equal(ours.low, theirs.low)
-        np.testing.assert_array_equal(ours.high, theirs.high)
-        assert ours.to_gymnasium() == theirs
-
-
 def test_reset_bounds_and_dtypes(env):
     obs, state = batched_reset(env, env.default_params, 10_000)
     assert obs.shape == (10_000, 3) and obs.dtype == jnp.float32

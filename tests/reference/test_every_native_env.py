@@ -37,17 +37,17 @@ def test_spaces_limit_and_threshold_are_gymnasiums(entry):
     assert int(env.default_params.max_episode_steps) == spec.max_episode_steps
     if spec.reward_threshold is not None:  # an env gymnasium gives none may set its own
         assert env.reward_threshold == spec.reward_threshold
-    obs = env.observation_space
-    assert isinstance(obs, Box) and obs.shape == theirs.observation_space.shape
-    np.testing.assert_array_equal(np.asarray(obs.low), theirs.observation_space.low)
-    np.testing.assert_array_equal(np.asarray(obs.high), theirs.observation_space.high)
-    action = env.action_space
-    if isinstance(theirs.action_space, gymnasium.spaces.Discrete):
-        assert isinstance(action, Discrete) and action.n == theirs.action_space.n
-    else:
-        assert isinstance(action, Box) and action.shape == theirs.action_space.shape
-        np.testing.assert_array_equal(np.asarray(action.low), theirs.action_space.low)
-        np.testing.assert_array_equal(np.asarray(action.high), theirs.action_space.high)
+    for ours, ref in (
+        (env.observation_space, theirs.observation_space),
+        (env.action_space, theirs.action_space),
+    ):
+        assert ours.to_gymnasium() == ref  # kind, shape, dtype and bounds
+        if isinstance(ours, Box):
+            assert ours.dtype == np.float32
+            np.testing.assert_array_equal(np.asarray(ours.low), ref.low)
+            np.testing.assert_array_equal(np.asarray(ours.high), ref.high)
+        else:
+            assert isinstance(ours, Discrete) and ours.n == ref.n
 
 
 @SECTIONS_BY_TIER
