@@ -1,1 +1,1 @@
-"""`jaxppo check`: is a fast jaxppo result the result gymnasium (and the article) would give?"""
+"""`jaxppo check`: is a fast jaxppo result the result gymnasium would give?"""

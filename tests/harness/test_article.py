@@ -75,16 +75,21 @@ def test_the_addendum_covers_the_default_pendulum_alone(tmp_path):
     assert article.ArticlePlan().total_steps == 1_000_000 and article.ArticlePlan().seeds == 5
 
 
-def test_the_addendum_adds_the_torch_curve_where_the_venv_runs(tmp_path):
-    # A stand-in torch venv whose "trainer" writes a two-episode curve.
-    python = peers.peer_python(tmp_path, "torch")
+def _stand_in_torch_venv(peers_dir, script: str) -> None:
+    """A torch peer venv in `peers_dir` whose Python is the shell `script`."""
+    python = peers.peer_python(peers_dir, "torch")
     python.parent.mkdir(parents=True)
-    python.write_text(
-        "#!/bin/sh\n"
-        'while [ "$1" != "--curve" ]; do shift; done\n'
-        'printf "env_steps,return\\n200,-1200.5\\n400,-900.25\\n" > "$2"\n'
-    )
+    python.write_text("#!/bin/sh\n" + script)
     python.chmod(0o755)
+
+
+def test_the_addendum_adds_the_torch_curve_where_the_venv_runs(tmp_path):
+    # Its "trainer" writes a two-episode curve.
+    _stand_in_torch_venv(
+        tmp_path,
+        'while [ "$1" != "--curve" ]; do shift; done\n'
+        'printf "env_steps,return\\n200,-1200.5\\n400,-900.25\\n" > "$2"\n',
+    )
     curves = ArticleAddendum(TINY, peers_dir=tmp_path).curves("Pendulum-v1", ())
     [(steps, returns)] = curves[CURVE_LABEL]
     assert steps.tolist() == [200, 400] and returns.tolist() == [-1200.5, -900.25]
@@ -130,16 +135,13 @@ def test_the_sections_with_a_stand_in_torch_peer(tmp_path):
     """The whole orchestration in CI: a shell script stands in for the torch venv's Python
     (it prints the JSON row the real trainer prints); jaxppo's side trains for real."""
     (tmp_path / "setup.sh").write_text("")
-    python = peers.peer_python(tmp_path, "torch")
-    python.parent.mkdir(parents=True)
-    python.write_text(
-        "#!/bin/sh\n"
+    _stand_in_torch_venv(
+        tmp_path,
         "seed=0\n"
         'while [ $# -gt 0 ]; do [ "$1" = --seed ] && seed=$2; shift; done\n'
         'echo "{\\"steps\\": 4096, \\"train_s\\": 2.0, \\"steady_sps\\": 2048.0, '
-        '\\"final_eval_return\\": -125$seed.5}"\n'
+        '\\"final_eval_return\\": -125$seed.5}"\n',
     )
-    python.chmod(0o755)
     out = tmp_path / "out"
     sections = article.sections(TINY, out, peers_dir=tmp_path)
     _check_tiny_sections(sections, out)
