@@ -201,8 +201,9 @@ def get_preset(name: str) -> Preset:
 
 def preset_of(config: Config, hparams: HyperParams) -> str | None:
     """The name of the preset that is exactly `config` and `hparams`, else None."""
+    wanted = config.resolved()  # `auto` compared as the backend it means
     for name, preset in PRESETS.items():
-        if config.resolved() != preset.config.resolved():  # `auto` is the backend it means
+        if wanted != preset.config.resolved():
             continue
         try:  # traced leaves may be arrays: a batch of settings is no preset
             if all(

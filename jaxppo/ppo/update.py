@@ -169,11 +169,11 @@ def _explained_variance(values: jax.Array, targets: jax.Array) -> jax.Array:
 LearnFn = Callable[[TrainState, Transition, EnvCarry, jax.Array], tuple[TrainState, UpdateMetrics]]
 
 
-def _advantages(parts: Components, state: TrainState, traj: Transition, env_carry: EnvCarry):
-    """`(GAE advantages and targets, done [T, B])` of the rollout: bootstrapped from
-    V(final obs) at a time limit when the config says so, never at a termination."""
+def _advantages(parts: Components, state: TrainState, stats, traj: Transition, env_carry):
+    """`(GAE advantages and targets, done [T, B])` of the rollout (`stats`: the normaliser's
+    statistics the policy acts with): bootstrapped from V(final obs) at a time limit when the
+    config says so, never at a termination."""
     config, hp = parts.config, state.hparams
-    stats = acting_stats(config, state)
     last_value = parts.network.apply(state.params, policy_inputs(stats, env_carry.obs)).value
     next_value = _bootstrap_values(parts, state.params, stats, traj, last_value)
     done = jnp.logical_or(traj.terminated, traj.truncated)
@@ -222,7 +222,7 @@ def make_learn(config: Config) -> LearnFn:
     def learn(state: TrainState, traj: Transition, env_carry: EnvCarry, key: jax.Array):
         hp = state.hparams
         stats = acting_stats(config, state)
-        adv, done = _advantages(parts, state, traj, env_carry)
+        adv, done = _advantages(parts, state, stats, traj, env_carry)
         flat = lambda x: x.reshape((config.batch_size,) + x.shape[2:])  # noqa: E731
         samples = Minibatch(
             obs=flat(policy_inputs(stats, traj.obs)),
