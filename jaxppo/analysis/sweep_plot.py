@@ -4,7 +4,9 @@ Every combination has its own colour (the one curves.png gives it) and marker in
 (named in one legend beside the panels), so the points of a grid that share a value, say
 `lr=1e-3` with two entropy coefficients, are told apart; they are also set a little apart
 sideways. Traced hyperparameters are numeric axes (log-scaled when they span a decade);
-static fields (`num_envs`, `hidden_sizes`) are categories, one tick per group.
+static fields (`num_envs`, `hidden_sizes`) are categories, one tick per group. Each point is
+a combination's IQM with its interval; a small hollow triangle below it marks its worst seed,
+and a dashed line the env's solved line, when it has one.
 """
 
 from __future__ import annotations
@@ -41,8 +43,10 @@ def sweep_figure(report: Report, title: str = "jaxppo sweep"):
         else:
             _traced_panel(ax, name, shown, styles)
         ax.set_xlabel(name)
-        ax.set_ylabel("final return (IQM, 95% bootstrap CI)")
+        ax.set_ylabel("final return (IQM, 95% bootstrap CI;\n\u25bd worst seed)")
         ax.grid(alpha=0.3)
+        if report.threshold is not None and shown:
+            ax.axhline(report.threshold.value, color="grey", ls="--", lw=1)
         if not shown:
             ax.text(0.5, 0.5, "no finished episode", ha="center", va="center",
                     transform=ax.transAxes)  # fmt: skip
@@ -51,8 +55,12 @@ def sweep_figure(report: Report, title: str = "jaxppo sweep"):
     handles = [
         legend_ax.plot([], [], ls="", marker=marker, color=color)[0] for color, marker in styles
     ]
+    labels = [r.label() for r in shown]
+    if handles and report.threshold is not None:
+        handles.append(legend_ax.plot([], [], color="grey", ls="--", lw=1)[0])
+        labels.append(report.threshold.label)
     if handles:
-        legend = legend_outside(legend_ax, handles, [r.label() for r in shown])
+        legend = legend_outside(legend_ax, handles, labels)
         legend.set_bbox_to_anchor((0.0, 1.0))
     fig.suptitle(title)
     _thin_tick_labels(fig)
@@ -78,6 +86,8 @@ def _draw(ax, xs, results, styles) -> None:
     for x, r, (color, marker) in zip(xs, results, styles, strict=True):
         err = [[r.iqm - r.low], [r.high - r.iqm]]
         ax.errorbar([x], [r.iqm], yerr=err, fmt=marker, color=color, capsize=3, ms=5)
+        if math.isfinite(r.worst):  # -inf: a seed finished no episode (said in the table)
+            ax.plot([x], [r.worst], ls="", marker="v", mfc="none", color=color, ms=4)
 
 
 def _offsets(values: list) -> np.ndarray:

@@ -1,9 +1,13 @@
 """A sweep's ranked results and the tables made of them: sweep.md, sweep.csv, the JSON of
 `jaxppo sweep --json` (also results.json) and best.toml.
 
-Ranking: by the final return's interquartile mean over seeds, best first. A combination
-none of whose agents finished an episode has no final return (NaN): it is listed after the
-ranked ones, without a rank, and when no combination has one there is no best.
+Ranking (`jaxppo sweep --rank`, recorded in the sweep's plan): by the final return's
+interquartile mean over seeds (`iqm`, the default), by the worst seed (`worst`: what a user who
+trains any seed can count on; a seed that finished no episode is the worst of all) or by the
+mean (`mean`), best first. Every table also shows each combination's worst seed and, for an
+env with a solved line, how many seeds reached it. A combination none of whose agents finished
+an episode has no final return (NaN): it is listed after the ranked ones, without a rank, and
+when no combination has one there is no best.
 """
 
 from __future__ import annotations
@@ -15,8 +19,10 @@ from typing import Any, NamedTuple
 
 from jaxppo.config import Config, HyperParams
 from jaxppo.config_files import to_toml
+from jaxppo.store.sweep_folder import RANKINGS
 
 JSON_FORMAT = 1  # of the --json output and results.json
+_RANKED_BY = {"iqm": "final return IQM", "worst": "worst seed", "mean": "mean final return"}
 
 
 class Result(NamedTuple):
@@ -36,20 +42,51 @@ class Result(NamedTuple):
     def ranked(self) -> bool:
         return math.isfinite(self.iqm)
 
+    @property
+    def worst(self) -> float:
+        """The worst seed's final return: -inf when a seed finished no episode, NaN when none
+        did."""
+        if not self.ranked:
+            return math.nan
+        return min(x if math.isfinite(x) else -math.inf for x in self.finals)
+
+    @property
+    def mean(self) -> float:
+        """The mean final return over the seeds that finished an episode (NaN: none did)."""
+        finite = [x for x in self.finals if math.isfinite(x)]
+        return sum(finite) / len(finite) if finite else math.nan
+
+    def score(self, by: str) -> float:
+        """What `--rank by` orders on (higher is better)."""
+        return {"iqm": self.iqm, "worst": self.worst, "mean": self.mean}[by]
+
+    def reached(self, threshold: float) -> int:
+        """How many seeds' final returns reached `threshold`."""
+        return sum(math.isfinite(x) and x >= threshold for x in self.finals)
+
     def label(self) -> str:
         """`num_envs=16, lr=0.001`: every value that tells this combination apart."""
         parts = [f"{k}={value_text(v)}" for k, v in self.static.items()]
         return ", ".join([*parts, *(f"{k}={v:g}" for k, v in self.combo.items())])
 
 
+class Threshold(NamedTuple):
+    """The env's solved line (`Environment.solved_return`): its value and what it is."""
+
+    value: float
+    label: str  # e.g. "gymnasium's reward threshold (475)"
+
+
 class Report(NamedTuple):
     """A sweep's results, best first, and what was swept."""
 
-    results: tuple[Result, ...]  # ranked ones by IQM, best first; then the unranked
+    results: tuple[Result, ...]  # ranked ones by `rank_by`, best first; then the unranked
     traced: tuple[str, ...]
     static: tuple[str, ...]
     num_seeds: int
     no_best: str | None  # why there is no best combination (None: `results[0]` is best)
+    rank_by: str = RANKINGS[0]
+    threshold: Threshold | None = None  # None: the env has no solved line
 
     @property
     def best(self) -> Result | None:
@@ -65,10 +102,15 @@ def rank(
     static: tuple[str, ...],
     num_seeds: int,
     steps_per_env: int,
+    by: str = RANKINGS[0],
+    threshold: Threshold | None = None,
 ) -> Report:
-    """Orders `results` best first (stable, so a rerun ranks ties alike); `steps_per_env`
-    (the most env steps any group's env ran) explains a sweep with no finished episode."""
-    ranked = sorted((r for r in results if r.ranked), key=lambda r: -r.iqm)
+    """Orders `results` best first by `by` (one of `RANKINGS`; stable, so a rerun ranks ties
+    alike); `steps_per_env` (the most env steps any group's env ran) explains a sweep with no
+    finished episode."""
+    if by not in RANKINGS:
+        raise ValueError(f"rank must be one of {', '.join(RANKINGS)}, got {by!r}")
+    ranked = sorted((r for r in results if r.ranked), key=lambda r: -r.score(by))
     unranked = [r for r in results if not r.ranked]
     no_best = None
     if not ranked:
@@ -76,7 +118,7 @@ def rank(
             f"no best combination: no agent finished an episode (each env ran at most "
             f"{steps_per_env:,} steps); train longer with --total-steps"
         )
-    return Report(tuple(ranked + unranked), traced, static, num_seeds, no_best)
+    return Report(tuple(ranked + unranked), traced, static, num_seeds, no_best, by, threshold)
 
 
 def size_text(combinations: int, seeds: int) -> str:
@@ -98,12 +140,13 @@ def _number(x: float, digits: str = ".1f") -> str:
 
 def to_csv(report: Report) -> str:
     """One row per combination: rank (empty when unranked), run folder, static and traced
-    values, IQM, interval, seeds and wall time."""
+    values, IQM, interval, worst seed, mean, seeds that reached the solved line (empty for an
+    env without one), seeds and wall time."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(
-        ["rank", "run", *report.static, *report.traced, "iqm", "ci95_low", "ci95_high", "seeds",
-         "wall_s"]
+        ["rank", "run", *report.static, *report.traced, "iqm", "ci95_low", "ci95_high", "worst",
+         "mean", "reached_threshold", "seeds", "wall_s"]
     )  # fmt: skip
     for rank_, r in zip(report.ranks(), report.results, strict=True):
         writer.writerow(
@@ -115,6 +158,9 @@ def to_csv(report: Report) -> str:
                 r.iqm,
                 r.low,
                 r.high,
+                r.worst,
+                r.mean,
+                "" if report.threshold is None else r.reached(report.threshold.value),
                 len(r.finals),
                 f"{r.wall_s:.1f}",
             ]
@@ -134,17 +180,24 @@ def to_markdown(report: Report) -> str:
         f"Swept {' x '.join(axes)}; {num_seeds} seed{'s' * (num_seeds != 1)} per combination.",
         "",
         "Final return: each seed's mean training return over its last 10% of updates; per "
-        "combination the interquartile mean over seeds with a 95% percentile-bootstrap interval.",
+        "combination the interquartile mean over seeds with a 95% percentile-bootstrap interval, "
+        "the worst seed and the mean.",
+        "",
+        f"Ranked by the {_RANKED_BY[report.rank_by]} (`--rank {report.rank_by}`).",
         "",
     ]
+    if report.threshold is not None:
+        lines += [f"Solved line: {report.threshold.label}.", ""]
     if report.no_best:
         lines += [f"**{report.no_best[0].upper()}{report.no_best[1:]}.**", ""]
     else:
         lines += [f"Best: {report.best.label()} (its config: [best.toml](best.toml)).", ""]
         if not all(r.ranked for r in report.results):
             lines += ["Combinations whose agents finished no episode are listed unranked.", ""]
+    reached = [] if report.threshold is None else [f"seeds >= {report.threshold.value:g}"]
     columns = ["rank", *report.static, *report.traced, "final return IQM",
-               "95% bootstrap CI", "seeds", "wall s of its run"]  # fmt: skip
+               "95% bootstrap CI", "worst seed", "mean", *reached, "seeds",
+               "wall s of its run"]  # fmt: skip
     lines += ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
     for rank_, r in zip(report.ranks(), report.results, strict=True):
         cells = [
@@ -153,12 +206,21 @@ def to_markdown(report: Report) -> str:
             *(f"{r.combo[n]:g}" for n in report.traced),
             _number(r.iqm),
             f"[{_number(r.low)}, {_number(r.high)}]" if r.ranked else "no finished episode",
+            worst_text(r),
+            _number(r.mean),
+            *([] if report.threshold is None else [str(r.reached(report.threshold.value))]),
             str(len(r.finals)),
             f"{r.wall_s:.1f}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "![sweep](sweep.png)", "", "![learning curves](curves.png)", ""]
     return "\n".join(lines)
+
+
+def worst_text(r: Result) -> str:
+    """The worst seed's final return as the tables print it."""
+    worst = r.worst
+    return "no finished episode" if worst == -math.inf else _number(worst)
 
 
 def _finite(x: float) -> float | None:
@@ -177,10 +239,14 @@ def to_json(report: Report, sweep_dir: str) -> dict[str, Any]:
             "final_return_iqm": _finite(r.iqm),
             "final_return_ci95": [r.low, r.high] if r.ranked else None,
             "final_returns": [_finite(x) for x in r.finals],
+            "worst": _finite(r.worst),  # null: a seed (or every seed) finished no episode
+            "mean": _finite(r.mean),
+            "reached_threshold": None if threshold is None else r.reached(threshold.value),
             "seeds": list(r.seeds),
             "wall_s": r.wall_s,
         }
 
+    threshold = report.threshold
     results = [one(k, r) for k, r in zip(report.ranks(), report.results, strict=True)]
     return {
         "format": JSON_FORMAT,
@@ -188,6 +254,10 @@ def to_json(report: Report, sweep_dir: str) -> dict[str, Any]:
         "traced": list(report.traced),
         "static": list(report.static),
         "num_seeds": report.num_seeds,
+        "rank": report.rank_by,
+        "threshold": None
+        if threshold is None
+        else {"value": threshold.value, "label": threshold.label},  # fmt: skip
         "best": None if report.no_best else results[0],
         "no_best": report.no_best,
         "results": results,

@@ -18,6 +18,7 @@ from jaxppo.config import (
 from jaxppo.envs import env_modules
 from jaxppo.errors import ConfigError, UsageError
 from jaxppo.presets import DEFAULT_PRESET, resolve, starting_preset
+from jaxppo.store.sweep_folder import RANKINGS
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -323,6 +324,7 @@ def _refuse_flags_with_resume(args: argparse.Namespace) -> None:
             "seed",
             "num_seeds",
             "random",
+            "rank",
             "out",
             "processes",
             "env",
@@ -367,7 +369,8 @@ def run_sweep(args: argparse.Namespace) -> int:
         seed = check_seed(args.seed if args.seed is not None else 0)
         num_seeds = args.num_seeds if args.num_seeds is not None else 4
         groups = sweep.plan(config, hparams, traced, static, args.random, seed)
-        plan = sweep_run.make_plan(groups, hparams, seed, num_seeds, args.processes)
+        rank = args.rank if args.rank is not None else RANKINGS[0]
+        plan = sweep_run.make_plan(groups, hparams, seed, num_seeds, args.processes, rank)
         out = args.out if args.out is not None else sweep_run.default_sweep_dir()
         compile_cache.enable()
         threads.start_backend()
@@ -384,9 +387,13 @@ def run_sweep(args: argparse.Namespace) -> int:
     from jaxppo.analysis.stats import describe_iqm
 
     finished = sum(math.isfinite(f) for f in best.finals)  # the seeds the IQM is over
+    seeds = f"worst seed {sweep_report.worst_text(best)}"
+    if report.threshold is not None:
+        reached = best.reached(report.threshold.value)
+        seeds += f", {reached} of {len(best.finals)} seeds >= {report.threshold.value:g}"
     print(
-        f"{swept}; best: {best.label()} (final return "
-        f"{describe_iqm(best.iqm, best.low, best.high, finished)}); {table}; "
+        f"{swept}; best by {report.rank_by}: {best.label()} (final return "
+        f"{describe_iqm(best.iqm, best.low, best.high, finished)}; {seeds}); {table}; "
         f"best config: {out / 'best.toml'}"
     )
     return 0

@@ -18,6 +18,7 @@ from jaxppo.cli.fields import (
 from jaxppo.config import CONFIG_FIELDS
 from jaxppo.errors import UsageError
 from jaxppo.presets import DEFAULT_PRESET, PRESETS
+from jaxppo.store.sweep_folder import RANKINGS
 
 __all__ = ["build_parser", "flag_type"]
 
@@ -208,6 +209,13 @@ def _add_sweep(sub, defaults) -> None:
     sweep.add_argument("--seed", type=int, default=None, help="first seed (default 0)")
     sweep.add_argument("--num-seeds", type=int, default=None, metavar="N", help="seeds (default 4)")
     sweep.add_argument("--random", type=int, metavar="K", help="sample K combinations")
+    sweep.add_argument(
+        "--rank",
+        choices=RANKINGS,
+        default=None,
+        help="rank combinations by their seeds' final returns: interquartile mean (default), "
+        "worst seed, or mean",
+    )
     sweep.add_argument(
         "--out", type=Path, metavar="DIR", help="the sweep folder (default runs/sweep__<timestamp>)"
     )

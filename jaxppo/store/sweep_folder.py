@@ -37,6 +37,9 @@ CURVES = "curves.png"
 BEST = "best.toml"
 REPORTS = (TABLE_MD, TABLE_CSV, RESULTS_JSON, FIGURE, CURVES, BEST)
 FORMAT = 1  # of sweep.json
+# What a sweep's report may rank by (`jaxppo sweep --rank`; `analysis.sweep_report` says how
+# each orders), the first the default.
+RANKINGS = ("iqm", "worst", "mean")
 
 
 class PlannedGroup(NamedTuple):
@@ -53,6 +56,7 @@ class SweepPlan(NamedTuple):
     traced: tuple[str, ...]  # hyperparameters swept within each group's one compile
     static: tuple[str, ...]  # config fields whose values make the groups
     processes: int | None  # as `--processes` gave it (None: each run chooses)
+    rank: str = RANKINGS[0]  # what the report ranks by (`--rank`), so a resume ranks alike
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -60,6 +64,7 @@ class SweepPlan(NamedTuple):
             "traced": list(self.traced),
             "static": list(self.static),
             "processes": self.processes,
+            "rank": self.rank,
             "groups": [{"label": g.label, "run": g.spec.to_json()} for g in self.groups],
         }
 
@@ -75,7 +80,11 @@ class SweepPlan(NamedTuple):
             processes = data["processes"]
             if processes is not None and (not isinstance(processes, int) or processes < 1):
                 raise RunFolderError(f"{where}: processes must be null or a positive integer")
-            plan = cls(groups, tuple(data["traced"]), tuple(data["static"]), processes)
+            rank = data.get("rank", RANKINGS[0])  # a plan from before --rank: the default
+            if rank not in RANKINGS:
+                raise RunFolderError(f"{where}: rank must be one of {', '.join(RANKINGS)}")
+            traced, static = tuple(data["traced"]), tuple(data["static"])
+            plan = cls(groups, traced, static, processes, rank)
         except (AttributeError, KeyError, TypeError) as e:
             reason = f"{type(e).__name__}: {e}"
             raise RunFolderError(f"{where} is not a sweep record ({reason})") from None

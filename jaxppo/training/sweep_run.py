@@ -22,11 +22,11 @@ import numpy as np
 from jaxppo.analysis import sweep_report
 from jaxppo.analysis.stats import iqm_interval
 from jaxppo.config import HyperParams
-from jaxppo.errors import RunFolderError, TrainingInterrupted
+from jaxppo.errors import ConfigError, RunFolderError, TrainingInterrupted
 from jaxppo.store.metrics import rows_to_columns
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.store.spec import RunSpec
-from jaxppo.store.sweep_folder import PLAN_FILE, PlannedGroup, SweepFolder, SweepPlan
+from jaxppo.store.sweep_folder import PLAN_FILE, RANKINGS, PlannedGroup, SweepFolder, SweepPlan
 from jaxppo.training.result import final_returns
 from jaxppo.training.sweep import Group
 
@@ -42,6 +42,7 @@ def make_plan(
     seed: int,
     num_seeds: int,
     processes: int | None,
+    rank: str = RANKINGS[0],
 ) -> SweepPlan:
     """The record of a new sweep; every group's run is validated here, before any compile."""
     from jaxppo.training.trainer import check_trainable
@@ -56,7 +57,9 @@ def make_plan(
         planned.append(PlannedGroup(group.label, spec))
     traced = tuple(name for name, _ in groups[0].combos[0])
     static = tuple(name for name, _ in groups[0].static)
-    return SweepPlan(tuple(planned), traced, static, processes)
+    if rank not in RANKINGS:
+        raise ConfigError(f"rank must be one of {', '.join(RANKINGS)}; got {rank!r}")
+    return SweepPlan(tuple(planned), traced, static, processes, rank)
 
 
 def start(plan: SweepPlan, out: str | Path, progress: bool = True, say=print):
@@ -161,7 +164,19 @@ def read_report(folder: SweepFolder, plan: SweepPlan) -> sweep_report.Report:
             ))  # fmt: skip
     steps = max(g.spec.config.num_updates * g.spec.config.num_steps for g in plan.groups)
     num_seeds = plan.groups[0].spec.num_seeds
-    return sweep_report.rank(results, plan.traced, plan.static, num_seeds, steps)
+    threshold = _threshold(plan)
+    return sweep_report.rank(results, plan.traced, plan.static, num_seeds, steps, plan.rank,
+                             threshold)  # fmt: skip
+
+
+def _threshold(plan: SweepPlan) -> sweep_report.Threshold | None:
+    """The env's solved line, when it has one (`--env` and `--env-kwargs` are one per sweep:
+    every group trains the same env)."""
+    from jaxppo import envs
+
+    config = plan.groups[0].spec.config
+    solved = envs.make(config.env, **dict(config.env_kwargs)).solved_return
+    return None if solved is None else sweep_report.Threshold(float(solved[0]), solved[1])
 
 
 def write_reports(folder: SweepFolder, plan: SweepPlan, report: sweep_report.Report) -> None:

@@ -10,7 +10,14 @@ import pytest
 
 from jaxppo.analysis.plotting import learning_curve_figure, pyplot
 from jaxppo.analysis.sweep_plot import sweep_figure
-from jaxppo.analysis.sweep_report import Result, rank, to_csv, to_json, to_markdown
+from jaxppo.analysis.sweep_report import (
+    Result,
+    Threshold,
+    rank,
+    to_csv,
+    to_json,
+    to_markdown,
+)
 from jaxppo.presets import PRESETS
 from jaxppo.store.spec import RunSpec
 from jaxppo.training.result import curve_title
@@ -119,6 +126,62 @@ def test_results_without_a_finished_episode_are_not_ranked():
         pyplot().close(fig)
 
 
+def _seeds(finals, **combo):
+    from jaxppo.analysis.stats import iqm_interval
+
+    iqm, low, high = iqm_interval(finals)
+    return Result("all", {}, combo, iqm, low, high, tuple(finals), tuple(range(len(finals))), 1.0)
+
+
+def test_a_sweep_ranks_by_the_iqm_the_worst_seed_or_the_mean():
+    """A: high IQM with one collapsed seed; B: lower IQM, every seed near it; C: one seed that
+    finished no episode. Each ranking orders them its own way, and every table shows each
+    combination's worst seed and how many seeds reached the solved line."""
+    a = _seeds([500.0, 500.0, 500.0, 9.0], lr=1e-3)
+    b = _seeds([480.0, 490.0, 485.0, 482.0], lr=3e-4)
+    c = _seeds([495.0, 495.0, math.nan, 495.0], lr=1e-4)
+    line = Threshold(475.0, "gymnasium's reward threshold (475)")
+    order = {by: [r.combo["lr"] for r in rank([a, b, c], ("lr",), (), 4, 500, by, line).results]
+             for by in ("iqm", "worst", "mean")}  # fmt: skip
+    assert order == {"iqm": [1e-3, 1e-4, 3e-4], "worst": [3e-4, 1e-3, 1e-4],
+                     "mean": [1e-4, 3e-4, 1e-3]}  # fmt: skip
+    report = rank([a, b, c], ("lr",), (), 4, 500, "worst", line)
+    assert report.best.combo == {"lr": 3e-4} and report.ranks() == [1, 2, 3]
+    table = to_markdown(report)
+    assert "Ranked by the worst seed (`--rank worst`)" in table
+    assert "Solved line: gymnasium's reward threshold (475)." in table
+    header = (
+        "| rank | lr | final return IQM | 95% bootstrap CI | worst seed | mean | seeds >= 475 |"
+    )
+    assert header in table
+    assert "| 480.0 | 484.2 | 4 | 4 |" in table  # b: worst, mean, reached, seeds
+    assert "| 9.0 | 377.2 | 3 | 4 |" in table and "| no finished episode | 495.0 | 3 | 4 |" in table
+    rows = to_csv(report).splitlines()
+    assert rows[0].endswith(",worst,mean,reached_threshold,seeds,wall_s")
+    assert rows[1].split(",")[6:9] == ["480.0", "484.25", "4"]
+    data = to_json(report, "runs/s")
+    assert data["rank"] == "worst" and data["threshold"]["value"] == 475.0
+    assert [r["worst"] for r in data["results"]] == [480.0, 9.0, None]
+    assert [r["reached_threshold"] for r in data["results"]] == [4, 3, 3]
+    # An env without a solved line: no such column, and the JSON says null.
+    plain = rank([a, b], ("lr",), (), 4, 500)
+    assert "seeds >=" not in to_markdown(plain) and plain.rank_by == "iqm"
+    assert to_json(plain, "runs/s")["results"][0]["reached_threshold"] is None
+    fig = sweep_figure(report)
+    try:  # the worst seeds as hollow triangles, and the solved line, in the panel
+        ax = fig.axes[0]
+        worst = [line for line in ax.get_lines() if line.get_marker() == "v"]
+        assert sorted(float(line.get_ydata()[0]) for line in worst) == [9.0, 480.0]
+        assert [line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"] == [
+            475.0
+        ]
+        legend_texts = [t.get_text() for ax in fig.axes if ax.get_legend()
+                        for t in ax.get_legend().get_texts()]  # fmt: skip
+        assert "gymnasium's reward threshold (475)" in legend_texts
+    finally:
+        pyplot().close(fig)
+
+
 def test_learning_curves_of_many_combinations_stay_apart():
     steps = np.arange(1, 21) * 100.0
     curves = {f"lr={k}e-4": np.full((2, 20), -100.0 * k) for k in range(1, 13)}
@@ -181,6 +244,7 @@ def test_a_combination_has_the_same_colour_in_sweep_png_and_curves_png(finished_
     }
     pyplot().close(fig)
     assert list(in_curves) == labels  # best first
+    assert in_sweep.pop(report.threshold.label) == "#808080"  # Pendulum's solved line
     assert len(in_sweep) == 4 and len(set(in_sweep.values())) == 4
     assert in_curves == in_sweep
 

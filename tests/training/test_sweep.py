@@ -21,7 +21,8 @@ from tests.launch import jaxppo, start
 
 def test_grid_sweep_writes_ranked_reports(finished_sweep):
     out, printed = finished_sweep
-    assert "swept 4 combinations x 2 seeds; best:" in printed
+    assert "swept 4 combinations x 2 seeds; best by iqm:" in printed
+    assert "worst seed " in printed and " of 2 seeds >= -200" in printed
     with (out / "sweep.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 and [int(r["rank"]) for r in rows] == [1, 2, 3, 4]
@@ -79,7 +80,7 @@ def test_random_search_and_static_groups(tmp_path, capsys):
 def test_json_prints_the_ranked_results(tmp_path, capsys):
     out = tmp_path / "json"
     code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--num-envs", "4,8", "--num-seeds", "4",
-                 "--processes", "1", "--out", str(out), "--json"])  # fmt: skip
+                 "--processes", "1", "--out", str(out), "--json", "--rank", "mean"])  # fmt: skip
     captured = capsys.readouterr()
     assert code == 0, captured.err
     data = json.loads(captured.out)  # stdout is the JSON alone
@@ -88,9 +89,12 @@ def test_json_prints_the_ranked_results(tmp_path, capsys):
     assert data["traced"] == ["lr"] and data["static"] == ["num_envs"] and data["num_seeds"] == 4
     results = data["results"]
     assert [r["rank"] for r in results] == [1, 2, 3, 4] and data["best"] == results[0]
-    assert data["no_best"] is None
-    iqms = [r["final_return_iqm"] for r in results]
-    assert iqms == sorted(iqms, reverse=True)
+    assert data["no_best"] is None and data["rank"] == "mean"
+    assert json.loads((out / "sweep.json").read_text())["rank"] == "mean"  # the plan records it
+    means = [r["mean"] for r in results]
+    assert means == sorted(means, reverse=True)
+    assert means == [pytest.approx(np.mean(r["final_returns"])) for r in results]
+    assert data["threshold"]["value"] == -200.0 and "-200" in data["threshold"]["label"]
     assert {(r["static"]["num_envs"], r["hparams"]["lr"]) for r in results} == {
         (4, 1e-4), (4, 1e-3), (8, 1e-4), (8, 1e-3)
     }  # fmt: skip
@@ -270,12 +274,41 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_ranking(tmp_path):
         (["--lr", "1e-3"], "drop --lr"),
         (["--num-seeds", "2", "--out", "x"], "drop --num-seeds, --out"),
         (["--num-envs", "4,8"], "drop --num-envs"),
+        (["--rank", "worst"], "drop --rank"),
     ],
 )
 def test_resume_takes_no_sweep_flags(tmp_path, capsys, args, message):
     assert main(["sweep", "--resume", str(tmp_path), *args]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err and "sweep.json" in err
+
+
+def test_a_resumed_sweep_ranks_as_its_plan_says(finished_sweep, tmp_path, capsys):
+    """The ranking is part of the plan: resuming a finished sweep whose plan says `worst`
+    rewrites its reports ranked by the worst seed; a plan from before `--rank` ranks by the
+    IQM; a plan naming another ranking is one line."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(finished_sweep[0], out)
+    plan = json.loads((out / "sweep.json").read_text())
+    for rank, key in (("worst", "worst"), (None, "final_return_iqm")):
+        if rank is None:
+            del plan["rank"]
+        else:
+            plan["rank"] = rank
+        (out / "sweep.json").write_text(json.dumps(plan))
+        assert main(["sweep", "--resume", str(out), "--no-progress"]) == 0
+        assert f"best by {rank or 'iqm'}:" in capsys.readouterr().out
+        results = json.loads((out / "results.json").read_text())["results"]
+        scores = [r[key] for r in results]
+        assert scores == sorted(scores, reverse=True)
+        assert [r["worst"] for r in results] == [min(r["final_returns"]) for r in results]
+    plan["rank"] = "median"
+    (out / "sweep.json").write_text(json.dumps(plan))
+    assert main(["sweep", "--resume", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "rank must be one of iqm, worst, mean" in err
 
 
 def test_resume_of_a_folder_without_a_sweep_is_one_line(tmp_path, capsys):
