@@ -1,25 +1,36 @@
-"""Each preset's promise, end to end: `jaxppo train --preset P --seed S`, then evaluation.
+"""Each preset's promise on every seed: seeds 0-9 trained, each scored over 100 episodes.
 
-For each preset and seed it times the whole `jaxppo train` process (imports and compile
-included) with a cold compilation cache (then once more warm for the first seed), and
-evaluates the run's deterministic policy over 100 episodes with `jaxppo eval`: on
-`gymnasium.make(env)` (`--backend gymnasium`) for an env with a gymnasium twin, on jaxppo's
-env (`--backend jax`) for one without (brax's, gymnax's). A preset passes when every seed's
-mean return reaches the env's solved line (gymnasium's `reward_threshold`; jaxppo's own for
-Pendulum-v1 and brax; the return of gymnax's published PPO checkpoints for gymnax's).
+For each preset it
+- trains seeds 0-9 in one `jaxppo train --preset P --num-seeds 10` process (a seed's bits do
+  not depend on how many train beside it: the first timed process below checks seed 0's
+  return against it) and, with `--held-out`, seeds 10-19 the same way (the presets were tuned
+  on seeds 0-9: these say whether that carried over);
+- scores every seed's deterministic policy with `jaxppo eval RUN --episodes 100`, on
+  `gymnasium.make(env)` (`--backend gymnasium`) for an env with a gymnasium twin, on jaxppo's
+  env (`--backend jax`) for one without (brax's, gymnax's);
+- times the whole `jaxppo train --preset P` process a user runs (one seed; imports and
+  compile included) with an empty compilation cache, `--cold` times (median reported), and
+  once more warm.
 
-    python benchmarks/presets.py --preset cartpole --preset acrobot [--seeds 5] [--name NAME]
+A seed reaches the env's solved line (gymnasium's `reward_threshold`; jaxppo's own for
+Pendulum-v1 and brax; the return of gymnax's published PPO checkpoints for gymnax's) with a
+margin when its mean is at least one standard error (of its episodes' returns) above it; a
+preset holds when every seed does.
 
-Writes `benchmarks/results/<preset>_preset.md` per preset and, with `--name NAME`, one table
-of them all in `benchmarks/results/NAME.md`, `NAME.json` and `NAME.png`; prints the tables.
+    python benchmarks/presets.py --preset cartpole --preset acrobot [--held-out] [--name NAME]
+
+Writes `benchmarks/results/NAME.md`, `NAME.json` and `NAME.png` (default name
+`presets_10_seeds`) and prints the table.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
+import statistics
 import subprocess
 import tempfile
 import time
@@ -31,11 +42,14 @@ from jaxppo.reference import twins
 from jaxppo.system.machine import describe, machine_info
 
 RESULTS = Path(__file__).parent / "results"
+SEEDS = 10
 
 
 def timed(cmd: list[str], env: dict) -> tuple[float, str]:
     start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr.strip()}")
     return time.perf_counter() - start, proc.stdout
 
 
@@ -44,57 +58,126 @@ def eval_backend(env_id: str) -> str:
     return "gymnasium" if twins.has_twin(env_id) else "jax"
 
 
-def run_seed(preset: str, seed: int, run_dir: Path, cache: Path, episodes: int) -> dict:
-    """One whole `jaxppo train` process and its gymnasium evaluation, as a result row."""
+def score(run_dir: Path, backend: str, episodes: int, env: dict) -> list[dict]:
+    """Each seed's deterministic mean return over `episodes` and its standard error."""
+    cmd = ["jaxppo", "eval", str(run_dir), "--backend", backend, "--json"]
+    _, out = timed([*cmd, "--episodes", str(episodes)], env)
+    rows = []
+    for seed in json.loads(out)["per_seed"]:
+        returns = seed["returns"]
+        se = statistics.stdev(returns) / math.sqrt(len(returns)) if len(returns) > 1 else 0.0
+        rows.append({"seed": seed["seed"], "mean_return": seed["mean_return"],
+                     "std_return": seed["std_return"], "se": se,
+                     "episodes": len(returns)})  # fmt: skip
+    return rows
+
+
+def train_seeds(preset: str, first: int, run_dir: Path, env: dict) -> float:
+    """Seeds `first` .. `first + SEEDS - 1` of `preset` in one process; its wall seconds."""
+    cmd = ["jaxppo", "train", "--preset", preset, "--seed", str(first),
+           "--num-seeds", str(SEEDS), "--out", str(run_dir), "--no-progress"]  # fmt: skip
+    wall, _ = timed(cmd, env)
+    return wall
+
+
+def whole_process(preset: str, run_dir: Path, cache: Path) -> dict:
+    """One `jaxppo train --preset P` (seed 0) as a user runs it: wall, compile, steady SPS."""
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(cache)}
-    train = ["jaxppo", "train", "--preset", preset, "--seed", str(seed), "--out", str(run_dir)]
-    wall, out = timed([*train, "--no-progress"], env)
+    cmd = ["jaxppo", "train", "--preset", preset, "--out", str(run_dir), "--no-progress"]
+    wall, out = timed(cmd, env)
     summary = out.strip().splitlines()[-1]
-    backend = eval_backend(get_preset(preset).config.env)
-    evaluate = ["jaxppo", "eval", str(run_dir), "--backend", backend, "--json"]
-    _, ev = timed([*evaluate, "--episodes", str(episodes)], env)
-    (result,) = json.loads(ev)["per_seed"]  # one trained seed
     return {
-        "preset": preset,
-        "seed": seed,
         "process_s": wall,
         "compile_s": float(re.search(r"compile ([\d.]+) s", summary).group(1)),
         "steady_sps": float(re.search(r"steady ([\d,]+) SPS", summary).group(1).replace(",", "")),
-        "steps": int(re.search(r"trained ([\d,]+) steps", summary).group(1).replace(",", "")),
-        "mean_return": result["mean_return"],
-        "std_return": result["std_return"],
-        "episodes": result["episodes"],
     }
 
 
-def measure(preset: str, seeds: int, episodes: int, work: Path) -> dict:
+def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -> dict:
     config = get_preset(preset).config
     line = envs.make(config.env, **dict(config.env_kwargs)).solved_return
-    rows = []
-    for seed in range(seeds):  # cold: an empty cache per process
-        cache = work / f"cache-{preset}-{seed}"
-        row = run_seed(preset, seed, work / f"{preset}-{seed}", cache, episodes)
-        rows.append({**row, "cache": "cold"})
-        print(
-            f"{preset} seed {seed}: {row['process_s']:.1f} s, {row['mean_return']:.1f}", flush=True
-        )
-    warm = run_seed(preset, 0, work / f"{preset}-warm", work / f"cache-{preset}-0", episodes)
-    rows.append({**warm, "cache": "warm"})
-    cold = [r for r in rows if r["cache"] == "cold"]
-    worst = min(r["mean_return"] for r in cold)
-    return {
+    backend = eval_backend(config.env)
+    # The seeds' runs share one cache: their returns are the point, not their compile.
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(work / f"cache-{preset}-seeds")}
+    groups = {"tuned": 0, **({"held_out": SEEDS} if held_out else {})}
+    seeds, seeds_wall = {}, {}
+    for group, first in groups.items():
+        run_dir = work / f"{preset}-{group}"
+        seeds_wall[group] = train_seeds(preset, first, run_dir, env)
+        seeds[group] = score(run_dir, backend, episodes, env)
+        worst = min(r["mean_return"] for r in seeds[group])
+        print(f"{preset} {group} seeds: worst {worst:.1f}", flush=True)
+    processes = []
+    for k in range(cold):
+        row = whole_process(preset, work / f"{preset}-cold-{k}", work / f"cache-{preset}-{k}")
+        processes.append({**row, "cache": "cold"})
+        print(f"{preset} cold process {k}: {row['process_s']:.1f} s", flush=True)
+    warm = whole_process(preset, work / f"{preset}-warm", work / f"cache-{preset}-0")
+    processes.append({**warm, "cache": "warm"})
+    (alone,) = score(work / f"{preset}-cold-0", backend, episodes, env)
+    if alone["mean_return"] != seeds["tuned"][0]["mean_return"]:
+        raise SystemExit(f"{preset}: seed 0 alone scored {alone['mean_return']} but "
+                         f"{seeds['tuned'][0]['mean_return']} beside nine others")  # fmt: skip
+    result = {
         "preset": preset,
         "env": config.env,
-        "eval_backend": eval_backend(config.env),
+        "eval_backend": backend,
         "total_steps": config.total_steps,
         "solved": line[0] if line else None,
         "solved_label": line[1] if line else None,
-        "passed": line is not None and worst >= line[0],
-        "worst_return": worst,
-        "slowest_cold_s": max(r["process_s"] for r in cold),
-        "median_cold_s": sorted(r["process_s"] for r in cold)[len(cold) // 2],
-        "rows": rows,
+        "seeds": seeds,
+        "seeds_process_s": seeds_wall,
+        "processes": processes,
     }
+    for group, rows in seeds.items():
+        result[group] = verdict(rows, result["solved"])
+    colds = [p["process_s"] for p in processes if p["cache"] == "cold"]
+    result["median_cold_s"] = statistics.median(colds)
+    result["slowest_cold_s"] = max(colds)
+    result["warm_s"] = warm["process_s"]
+    return result
+
+
+def verdict(rows: list[dict], solved: float | None) -> dict:
+    """How many seeds reach the line, and with the margin; the worst and the IQM."""
+    from jaxppo.analysis.stats import iqm_interval
+
+    means = [r["mean_return"] for r in rows]
+    worst = min(rows, key=lambda r: r["mean_return"])
+    reached = margin = None
+    if solved is not None:
+        reached = sum(r["mean_return"] >= solved for r in rows)
+        margin = sum(r["mean_return"] - r["se"] >= solved for r in rows)
+    return {"reached": reached, "with_margin": margin, "of": len(rows),
+            "worst": worst["mean_return"], "worst_se": worst["se"], "worst_seed": worst["seed"],
+            "iqm": iqm_interval(means)[0]}  # fmt: skip
+
+
+def _seeds_cell(v: dict) -> str:
+    if v["reached"] is None:
+        return "- (no line)"
+    return f"{v['reached']} of {v['of']} ({v['with_margin']} with the margin)"
+
+
+def summary_table(results: list[dict], held_out: bool) -> list[str]:
+    extra = " seeds 10–19 reaching it (held out) |" if held_out else ""
+    lines = [
+        "| preset | env | steps | solved line | seeds 0–9 reaching it | worst seed (± s.e.) | "
+        f"IQM |{extra} median (slowest) cold process s | warm s |",
+        "|" + " --- |" * (9 + held_out),
+    ]
+    for r in results:
+        t = r["tuned"]
+        solved = "-" if r["solved"] is None else f"{r['solved']:g}"
+        worst = f"{t['worst']:.1f} ± {t['worst_se']:.1f} (seed {t['worst_seed']})"
+        cells = [r["preset"], r["env"], f"{r['total_steps']:,}", solved, _seeds_cell(t), worst,
+                 f"{t['iqm']:.1f}"]  # fmt: skip
+        if held_out:
+            h = r.get("held_out")
+            cells.append(_seeds_cell(h) + f", worst {h['worst']:.1f}" if h else "-")
+        cells += [f"{r['median_cold_s']:.1f} ({r['slowest_cold_s']:.1f})", f"{r['warm_s']:.1f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def preset_table(result: dict) -> list[str]:
@@ -102,74 +185,64 @@ def preset_table(result: dict) -> list[str]:
         f"## `jaxppo train --preset {result['preset']}` ({result['env']}, "
         f"{result['total_steps']:,} steps)",
         "",
-        f"| seed | compile cache | process wall s | compile s | steady SPS | "
-        f"{result.get('eval_backend', 'gymnasium')} mean return | std |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        f"| seed | {result['eval_backend']} mean return | std | s.e. | reaches the line with "
+        "the margin |",
+        "| --- | --- | --- | --- | --- |",
     ]
-    for r in result["rows"]:
-        lines.append(
-            f"| {r['seed']} | {r['cache']} | {r['process_s']:.1f} | {r['compile_s']:.1f} | "
-            f"{r['steady_sps']:,.0f} | {r['mean_return']:.1f} | {r['std_return']:.1f} |"
-        )
-    verdict = "every seed reaches it" if result["passed"] else "NOT every seed reaches it"
-    line = result["solved_label"] or "no solved line"
-    lines += [
-        "",
-        f"Worst seed: {result['worst_return']:.1f} against {line}: {verdict}. Slowest cold "
-        f"process {result['slowest_cold_s']:.1f} s (median {result['median_cold_s']:.1f} s).",
-        "",
-    ]
+    solved = result["solved"]
+    for group, rows in result["seeds"].items():
+        for r in rows:
+            above = solved is not None and r["mean_return"] - r["se"] >= solved
+            ok = "-" if solved is None else ("yes" if above else "NO")
+            name = f"{r['seed']}" + (" (held out)" if group == "held_out" else "")
+            lines.append(f"| {name} | {r['mean_return']:.1f} | {r['std_return']:.1f} | "
+                         f"{r['se']:.2f} | {ok} |")  # fmt: skip
+    lines += ["", "| whole `jaxppo train` process | wall s | compile s | steady SPS |",
+              "| --- | --- | --- | --- |"]  # fmt: skip
+    for p in result["processes"]:
+        lines.append(f"| {p['cache']} cache | {p['process_s']:.1f} | {p['compile_s']:.1f} | "
+                     f"{p['steady_sps']:,.0f} |")  # fmt: skip
+    label = result["solved_label"] or "no solved line"
+    lines += ["", f"Solved line: {label}.", ""]
     return lines
 
 
-def header(episodes: int) -> list[str]:
+def header(episodes: int, cold: int) -> list[str]:
     return [
         "Machine: " + describe(machine_info()),
         "",
-        f"Deterministic policy, `jaxppo eval RUN --backend B --episodes {episodes}` (B: "
-        "gymnasium, on gymnasium.make(env) with reset seeds 0..N-1; jax, on jaxppo's env, "
-        "for brax's and gymnax's, which gymnasium has no twin of). Each process starts with "
-        "an empty compilation cache (cold); the warm row reuses seed 0's.",
+        f"Each seed's deterministic policy, `jaxppo eval RUN --backend B --episodes {episodes}` "
+        "(B: gymnasium, on gymnasium.make(env) with reset seeds 0..N-1; jax, on jaxppo's env, "
+        "for brax's and gymnax's, which gymnasium has no twin of). A seed reaches the line with "
+        "the margin when its mean is at least one standard error of its episodes above it. "
+        f"Whole process: `jaxppo train --preset P` (seed 0), {cold} times with an empty "
+        "compilation cache (cold), then once reusing the first's (warm).",
         "",
     ]
 
 
-def summary_table(results: list[dict]) -> list[str]:
-    lines = [
-        "| preset | env | steps | solved line | worst seed | every seed solves | median / "
-        "slowest cold process s |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for r in results:
-        solved = "-" if r["solved"] is None else f"{r['solved']:g}"
-        lines.append(
-            f"| {r['preset']} | {r['env']} | {r['total_steps']:,} | {solved} | "
-            f"{r['worst_return']:.1f} | {'yes' if r['passed'] else 'no'} | "
-            f"{r['median_cold_s']:.1f} / {r['slowest_cold_s']:.1f} |"
-        )
-    return [*lines, ""]
-
-
 def plot(results: list[dict], path: Path) -> None:
-    """One panel per preset: each seed's deterministic mean return, the solved line."""
+    """One panel per preset: each seed's deterministic mean return (± s.e.), the solved line;
+    held-out seeds in a second colour."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(3.2 * len(results), 3.2), dpi=120)
-    for ax, r in zip(list(getattr(axes, "flat", [axes])), results, strict=True):
-        cold = [row for row in r["rows"] if row["cache"] == "cold"]
-        seeds = [row["seed"] for row in cold]
-        ax.bar(seeds, [row["mean_return"] for row in cold], color="tab:blue", alpha=0.8)
-        if r["solved"] is not None:
-            ax.axhline(r["solved"], color="grey", ls="--", lw=1, label=r["solved_label"])
-            ax.legend(fontsize=6, loc="lower right")
-        ax.set_title(f"{r['env']} ({r['preset']})\nmedian {r['median_cold_s']:.1f} s", fontsize=8)
-        ax.set_xlabel("seed")
-        ax.set_xticks(seeds)
+    fig, axes = plt.subplots(1, len(results), figsize=(3.2 * len(results), 3.4), dpi=120)
     axes_list = list(getattr(axes, "flat", [axes]))
-    axes_list[0].set_ylabel("deterministic mean return (100 episodes)")
+    for ax, r in zip(axes_list, results, strict=True):
+        for group, color in (("tuned", "tab:blue"), ("held_out", "tab:orange")):
+            rows = r["seeds"].get(group, [])
+            ax.errorbar([x["seed"] for x in rows], [x["mean_return"] for x in rows],
+                        yerr=[x["se"] for x in rows], fmt="o", ms=3, color=color, capsize=2,
+                        label="seeds 0-9" if group == "tuned" else "held out")  # fmt: skip
+        if r["solved"] is not None:
+            ax.axhline(r["solved"], color="grey", ls="--", lw=1, label="solved line")
+        ax.legend(fontsize=6, loc="lower right")
+        ax.set_title(f"{r['env']} ({r['preset']})", fontsize=8)
+        ax.set_xlabel("seed")
+    axes_list[0].set_ylabel("deterministic mean return ± s.e.")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -178,44 +251,30 @@ def plot(results: list[dict], path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", action="append", required=True, help="repeat for several")
-    parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--name", help="also write one combined table as results/NAME.*")
+    parser.add_argument("--cold", type=int, default=3, help="cold whole processes per preset")
+    parser.add_argument("--held-out", action="store_true", help="also seeds 10-19")
+    parser.add_argument("--name", default="presets_10_seeds", help="results/NAME.*")
     args = parser.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix="jaxppo-presets-"))
-    results = []
+    results = [measure(p, args.episodes, args.cold, args.held_out, work) for p in args.preset]
+    lines = [
+        "# Presets on seeds 0–9: deterministic return of every seed, whole-process time",
+        "",
+        *header(args.episodes, args.cold),
+        *summary_table(results, args.held_out),
+        f"![each seed's deterministic return]({args.name}.png)",
+        "",
+    ]
+    for result in results:
+        lines += preset_table(result)
     RESULTS.mkdir(exist_ok=True)
-    for preset in args.preset:
-        result = measure(preset, args.seeds, args.episodes, work)
-        results.append(result)
-        text = "\n".join(
-            [
-                f"# The {preset} preset: whole-process time and deterministic return",
-                "",
-                *header(args.episodes),
-                *preset_table(result),
-            ]
-        )
-        (RESULTS / f"{preset}_preset.md").write_text(text)
-        print(text, flush=True)
-    if args.name:
-        info = machine_info()
-        lines = [
-            f"# Presets, {args.seeds} seeds each: whole-process time and deterministic return",
-            "",
-            *header(args.episodes),
-            *summary_table(results),
-            f"![each seed's deterministic return]({args.name}.png)",
-            "",
-        ]
-        for result in results:
-            lines += preset_table(result)
-        (RESULTS / f"{args.name}.md").write_text("\n".join(lines))
-        payload = {"machine": info, "episodes": args.episodes, "presets": results}
-        (RESULTS / f"{args.name}.json").write_text(json.dumps(payload, indent=1) + "\n")
-        plot(results, RESULTS / f"{args.name}.png")
-        print("\n".join(lines))
+    (RESULTS / f"{args.name}.md").write_text("\n".join(lines))
+    payload = {"machine": machine_info(), "episodes": args.episodes, "presets": results}
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(payload, indent=1) + "\n")
+    plot(results, RESULTS / f"{args.name}.png")
+    print("\n".join(lines))
 
 
 if __name__ == "__main__":

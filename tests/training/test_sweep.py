@@ -159,6 +159,7 @@ def test_ranges_are_log_uniform_when_they_span_a_decade():
         (["--lr", "1e-4", "--hidden-sizes", "100000,100000/8"], "GiB"),
         (["--lr", "1e-4", "--num-envs", "16,16"], "num_envs lists 16 twice"),
         (["--lr", "1e-4,3e-4,1e-4"], "lr lists 0.0001 twice"),
+        (["--lr", "1e-4,3e-4", "--rank", "median"], "invalid choice: 'median'"),
     ],
 )
 def test_bad_sweeps_are_one_line(tmp_path, capsys, args, message):
