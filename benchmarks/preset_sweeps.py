@@ -37,8 +37,19 @@ SWEEPS: dict[str, list[str]] = {
     # From cartpole-1's best (10 epochs, ent 0.01, lr 1e-3): fewer epochs, GAE lambda, rate.
     "cartpole-2": ["--preset", "cartpole", "--ent-coef", "0.01", "--lr", "1e-3,2e-3",
                    "--gae-lambda", "0.8,0.95", "--num-epochs", "5,10"],
+    # cartpole-2's deterministic best (eval.md: 10 epochs, lambda 0.95, lr 2e-3) held every
+    # seed; around it, with a longer run (10 epochs cost half of 20's update).
+    "cartpole-3": ["--preset", "cartpole", "--ent-coef", "0.01", "--gae-lambda", "0.95",
+                   "--num-epochs", "10", "--lr", "2e-3,3e-3", "--total-steps", "100000,150000"],
+    # The preset's own program (layout, steps, epochs: what its compile and its benchmark rows
+    # are) with only traced values changed: rate, GAE lambda, clip range, entropy bonus 0.01.
+    "cartpole-4": ["--preset", "cartpole", "--ent-coef", "0.01", "--lr", "1e-3,2e-3",
+                   "--gae-lambda", "0.8,0.95", "--clip-eps", "0.1,0.2"],
     # Pendulum-v1's fast preset lost seed 6 (one start it never swung up from): rate, discount.
     "fast-1": ["--preset", "fast", "--lr", "1e-3,2e-3,3e-3", "--gamma", "0.95,0.97"],
+    # No rate or discount of fast-1 held every seed; rl-zoo's Pendulum recipe discounts by 0.9.
+    "fast-2": ["--preset", "fast", "--gamma", "0.9,0.95", "--lr", "1e-3,2e-3",
+               "--gae-lambda", "0.9,0.95"],
     # MountainCarContinuous-v0 held by one episode on seed 0: entropy bonus, rate.
     "mountain-car-continuous-1": ["--preset", "mountain-car-continuous",
                                   "--ent-coef", "0,0.005,0.01", "--lr", "3e-4,1e-3"],

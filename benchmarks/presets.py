@@ -20,7 +20,9 @@ preset holds when every seed does.
     python benchmarks/presets.py --preset cartpole --preset acrobot [--held-out] [--name NAME]
 
 Writes `benchmarks/results/NAME.md`, `NAME.json` and `NAME.png` (default name
-`presets_10_seeds`) and prints the table.
+`presets_10_seeds`) and prints the table. With `--add`, the presets measured now replace or
+join those NAME.json already holds (each keeps the machine and date it was measured on), so a
+long preset can be measured in a run of its own.
 """
 
 from __future__ import annotations
@@ -128,6 +130,7 @@ def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -
         "seeds": seeds,
         "seeds_process_s": seeds_wall,
         "processes": processes,
+        "machine": machine_info(),
     }
     for group, rows in seeds.items():
         result[group] = verdict(rows, result["solved"])
@@ -163,8 +166,8 @@ def summary_table(results: list[dict], held_out: bool) -> list[str]:
     extra = " seeds 10–19 reaching it (held out) |" if held_out else ""
     lines = [
         "| preset | env | steps | solved line | seeds 0–9 reaching it | worst seed (± s.e.) | "
-        f"IQM |{extra} median (slowest) cold process s | warm s |",
-        "|" + " --- |" * (9 + held_out),
+        f"IQM |{extra} median (slowest) cold process s | warm s | measured |",
+        "|" + " --- |" * (10 + held_out),
     ]
     for r in results:
         t = r["tuned"]
@@ -175,7 +178,8 @@ def summary_table(results: list[dict], held_out: bool) -> list[str]:
         if held_out:
             h = r.get("held_out")
             cells.append(_seeds_cell(h) + f", worst {h['worst']:.1f}" if h else "-")
-        cells += [f"{r['median_cold_s']:.1f} ({r['slowest_cold_s']:.1f})", f"{r['warm_s']:.1f}"]
+        cells += [f"{r['median_cold_s']:.1f} ({r['slowest_cold_s']:.1f})", f"{r['warm_s']:.1f}",
+                  r["machine"]["date"][:10]]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -207,16 +211,19 @@ def preset_table(result: dict) -> list[str]:
     return lines
 
 
-def header(episodes: int, cold: int) -> list[str]:
+def header(results: list[dict], episodes: int, cold: int) -> list[str]:
+    machines = dict.fromkeys(describe({k: v for k, v in r["machine"].items() if k != "date"})
+                             for r in results)  # fmt: skip
     return [
-        "Machine: " + describe(machine_info()),
+        "Machine: " + " / ".join(machines) + " (each preset's date in the table)",
         "",
         f"Each seed's deterministic policy, `jaxppo eval RUN --backend B --episodes {episodes}` "
         "(B: gymnasium, on gymnasium.make(env) with reset seeds 0..N-1; jax, on jaxppo's env, "
         "for brax's and gymnax's, which gymnasium has no twin of). A seed reaches the line with "
         "the margin when its mean is at least one standard error of its episodes above it. "
-        f"Whole process: `jaxppo train --preset P` (seed 0), {cold} times with an empty "
-        "compilation cache (cold), then once reusing the first's (warm).",
+        "Whole process: `jaxppo train --preset P` (seed 0) with an empty compilation cache "
+        f"(cold; {cold} times unless its own table lists fewer), then once reusing the first's "
+        "(warm).",
         "",
     ]
 
@@ -255,15 +262,21 @@ def main() -> None:
     parser.add_argument("--cold", type=int, default=3, help="cold whole processes per preset")
     parser.add_argument("--held-out", action="store_true", help="also seeds 10-19")
     parser.add_argument("--name", default="presets_10_seeds", help="results/NAME.*")
+    parser.add_argument("--add", action="store_true", help="keep NAME.json's other presets")
     args = parser.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix="jaxppo-presets-"))
     results = [measure(p, args.episodes, args.cold, args.held_out, work) for p in args.preset]
+    if args.add and (RESULTS / f"{args.name}.json").is_file():
+        kept = json.loads((RESULTS / f"{args.name}.json").read_text())["presets"]
+        now = {r["preset"]: r for r in results}
+        results = [now.pop(r["preset"], r) for r in kept] + list(now.values())
+    held_out = any("held_out" in r for r in results)
     lines = [
         "# Presets on seeds 0–9: deterministic return of every seed, whole-process time",
         "",
-        *header(args.episodes, args.cold),
-        *summary_table(results, args.held_out),
+        *header(results, args.episodes, args.cold),
+        *summary_table(results, held_out),
         f"![each seed's deterministic return]({args.name}.png)",
         "",
     ]
@@ -271,7 +284,7 @@ def main() -> None:
         lines += preset_table(result)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.name}.md").write_text("\n".join(lines))
-    payload = {"machine": machine_info(), "episodes": args.episodes, "presets": results}
+    payload = {"episodes": args.episodes, "presets": results}  # each with its machine
     (RESULTS / f"{args.name}.json").write_text(json.dumps(payload, indent=1) + "\n")
     plot(results, RESULTS / f"{args.name}.png")
     print("\n".join(lines))

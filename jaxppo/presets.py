@@ -50,6 +50,8 @@ PRESETS: dict[str, Preset] = {
         # Tuned on a small CPU: 64 x 64 keeps every update one large batch; 4 epochs of
         # 512-sample minibatches halve the gradient FLOPs of the article's 10 x 64; a smaller
         # discount, scaled rewards and normalised observations make the critic easy to fit.
+        # GAE lambda 0.9, chosen by the worst of seeds 0-9 in gymnasium (`benchmarks/
+        # preset_sweeps.py fast-2`): at 0.95 one seed in ten failed to swing up from some starts.
         Config(
             total_steps=500_000,
             num_envs=64,
@@ -59,7 +61,7 @@ PRESETS: dict[str, Preset] = {
             anneal_lr=True,
             normalize_obs=True,
         ),
-        HyperParams(lr=2e-3, gamma=0.95, ent_coef=0.0, reward_scale=0.1),
+        HyperParams(lr=2e-3, gamma=0.95, gae_lambda=0.9, ent_coef=0.0, reward_scale=0.1),
         "solve Pendulum-v1 in the least wall time on a CPU",
     ),
     # brax's envs need the brax extra (pip install -e '.[brax]'). Tuned from the fast preset:
@@ -81,8 +83,10 @@ PRESETS: dict[str, Preset] = {
     ),
     # gymnasium's classic control: `benchmarks/presets.py` trains each preset on
     # several seeds and scores them in gymnasium's own env.
-    # rl-zoo's tuned PPO for CartPole-v1, less its annealed clip range (jaxppo's clip is
-    # constant). Not every seed balances on every CPU: the results say which.
+    # rl-zoo's tuned PPO for CartPole-v1, its clip range annealed from 0.2 to 0 held at 0.1
+    # (jaxppo's clip is constant) and an entropy bonus of 0.01, chosen by the worst of seeds
+    # 0-9 in gymnasium (`benchmarks/preset_sweeps.py cartpole-4`: the same program, only
+    # traced values): without them two seeds in ten collapsed.
     "cartpole": Preset(
         Config(
             env="CartPole-v1",
@@ -93,7 +97,7 @@ PRESETS: dict[str, Preset] = {
             num_epochs=20,
             anneal_lr=True,
         ),
-        HyperParams(lr=1e-3, gamma=0.98, gae_lambda=0.8, ent_coef=0.0),
+        HyperParams(lr=1e-3, gamma=0.98, gae_lambda=0.8, ent_coef=0.01, clip_eps=0.1),
         "balance CartPole-v1 for its 500 steps (gymnasium's threshold 475) in seconds",
     ),
     # The fast preset's batch shape, an annealed rate, scaled rewards and raw observations
@@ -130,7 +134,9 @@ PRESETS: dict[str, Preset] = {
     # What did it: normalised observations. Gaussian action noise reaches the flag in a few
     # random episodes; with raw observations (a velocity far smaller than the position) the
     # policy learns to stop pushing (return 0) before it credits those, with normalised ones
-    # it learns to swing. The entropy bonus is a margin.
+    # it learns to swing. A smaller rate and entropy bonus, chosen by the worst of seeds 0-9
+    # in gymnasium (`benchmarks/preset_sweeps.py mountain-car-continuous-1`), turned a margin
+    # of one episode into one of every seed.
     "mountain-car-continuous": Preset(
         Config(
             env="MountainCarContinuous-v0",
@@ -141,7 +147,7 @@ PRESETS: dict[str, Preset] = {
             num_epochs=4,
             normalize_obs=True,
         ),
-        HyperParams(lr=1e-3),
+        HyperParams(lr=3e-4, ent_coef=0.005),
         "drive MountainCarContinuous-v0 up the hill (gymnasium's threshold 90)",
     ),
     # gymnax's envs need the gymnax extra (pip install -e '.[gymnax]'); their targets are the
