@@ -56,6 +56,10 @@ SWEEPS: dict[str, list[str]] = {
     # MountainCar-v0: what a larger entropy bonus and a longer horizon do for rl-zoo's recipe.
     "mountain-car-1": ["--preset", "mountain-car", "--ent-coef", "0,0.01,0.05",
                        "--gamma", "0.99,0.999"],
+    # brax's inverted_pendulum held 3 of 10 seeds: what did it for CartPole (a smaller clip,
+    # an entropy bonus), on the preset's own program.
+    "brax-inverted-pendulum-1": ["--preset", "brax-inverted-pendulum", "--ent-coef", "0,0.01",
+                                 "--clip-eps", "0.1,0.2"],
 }  # fmt: skip
 
 

@@ -20,7 +20,8 @@ preset holds when every seed does.
     python benchmarks/presets.py --preset cartpole --preset acrobot [--held-out] [--name NAME]
 
 Writes `benchmarks/results/NAME.md`, `NAME.json` and `NAME.png` (default name
-`presets_10_seeds`) and prints the table. With `--add`, the presets measured now replace or
+`presets_10_seeds`) and prints the table (`--replot` writes the table and figure again from
+NAME.json, measuring nothing). With `--add`, the presets measured now replace or
 join those NAME.json already holds (each keeps the machine and date it was measured on), so a
 long preset can be measured in a run of its own.
 """
@@ -228,66 +229,92 @@ def header(results: list[dict], episodes: int, cold: int) -> list[str]:
     ]
 
 
+GROUPS = (("tuned", "tab:blue", "seeds 0-9"), ("held_out", "tab:orange", "seeds 10-19 (held out)"))
+
+
 def plot(results: list[dict], path: Path) -> None:
-    """One panel per preset: each seed's deterministic mean return (± s.e.), the solved line;
-    held-out seeds in a second colour."""
+    """One panel per preset (five to a row): each seed's deterministic mean return (± s.e.)
+    and the solved line; held-out seeds in a second colour. One legend above the panels, so
+    that no point is hidden under it."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(3.2 * len(results), 3.4), dpi=120)
-    axes_list = list(getattr(axes, "flat", [axes]))
-    for ax, r in zip(axes_list, results, strict=True):
-        for group, color in (("tuned", "tab:blue"), ("held_out", "tab:orange")):
-            rows = r["seeds"].get(group, [])
-            ax.errorbar([x["seed"] for x in rows], [x["mean_return"] for x in rows],
-                        yerr=[x["se"] for x in rows], fmt="o", ms=3, color=color, capsize=2,
-                        label="seeds 0-9" if group == "tuned" else "held out")  # fmt: skip
+    cols = min(5, len(results))
+    rows = -(-len(results) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.0 * rows + 0.5), dpi=120,
+                             squeeze=False)  # fmt: skip
+    for ax, r in zip(axes.flat, results, strict=False):
+        for group, color, label in GROUPS:
+            rows_ = r["seeds"].get(group, [])
+            ax.errorbar([x["seed"] for x in rows_], [x["mean_return"] for x in rows_],
+                        yerr=[x["se"] for x in rows_], fmt="o", ms=3, color=color, capsize=2,
+                        label=label)  # fmt: skip
         if r["solved"] is not None:
             ax.axhline(r["solved"], color="grey", ls="--", lw=1, label="solved line")
-        ax.legend(fontsize=6, loc="lower right")
         ax.set_title(f"{r['env']} ({r['preset']})", fontsize=8)
         ax.set_xlabel("seed")
-    axes_list[0].set_ylabel("deterministic mean return ± s.e.")
-    fig.tight_layout()
+    for ax in axes.flat[len(results) :]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("deterministic mean return ± s.e.", fontsize=8)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / (3.0 * rows + 0.5)))
     fig.savefig(path)
     plt.close(fig)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", action="append", required=True, help="repeat for several")
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--cold", type=int, default=3, help="cold whole processes per preset")
-    parser.add_argument("--held-out", action="store_true", help="also seeds 10-19")
-    parser.add_argument("--name", default="presets_10_seeds", help="results/NAME.*")
-    parser.add_argument("--add", action="store_true", help="keep NAME.json's other presets")
-    args = parser.parse_args()
-
-    work = Path(tempfile.mkdtemp(prefix="jaxppo-presets-"))
-    results = [measure(p, args.episodes, args.cold, args.held_out, work) for p in args.preset]
-    if args.add and (RESULTS / f"{args.name}.json").is_file():
-        kept = json.loads((RESULTS / f"{args.name}.json").read_text())["presets"]
-        now = {r["preset"]: r for r in results}
-        results = [now.pop(r["preset"], r) for r in kept] + list(now.values())
+def write(results: list[dict], name: str, episodes: int, cold: int) -> str:
+    """NAME.md, NAME.json and NAME.png from `results`; returns the Markdown."""
     held_out = any("held_out" in r for r in results)
     lines = [
         "# Presets on seeds 0–9: deterministic return of every seed, whole-process time",
         "",
-        *header(results, args.episodes, args.cold),
+        *header(results, episodes, cold),
         *summary_table(results, held_out),
-        f"![each seed's deterministic return]({args.name}.png)",
+        f"![each seed's deterministic return]({name}.png)",
         "",
     ]
     for result in results:
         lines += preset_table(result)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"{args.name}.md").write_text("\n".join(lines))
-    payload = {"episodes": args.episodes, "presets": results}  # each with its machine
-    (RESULTS / f"{args.name}.json").write_text(json.dumps(payload, indent=1) + "\n")
-    plot(results, RESULTS / f"{args.name}.png")
-    print("\n".join(lines))
+    text = "\n".join(lines)
+    (RESULTS / f"{name}.md").write_text(text)
+    payload = {"episodes": episodes, "cold": cold, "presets": results}  # each with its machine
+    (RESULTS / f"{name}.json").write_text(json.dumps(payload, indent=1) + "\n")
+    plot(results, RESULTS / f"{name}.png")
+    return text
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", action="append", default=[], help="repeat for several")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--cold", type=int, default=3, help="cold whole processes per preset")
+    parser.add_argument("--held-out", action="store_true", help="also seeds 10-19")
+    parser.add_argument("--name", default="presets_10_seeds", help="results/NAME.*")
+    parser.add_argument("--add", action="store_true", help="keep NAME.json's other presets")
+    parser.add_argument(
+        "--replot", action="store_true", help="measure nothing: NAME.md, .png from NAME.json"
+    )
+    args = parser.parse_args()
+    saved = RESULTS / f"{args.name}.json"
+    if args.replot:
+        data = json.loads(saved.read_text())
+        print(write(data["presets"], args.name, data["episodes"], data.get("cold", args.cold)))
+        return
+    if not args.preset:
+        parser.error("name at least one --preset (or --replot)")
+
+    work = Path(tempfile.mkdtemp(prefix="jaxppo-presets-"))
+    results = [measure(p, args.episodes, args.cold, args.held_out, work) for p in args.preset]
+    if args.add and saved.is_file():
+        kept = json.loads(saved.read_text())["presets"]
+        now = {r["preset"]: r for r in results}
+        results = [now.pop(r["preset"], r) for r in kept] + list(now.values())
+    print(write(results, args.name, args.episodes, args.cold))
 
 
 if __name__ == "__main__":

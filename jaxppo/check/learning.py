@@ -39,6 +39,16 @@ def system_name(env_id: str, env_kwargs) -> str:
     return env_id + "".join(f"-{k}={v}" for k, v in env_kwargs)
 
 
+def replace_check_run(run_dir: Path) -> None:
+    """Makes way for a run the check trains at `run_dir`: an earlier check's run there is
+    removed; anything else (a link, a file, a folder holding no run) is refused."""
+    if not (run_dir.exists() or run_dir.is_symlink()):
+        return
+    if run_dir.is_symlink() or not run_dir.is_dir() or not RunFolder(run_dir).holds_run():
+        raise RunFolderError(f"{str(run_dir)!r} holds no run a check wrote; pick another --out")
+    shutil.rmtree(run_dir)
+
+
 def replace_learning_runs(root: Path) -> None:
     """Makes way for this check's learning runs in `root`: an earlier check's (folders
     `seed-K` holding a run, nothing else) are removed; anything else there is refused."""

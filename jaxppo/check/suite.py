@@ -30,7 +30,7 @@ from jaxppo.check import x64 as x64_side
 from jaxppo.check.parity import Section
 from jaxppo.check.x64 import X64Sizes
 from jaxppo.config import Config
-from jaxppo.errors import ConfigError
+from jaxppo.errors import ConfigError, RunFolderError
 from jaxppo.presets import PRESETS, preset_for_env
 from jaxppo.store.run_folder import RunFolder
 from jaxppo.system.machine import describe, machine_info
@@ -217,6 +217,21 @@ def run(
             gymnasium_seeds.wait()
 
 
+def policy_is_current(run_dir: Path, config: Config, hparams) -> bool:
+    """Whether `run_dir` holds the finished seed-0 run of `config` and `hparams`: an earlier
+    check's policy under test, reused only while the preset it was trained from is unchanged
+    (a changed preset is a new policy to test)."""
+    folder = RunFolder(run_dir)
+    if run_dir.is_symlink() or not folder.checkpoint_path.is_file():
+        return False
+    try:
+        spec = folder.read_spec()
+    except RunFolderError:
+        return False
+    same = (spec.config, spec.hparams, spec.seed, spec.num_seeds, spec.sweep)
+    return same == (config.resolved(), hparams, 0, 1, ())
+
+
 def _sections(
     plan, mode, out, run_dir, runs, gymnasium_seeds, start, say, addendum, env_kwargs, env_id
 ):
@@ -230,10 +245,11 @@ def _sections(
         run_dir = first.run_dir
     elif run_dir is None:
         run_dir = out / "runs" / f"policy-{learning.system_name(env_id, env_kwargs)}"
-        if not RunFolder(run_dir).checkpoint_path.exists():
+        preset = PRESETS[runs.preset_name]
+        config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
+        if not policy_is_current(run_dir, config, preset.hparams):
+            learning.replace_check_run(run_dir)  # an earlier check's, of another preset
             say(f"training the policy under test ({runs.preset_name} preset) ...")
-            preset = PRESETS[runs.preset_name]
-            config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
             train(config, preset.hparams, seed=0, out_dir=run_dir, progress=False)
     policy = parity.policy_functions(str(run_dir))
     on_env = {"env_kwargs": env_kwargs, "env_id": env_id}
