@@ -32,7 +32,7 @@ def test_train_eval_sweep_and_plot_as_processes(tmp_path, finished_run):
         sweep,
     )
     assert done.returncode == 0, done.stderr
-    assert "swept 1 combination x 1 seed; best: lr=0.001" in done.stdout
+    assert "swept 1 combination x 1 seed; best by iqm: lr=0.001" in done.stdout
     assert (sweep / "sweep.md").is_file() and (sweep / "best.toml").is_file()
     (sweep_run,) = (sweep / "runs").iterdir()
     done = jaxppo("plot", run, sweep_run, "--out", tmp_path / "curves.png")

@@ -105,7 +105,9 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
     env12 = envs.make("Pendulum-v1", **g12)
     ours = evaluate_jax(*trained_policy, env12, n, 0, host_loop=True, **starts).returns
     ref = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, g12, **starts).returns
-    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-3)  # evaluation_parity's bound
+    # Alike within float32's drift from gymnasium's float64 over 200 steps (returns of about
+    # -1e3: this bound is a relative 1e-5); g=10 against 12 parts them by far more (below).
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-2)
     # ... and g=12 is not the system the policy was trained on, on either side.
     ours10 = evaluate_jax(*trained_policy, env10, n, 0, host_loop=True, **starts).returns
     ref10 = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, **starts).returns
@@ -114,7 +116,7 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
     section = parity.evaluation_parity(
         trained_policy, num_injected=n, num_episodes=20, env_kwargs=g12
     )
-    assert section.figures["max |return difference|"] <= 1e-3
+    assert section.figures["max |return difference|"] <= 1e-2
     assert section.figures["env parameters"] == "g=12.0"
 
 

@@ -258,7 +258,7 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_ranking(tmp_path):
     assert again.returncode == 2 and f"jaxppo sweep --resume {out}" in again.stderr
     resumed = jaxppo("sweep", "--resume", out, "--no-progress")
     assert resumed.returncode == 0, resumed.stderr
-    assert "best: " in resumed.stdout and "resuming its run" in resumed.stdout
+    assert "best by iqm: " in resumed.stdout and "resuming its run" in resumed.stdout
     for name in ("sweep.md", "sweep.csv", "sweep.png", "curves.png", "best.toml"):
         assert (out / name).is_file(), name
 
