@@ -16,15 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import os
 import shutil
-import statistics
 import subprocess
 import tempfile
 from pathlib import Path
 
+import presets  # benchmarks/presets.py, beside this script: how a preset's seeds are scored
+
 from jaxppo import envs
-from jaxppo.reference import twins
 from jaxppo.store import sweep_folder
 
 RESULTS = Path(__file__).parent / "results" / "preset_sweeps"
@@ -85,29 +85,26 @@ def run(name: str) -> Path:
 
 
 def evaluation(folder: Path, episodes: int = 100) -> str:
-    """eval.md: each combination's deterministic returns per seed, worst seed first."""
+    """eval.md: each combination's deterministic returns per seed (scored as
+    `benchmarks/presets.py` scores a preset), worst seed first."""
     plan = json.loads((folder / sweep_folder.PLAN_FILE).read_text())
     config = plan["groups"][0]["run"]  # a run spec's JSON: its config's fields, flat
     env_id = config["env"]
     line = envs.make(env_id, **config.get("env_kwargs", {})).solved_return
-    backend = "gymnasium" if twins.has_twin(env_id) else "jax"
+    backend = presets.eval_backend(env_id)
     rows = []
     for group in plan["groups"]:
-        cmd = ["jaxppo", "eval", str(folder / "runs" / group["label"]), "--backend", backend,
-               "--episodes", str(episodes), "--json"]  # fmt: skip
-        data = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        run_dir = folder / "runs" / group["label"]
         by_combo: dict[str, list] = {}
-        for seed in data["per_seed"]:
+        for seed in presets.score(run_dir, backend, episodes, dict(os.environ)):
             combo = ", ".join(f"{k}={v:g}" for k, v in seed.get("combination", {}).items())
             name = ", ".join(x for x in (group["label"] if group["label"] != "all" else "",
                                          combo) if x)  # fmt: skip
-            returns = seed["returns"]
-            se = statistics.stdev(returns) / math.sqrt(len(returns))
-            by_combo.setdefault(name, []).append((seed["mean_return"], se))
+            by_combo.setdefault(name, []).append(seed)
         for name, seeds in by_combo.items():
-            worst, se = min(seeds)
-            margin = "-" if line is None else str(sum(m - e >= line[0] for m, e in seeds))
-            rows.append((worst, se, name, margin, len(seeds)))
+            v = presets.verdict(seeds, line[0] if line else None)
+            margin = "-" if line is None else str(v["with_margin"])
+            rows.append((v["worst"], v["worst_se"], name, margin, len(seeds)))
     rows.sort(key=lambda r: -r[0])
     label = line[1] if line else "no solved line"
     text = [

@@ -62,7 +62,8 @@ def eval_backend(env_id: str) -> str:
 
 
 def score(run_dir: Path, backend: str, episodes: int, env: dict) -> list[dict]:
-    """Each seed's deterministic mean return over `episodes` and its standard error."""
+    """Each seed's deterministic mean return over `episodes` and its standard error (and, for
+    a sweep's run, its combination)."""
     cmd = ["jaxppo", "eval", str(run_dir), "--backend", backend, "--json"]
     _, out = timed([*cmd, "--episodes", str(episodes)], env)
     rows = []
@@ -70,8 +71,9 @@ def score(run_dir: Path, backend: str, episodes: int, env: dict) -> list[dict]:
         returns = seed["returns"]
         se = statistics.stdev(returns) / math.sqrt(len(returns)) if len(returns) > 1 else 0.0
         rows.append({"seed": seed["seed"], "mean_return": seed["mean_return"],
-                     "std_return": seed["std_return"], "se": se,
-                     "episodes": len(returns)})  # fmt: skip
+                     "std_return": seed["std_return"], "se": se, "episodes": len(returns),
+                     **({"combination": seed["combination"]} if "combination" in seed
+                        else {})})  # fmt: skip
     return rows
 
 
