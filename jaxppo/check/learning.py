@@ -39,12 +39,17 @@ def system_name(env_id: str, env_kwargs) -> str:
     return env_id + "".join(f"-{k}={v}" for k, v in env_kwargs)
 
 
+def _holds_a_run(path: Path) -> bool:
+    """Whether `path` is a real folder (not a link) holding a run: what a check may remove."""
+    return not path.is_symlink() and path.is_dir() and RunFolder(path).holds_run()
+
+
 def replace_check_run(run_dir: Path) -> None:
     """Makes way for a run the check trains at `run_dir`: an earlier check's run there is
     removed; anything else (a link, a file, a folder holding no run) is refused."""
     if not (run_dir.exists() or run_dir.is_symlink()):
         return
-    if run_dir.is_symlink() or not run_dir.is_dir() or not RunFolder(run_dir).holds_run():
+    if not _holds_a_run(run_dir):
         raise RunFolderError(f"{str(run_dir)!r} holds no run a check wrote; pick another --out")
     shutil.rmtree(run_dir)
 
@@ -57,8 +62,7 @@ def replace_learning_runs(root: Path) -> None:
     if not root.exists():
         return
     for entry in root.iterdir():
-        ours = entry.name.startswith("seed-") and not entry.is_symlink() and entry.is_dir()
-        if not (ours and RunFolder(entry).holds_run()):
+        if not (entry.name.startswith("seed-") and _holds_a_run(entry)):
             raise RunFolderError(
                 f"{str(root)!r} holds {entry.name!r}, which no check wrote; pick another --out"
             )
