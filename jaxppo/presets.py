@@ -51,7 +51,7 @@ PRESETS: dict[str, Preset] = {
         # 512-sample minibatches halve the gradient FLOPs of the article's 10 x 64; a smaller
         # discount, scaled rewards and normalised observations make the critic easy to fit.
         # GAE lambda 0.9, chosen by the worst of seeds 0-9 in gymnasium (`benchmarks/
-        # preset_sweeps.py fast-2`): at 0.95 one seed in ten failed to swing up from some starts.
+        # preset_sweeps.py fast-2`): at 0.95 a seed could fail to swing up from some starts.
         Config(
             total_steps=500_000,
             num_envs=64,
@@ -86,7 +86,7 @@ PRESETS: dict[str, Preset] = {
     # rl-zoo's tuned PPO for CartPole-v1, its clip range annealed from 0.2 to 0 held at 0.1
     # (jaxppo's clip is constant) and an entropy bonus of 0.01, chosen by the worst of seeds
     # 0-9 in gymnasium (`benchmarks/preset_sweeps.py cartpole-4`: the same program, only
-    # traced values): without them two seeds in ten collapsed.
+    # traced values): without them some seeds collapsed.
     "cartpole": Preset(
         Config(
             env="CartPole-v1",
@@ -135,8 +135,8 @@ PRESETS: dict[str, Preset] = {
     # random episodes; with raw observations (a velocity far smaller than the position) the
     # policy learns to stop pushing (return 0) before it credits those, with normalised ones
     # it learns to swing. A smaller rate and entropy bonus, chosen by the worst of seeds 0-9
-    # in gymnasium (`benchmarks/preset_sweeps.py mountain-car-continuous-1`), turned a margin
-    # of one episode into one of every seed.
+    # in gymnasium (`benchmarks/preset_sweeps.py mountain-car-continuous-1`), keep every seed
+    # clear of the threshold.
     "mountain-car-continuous": Preset(
         Config(
             env="MountainCarContinuous-v0",
