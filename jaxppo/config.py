@@ -82,6 +82,13 @@ class Config:
     hidden_sizes: tuple[int, ...] = _field((64, 64), "hidden layer widths, e.g. 64,64")
     activation: str = _field("tanh", "hidden activation", choices=ACTIVATIONS)
     shared_backbone: bool = _field(True, "actor and critic share the hidden layers")
+    action_mask: str = _field(
+        "auto",
+        "legal-action masks: auto, used when the env gives one (a native env's action_mask, a "
+        "gym: env's info['action_mask']), so a masked action is never sampled nor chosen; off, "
+        "every action stays possible",
+        choices=("auto", "off"),
+    )
     anneal_lr: bool = _field(False, "decay the learning rate linearly to 0 over the run")
     normalize_obs: bool = _field(False, "normalise observations with running mean/variance")
     bootstrap_truncation: bool = _field(

@@ -20,7 +20,7 @@ import numpy as np
 from flax import struct
 
 from jaxppo.envs.environment import Environment
-from jaxppo.envs.spaces import Box, Discrete
+from jaxppo.envs.spaces import Box, Discrete, MultiDiscrete
 
 
 @struct.dataclass
@@ -147,7 +147,68 @@ class TimeLimit(_Probe):
         return self._end(after, 1.0, False, after.time >= self.LIMIT)
 
 
-PROBES = (ConstantReward, ObservedReward, ActionReward, DelayedReward, TimeLimit)
+def _coin_reset(key):
+    state = _state(0, jnp.where(jax.random.bernoulli(key), 1.0, -1.0))
+    return state.obs, state
+
+
+@dataclasses.dataclass(frozen=True)
+class MaskedReward(_Probe):
+    """One step from an observation of -1 or +1 (a coin flip), Discrete(3). Action 2 is legal
+    only at +1, where it pays 1; at -1 it is masked, and taking it anyway would pay 5. Actions
+    0 and 1 pay 0. Under masks the best mean return is 0.5 and no episode can pay more than 1;
+    a learner that ignores the mask learns to take action 2 everywhere (mean 3)."""
+
+    id: str = "probe/MaskedReward"
+    has_action_mask = True
+    ILLEGAL_PAY = 5.0
+
+    @property
+    def action_space(self) -> Discrete:
+        return Discrete(3)
+
+    def reset(self, key, params):
+        return _coin_reset(key)
+
+    def action_mask(self, state, params):
+        return jnp.stack([True, True, state.obs[0] > 0])
+
+    def step(self, key, state, action, params):
+        legal = state.obs[0] > 0
+        reward = jnp.where(action == 2, jnp.where(legal, 1.0, self.ILLEGAL_PAY), 0.0)
+        return self._end(state, reward, True)
+
+
+@dataclasses.dataclass(frozen=True)
+class FactoredReward(_Probe):
+    """One step from an observation of -1 or +1, MultiDiscrete((3, 2)): the first dimension
+    pays 1 for choosing 2, the second pays 1 for matching the observation's sign (1 at +1, 0
+    at -1). Both must be learned at once, each from its own categorical: best return 2."""
+
+    id: str = "probe/FactoredReward"
+
+    @property
+    def action_space(self) -> MultiDiscrete:
+        return MultiDiscrete((3, 2))
+
+    def reset(self, key, params):
+        return _coin_reset(key)
+
+    def step(self, key, state, action, params):
+        sign = (state.obs[0] > 0).astype(jnp.int32)
+        reward = (action[0] == 2).astype(jnp.float32) + (action[1] == sign).astype(jnp.float32)
+        return self._end(state, reward, True)
+
+
+PROBES = (
+    ConstantReward,
+    ObservedReward,
+    ActionReward,
+    DelayedReward,
+    TimeLimit,
+    MaskedReward,
+    FactoredReward,
+)
 
 
 def registered(monkeypatch) -> None:

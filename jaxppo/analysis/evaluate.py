@@ -92,13 +92,25 @@ def _step(env, env_params, keys: BatchKeys, state, action, t):
     return jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, state, action, env_params)
 
 
-def _fused_batch(act, env, horizon, params, stats, env_params, keys, n, starts):
+def masks_for(mask) -> tuple:
+    """The trailing arguments of an `act` call: `(mask,)`, or none when unmasked (so an `act`
+    of four arguments, written before masks, still evaluates)."""
+    return () if mask is None else (mask,)
+
+
+def _mask(env, env_params, state, masked: bool):
+    """The legal actions `[n, M]` of a batch of states when the policy acts under masks."""
+    return jax.vmap(env.action_mask, in_axes=(0, None))(state, env_params) if masked else None
+
+
+def _fused_batch(act, env, horizon, masked, params, stats, env_params, keys, n, starts):
     """One batch's returns `[n]`: the policy and the env fused into one scan of `horizon`."""
     obs, state = _start(env, env_params, keys, n, starts)
 
     def body(carry, t):
         obs, state, total, alive = carry
-        action = act(params, stats, obs, act_key(keys, t))
+        mask = _mask(env, env_params, state, masked)
+        action = act(params, stats, obs, act_key(keys, t), *masks_for(mask))
         obs, state, reward, terminated, truncated, _ = _step(
             env, env_params, keys, state, action, t
         )
@@ -123,15 +135,17 @@ def evaluate_jax(
     start_states: Any = None,
     host_loop: bool = False,
     batch_size: int = EVAL_BATCH,
+    masked: bool = False,
 ) -> EvalResult:
-    """Runs `episodes` whole episodes in jaxppo's env, `batch_size` at a time (vmapped).
+    """Runs `episodes` whole episodes in jaxppo's env, `batch_size` at a time (vmapped);
+    `masked`: the policy acts under the env's `action_mask`, as it trained.
 
     Each episode runs until it terminates or reaches `env_params.max_episode_steps` (the
     env's own limit); the return counts the rewards up to that step.
 
     Args:
-      act: `act(params, stats, obs [N, O], key) -> env action [N, ...]`, jittable
-        (`jaxppo.ppo.acting.make_act`).
+      act: `act(params, stats, obs [N, O], key, mask [N, M] or None) -> env action [N, ...]`,
+        jittable (`jaxppo.ppo.acting.make_act`).
       env_params: the env's parameters (default `env.default_params`).
       start_states: the env's state pytree, leaves `[episodes]` (e.g. `env.state_from`), to
         start the episodes from instead of resets.
@@ -143,10 +157,11 @@ def evaluate_jax(
     env_params = env.default_params if env_params is None else env_params
     horizon = int(env_params.max_episode_steps)
     starts = check_starts(episodes, start_states)
-    fused = jax.jit(functools.partial(_fused_batch, act, env, horizon), static_argnames="n")
+    fused = jax.jit(functools.partial(_fused_batch, act, env, horizon, masked), static_argnames="n")
     act_c = jax.jit(act)
     start_c = jax.jit(functools.partial(_start, env), static_argnames="n")
     step_c = jax.jit(functools.partial(_step, env))
+    mask_c = jax.jit(functools.partial(_mask, env, masked=masked))
     returns = []
     for start, n in batches(episodes, batch_size):
         keys = batch_keys(seed, start)
@@ -158,7 +173,8 @@ def evaluate_jax(
         obs, state = start_c(env_params, keys, n=n, starts=rows)
         total, alive = np.zeros(n), np.ones(n, bool)
         for t in range(horizon):
-            action = act_c(params, stats, obs, act_key(keys, t))
+            mask = mask_c(env_params, state) if masked else None
+            action = act_c(params, stats, obs, act_key(keys, t), *masks_for(mask))
             obs, state, reward, terminated, truncated, _ = step_c(
                 env_params, keys, state, action, t
             )
@@ -281,14 +297,21 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
 
         # before any policy compiles
         check_gymnasium_can_run(config.env, "evaluate on jaxppo's env (--backend jax)")
-    env = make_components(config).env
+    parts = make_components(config)
+    env = parts.env
     results = []
     for member in run.spec.members:
         state = run.seed_state(member.seed, member.combo)
         policy = Policy(config, state, stochastic=stochastic, seed=seed)
         if backend == "jax":
             result = evaluate_jax(
-                policy.act_fn, policy.params, policy.obs_stats, env, episodes, seed
+                policy.act_fn,
+                policy.params,
+                policy.obs_stats,
+                env,
+                episodes,
+                seed,
+                masked=parts.masked,
             )
         else:
             result = evaluate_gymnasium(
@@ -299,6 +322,7 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
                 episodes,
                 seed,
                 config.env_kwargs,
+                masked=parts.masked,
             )
         results.append(result)
     seeds = tuple(m.seed for m in run.spec.members)

@@ -28,8 +28,11 @@ class Policy:
 
     `obs` is `[O]` or `[N, O]` (float32). For a Box env the action is `[A]` or `[N, A]`,
     float32, the Gaussian mean clipped to the space; for a Discrete env an integer (`np.int64`,
-    as gymnasium's `Discrete.contains` accepts) or `[N]` int64, the most likely action.
-    `stochastic=True` samples instead.
+    as gymnasium's `Discrete.contains` accepts) or `[N]` int64, the most likely action; for a
+    MultiDiscrete env `[D]` or `[N, D]` in the space's dtype (int64, or MultiBinary's int8).
+    `stochastic=True` samples instead. `policy(obs, mask)` takes only the actions the legal-
+    action mask `[M]` or `[N, M]` allows (gymnasium's `info["action_mask"]`), as a run that
+    trained under masks did; `self.masked` says whether it did.
     """
 
     def __init__(self, config: Config, state: TrainState, stochastic: bool = False, seed: int = 0):
@@ -40,15 +43,26 @@ class Policy:
         self.observation_space = parts.env.observation_space
         self.action_space = parts.env.action_space
         self.act_fn = jax.jit(make_act(parts.network, stochastic))
-        # `act_fn(params, stats, obs, key) -> action`: the compiled policy, for evaluators.
+        # `act_fn(params, stats, obs, key, mask) -> action`: the compiled policy, for evaluators.
+        self.masked = parts.masked
+        self._mask_size = parts.network.distribution.mask_size
         self._key = key_from_seed(seed)
 
-    def act(self, obs: jax.Array, key: jax.Array | None = None) -> jax.Array:
+    def act(self, obs: jax.Array, key: jax.Array | None = None, mask=None) -> jax.Array:
         """The jittable form: JAX arrays in and out."""
         key = self._key if key is None else key
-        return self.act_fn(self.params, self.obs_stats, obs, key)
+        return self.act_fn(self.params, self.obs_stats, obs, key, mask)
 
-    def __call__(self, obs) -> np.ndarray:
+    def _checked_mask(self, mask, obs: np.ndarray):
+        if mask is None:
+            return None
+        mask = np.asarray(mask).astype(bool)
+        if not self._mask_size or mask.shape != (*obs.shape[:-1], self._mask_size):
+            expected = "none" if not self._mask_size else f"{(*obs.shape[:-1], self._mask_size)}"
+            raise ValueError(f"expected an action mask of shape {expected}, got {mask.shape}")
+        return jnp.asarray(mask)
+
+    def __call__(self, obs, mask=None) -> np.ndarray:
         obs = np.asarray(obs, np.float32)
         if obs.shape[-1:] != self.observation_space.shape or obs.ndim not in (1, 2):
             raise ValueError(
@@ -56,11 +70,13 @@ class Policy:
                 f"[N, {self.observation_space.shape[0]}], got {obs.shape}"
             )
         self._key, sub = jax.random.split(self._key)
-        action = np.asarray(self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub))
+        mask = self._checked_mask(mask, obs)
+        action = self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub, mask)
+        action = np.asarray(action)
         if isinstance(self.action_space, envs.Discrete):
             action = action.astype(np.int64)
             return action[()] if action.ndim == 0 else action  # one obs: an np.int64 scalar
-        return action.astype(np.float32)
+        return action.astype(self.action_space.dtype)
 
 
 class LoadedRun(NamedTuple):

@@ -17,7 +17,7 @@ from jaxppo.envs.gymnax_env import is_gymnax_id
 from jaxppo.envs.mountain_car import MountainCar, MountainCarContinuous
 from jaxppo.envs.native import NATIVE_ENVS, NativeEnv
 from jaxppo.envs.pendulum import Pendulum, PendulumParams, PendulumState, angle_normalize
-from jaxppo.envs.spaces import Box, Discrete, Space
+from jaxppo.envs.spaces import Box, Discrete, MultiDiscrete, Space
 
 _REGISTRY: dict[str, type[Environment]] = {entry.id: entry.env for entry in NATIVE_ENVS}
 
@@ -101,6 +101,7 @@ __all__ = [
     "Box",
     "CartPole",
     "Discrete",
+    "MultiDiscrete",
     "Environment",
     "GYMNAX_PREFIX",
     "GYM_PREFIX",

@@ -55,6 +55,10 @@ class VecEnv:
         keys = jax.random.split(key, self.num_envs)
         return jax.vmap(self.env.reset, in_axes=(0, None))(keys, params)
 
+    def action_mask(self, state: Any, params: Any) -> jax.Array:
+        """`env.action_mask` of every copy: bool `[num_envs, M]`."""
+        return jax.vmap(self.env.action_mask, in_axes=(0, None))(state, params)
+
     def step(self, key: jax.Array, state: Any, action: jax.Array, params: Any):
         """`action` is `[num_envs, *action_shape]`; returns batched auto-reset step outputs.
 

@@ -31,6 +31,9 @@ class Environment(Generic[TState, TParams]):
     # True when `step` ignores its key (the dynamics draw no randomness): wrappers may then
     # spend that key elsewhere (the auto-reset uses it for the next episode's start).
     deterministic_step = False
+    # True when `action_mask` says which actions are legal in a state (training and evaluation
+    # then never take an illegal one, unless the config's `action_mask` is "off").
+    has_action_mask = False
 
     @classmethod
     def from_kwargs(cls, **kwargs):
@@ -89,6 +92,12 @@ class Environment(Generic[TState, TParams]):
         return template.replace(
             **{k: v.astype(getattr(template, k).dtype) for k, v in values.items()}
         )
+
+    def action_mask(self, state: TState, params: TParams) -> jax.Array:
+        """The actions legal in `state`, bool `[M]` in the layout of the action space's
+        distribution (`[n]` for a `Discrete(n)`, `[Σ nvec]` for a `MultiDiscrete`), for an env
+        whose `has_action_mask` is True."""
+        raise NotImplementedError(f"{self.id} gives no action mask")
 
     def step(
         self, key: jax.Array, state: TState, action: jax.Array, params: TParams

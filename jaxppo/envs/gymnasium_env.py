@@ -12,8 +12,10 @@ Such an env has no jittable dynamics: training runs on the gymnasium backend (gy
 vector env, stepped in Python, feeding the same jitted update), evaluation on gymnasium.
 What this object carries is what the learner is built from: the observation space flattened
 into one float32 vector (`gymnasium.wrappers.FlattenObservation`'s, so Dict, Tuple and
-Discrete observations work too), the action space (Box or Discrete), the time limit and the
-registry's `reward_threshold`. `reset` and `step` refuse in one line.
+Discrete observations work too), the action space (Box, Discrete, or MultiDiscrete, which
+gymnasium's MultiBinary becomes), the time limit, the registry's `reward_threshold`, and
+whether the env gives legal-action masks (gymnasium's convention, `info["action_mask"]`, as
+`Taxi-v4` does: read from one reset). `reset` and `step` refuse in one line.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from jaxppo.envs import env_modules
 from jaxppo.envs.adapted import AdaptedEnv
 from jaxppo.envs.env_modules import PREFIX
 from jaxppo.envs.kwargs import POSITIVE_INT, checked_value
-from jaxppo.envs.spaces import Box, Discrete
+from jaxppo.envs.spaces import Box, Discrete, MultiDiscrete, Space
 from jaxppo.errors import first_line
 
 TIME_LIMIT = "max_episode_steps"
@@ -46,11 +48,15 @@ class GymParams:
     max_episode_steps: int | None = struct.field(pytree_node=False, default=None)
 
 
+MASK_KEY = "action_mask"  # gymnasium's info key for the legal actions (Taxi's, MaskablePPO's)
+
+
 class _Probe(NamedTuple):
     observation_space: Box
-    action_space: Box | Discrete
+    action_space: Space
     max_episode_steps: int | None
     reward_threshold: float | None
+    has_action_mask: bool  # its reset's info holds `MASK_KEY`
 
 
 def env_spec(name: str, kwargs: dict[str, Any]):
@@ -102,15 +108,23 @@ def _spec_and_kwargs(name: str, kwargs: dict[str, Any]):
     return spec, kwargs
 
 
-def _space(env_id: str, space) -> Box | Discrete:
+def _space(env_id: str, space) -> Space:
     import gymnasium
 
-    if isinstance(space, gymnasium.spaces.Discrete):
+    spaces = gymnasium.spaces
+    if isinstance(space, spaces.Discrete):
         return Discrete(int(space.n), start=int(space.start))
-    if isinstance(space, gymnasium.spaces.Box) and np.issubdtype(space.dtype, np.floating):
+    if isinstance(space, spaces.Box) and np.issubdtype(space.dtype, np.floating):
         low = np.asarray(space.low, np.float32)
         return Box(low=low, high=np.asarray(space.high, np.float32), dtype=np.float32)
-    raise ValueError(f"{env_id}: jaxppo takes Discrete and float Box action spaces; got {space}")
+    if isinstance(space, spaces.MultiDiscrete) and space.nvec.ndim == 1:
+        return MultiDiscrete(tuple(space.nvec), tuple(space.start), dtype=space.dtype)
+    if isinstance(space, spaces.MultiBinary) and len(space.shape) == 1:
+        return MultiDiscrete((2,) * space.shape[0], dtype=space.dtype)
+    raise ValueError(
+        f"{env_id}: jaxppo takes Discrete, float Box, one-dimensional MultiDiscrete and "
+        f"MultiBinary action spaces; got {space}"
+    )
 
 
 def make_env(name: str, kwargs: dict[str, Any], **extra):
@@ -144,6 +158,17 @@ def make_vec(name: str, kwargs: dict[str, Any], num_envs: int, mode: str, **vect
     )
 
 
+def _gives_masks(env) -> bool:
+    """Whether the env's reset info holds gymnasium's `info["action_mask"]` (one reset, seed
+    0). A reset that raises says no here: the run's own first reset reports its error in one
+    line, as it does for any env."""
+    try:
+        _, info = env.reset(seed=0)
+    except Exception:
+        return False
+    return isinstance(info, dict) and MASK_KEY in info
+
+
 @functools.cache
 def _probe(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Probe:
     import gymnasium
@@ -157,14 +182,16 @@ def _probe(name: str, kwargs: tuple[tuple[str, Any], ...]) -> _Probe:
         size = int(np.prod(obs_space.shape))
         low = np.asarray(obs_space.low, np.float32).reshape(size)
         high = np.asarray(obs_space.high, np.float32).reshape(size)
+        action_space = _space(env_id, env.action_space)
         spec = env.spec
         limit = None if spec is None else spec.max_episode_steps
         threshold = None if spec is None else spec.reward_threshold
         return _Probe(
             Box(low=low, high=high, dtype=np.float32),
-            _space(env_id, env.action_space),
+            action_space,
             None if limit is None else int(limit),
             None if threshold is None else float(threshold),
+            _gives_masks(env),
         )
     finally:
         env.close()
@@ -190,8 +217,12 @@ class GymnasiumEnv(AdaptedEnv[None, GymParams]):
         return self.built.observation_space
 
     @property
-    def action_space(self) -> Box | Discrete:
+    def action_space(self) -> Space:
         return self.built.action_space
+
+    @property
+    def has_action_mask(self) -> bool:  # type: ignore[override]
+        return self.built.has_action_mask
 
     def make(self, **extra):
         """One gymnasium env (observations flattened); `extra` e.g. `render_mode`."""

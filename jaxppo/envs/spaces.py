@@ -1,4 +1,4 @@
-"""Box and Discrete spaces that mirror gymnasium's, usable inside and outside `jit`."""
+"""Box, Discrete and MultiDiscrete spaces that mirror gymnasium's, usable in and out of `jit`."""
 
 from __future__ import annotations
 
@@ -113,7 +113,58 @@ class Discrete:
         )
 
 
-Space = Box | Discrete
+@dataclasses.dataclass(frozen=True)
+class MultiDiscrete:
+    """One integer per dimension, dimension `i` in `[start[i], start[i] + nvec[i])`, as
+    `gymnasium.spaces.MultiDiscrete(nvec, start=start)` for a one-dimensional `nvec`.
+
+    gymnasium's `MultiBinary(n)` is this space with `nvec = (2,) * n` and `dtype` int8 (its
+    dtype): `dtype` is only what an action is handed to gymnasium as. Frozen and hashable.
+    """
+
+    nvec: tuple[int, ...]
+    start: tuple[int, ...] | None = None
+    dtype: np.dtype = np.dtype(np.int64)
+
+    def __post_init__(self):
+        nvec = tuple(int(n) for n in np.asarray(self.nvec).reshape(-1))
+        if not nvec or min(nvec) < 1 or np.asarray(self.nvec).ndim != 1:
+            raise ValueError(f"MultiDiscrete: nvec must be positive integers [D], got {self.nvec}")
+        start = (0,) * len(nvec) if self.start is None else tuple(int(s) for s in self.start)
+        if len(start) != len(nvec):
+            raise ValueError(f"MultiDiscrete: start has {len(start)} entries, nvec {len(nvec)}")
+        object.__setattr__(self, "nvec", nvec)
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "dtype", np.dtype(self.dtype))
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (len(self.nvec),)
+
+    def contains(self, x) -> bool:
+        """Host-side membership test with gymnasium's semantics: integers `[D]` in range."""
+        x = np.asarray(x)
+        if x.shape != self.shape or not np.issubdtype(x.dtype, np.integer):
+            return False
+        low = np.asarray(self.start)
+        return bool(np.all(x >= low) and np.all(x < low + np.asarray(self.nvec)))
+
+    def to_gymnasium(self):
+        """The equivalent `gymnasium.spaces.MultiDiscrete` (or `MultiBinary` for int8 2s)."""
+        import gymnasium
+
+        if self.dtype == np.int8 and set(self.nvec) == {2} and not any(self.start):
+            return gymnasium.spaces.MultiBinary(len(self.nvec))
+        return gymnasium.spaces.MultiDiscrete(
+            np.asarray(self.nvec), dtype=self.dtype, start=np.asarray(self.start)
+        )
+
+    def __repr__(self) -> str:
+        start = f", start={list(self.start)}" if any(self.start) else ""
+        return f"MultiDiscrete({list(self.nvec)}{start})"
+
+
+Space = Box | Discrete | MultiDiscrete
 
 
 def float_dtype() -> jnp.dtype:

@@ -18,8 +18,8 @@ import jax.numpy as jnp
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats, normalize
 
-# `act(params, stats, obs [..., O], key) -> env action [..., *action_shape]`.
-ActFn = Callable[[jax.Array, RunningStats | None, jax.Array, jax.Array], jax.Array]
+# `act(params, stats, obs [..., O], key, mask [..., M] or None) -> env action [..., *action_shape]`.
+ActFn = Callable[..., jax.Array]
 
 
 class ActionSample(NamedTuple):
@@ -41,18 +41,21 @@ def sample_action(
     stats: RunningStats | None,
     obs: jax.Array,
     noise: jax.Array,
+    mask: jax.Array | None = None,
 ) -> ActionSample:
     """A sample for raw observations `obs [..., O]` from pre-drawn `noise` (the
     distribution's `noise_shape`: normals `[..., A]` or Gumbels `[..., n]`), with its
-    log-probability and the critic's value."""
-    out = network.apply(params, policy_inputs(stats, obs))
+    log-probability and the critic's value; `mask [..., M]`: the legal actions (None: all),
+    the only ones it can draw."""
+    out = network.apply(params, policy_inputs(stats, obs), mask)
     dist = network.distribution
     action = dist.sample(out.dist, noise)
     return ActionSample(action, dist.log_prob(out.dist, action), out.value)
 
 
 def make_act(network: Network, stochastic: bool = False) -> ActFn:
-    """Returns `act(params, stats, obs [..., O], key) -> action`, as the env takes it.
+    """Returns `act(params, stats, obs [..., O], key, mask=None) -> action`, as the env takes
+    it (`mask [..., M]`: the legal actions, the only ones it takes).
 
     Deterministic acting takes the distribution's mode (and ignores `key`); stochastic acting
     samples with noise drawn from `key`, one independent draw per observation. The action is
@@ -61,13 +64,13 @@ def make_act(network: Network, stochastic: bool = False) -> ActFn:
     """
     dist = network.distribution
 
-    def act(params, stats, obs, key):
+    def act(params, stats, obs, key, mask=None):
         obs = obs.astype(jnp.float32)
         if stochastic:
             noise = dist.draw_noise(key, obs.shape[:-1])
-            action = sample_action(network, params, stats, obs, noise).action
+            action = sample_action(network, params, stats, obs, noise, mask).action
         else:
-            action = dist.mode(network.apply(params, policy_inputs(stats, obs)).dist)
+            action = dist.mode(network.apply(params, policy_inputs(stats, obs), mask).dist)
         return dist.to_env(action)
 
     return act

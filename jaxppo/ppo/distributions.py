@@ -1,14 +1,21 @@
 """Action distributions, chosen by the action space: what the trainer needs of a policy head.
 
-`distribution_for(space)` returns a `Gaussian` for a `Box` and a `Categorical` for a
-`Discrete` (the roles of brax's `ParametricDistribution` and Stable-Baselines3's
-`make_proba_distribution`). Each says how big the network's head is, what noise a rollout
-draws *before* its scan (so jaxppo's and gymnasium's backends consume the same random numbers
-and stay bit-aligned), how a sample is made from that noise, and its log-probability,
-entropy, mode and conversion to what the env takes.
+`distribution_for(space)` returns a `Gaussian` for a `Box`, a `Categorical` for a `Discrete`
+and a `MultiCategorical` (one categorical per dimension) for a `MultiDiscrete` (the roles of
+brax's `ParametricDistribution` and Stable-Baselines3's `make_proba_distribution`). Each
+says how big the network's head is, what noise a rollout draws *before* its scan (so jaxppo's
+and gymnasium's backends consume the same random numbers and stay bit-aligned), how a sample
+is made from that noise, and its log-probability, entropy, mode and conversion to what the
+env takes.
 
 The network's policy output is `DistParams(head [..., H], log_std [A] or None)`: a Gaussian's
 mean with its state-independent log-std, or a categorical's logits.
+
+An env may say which actions are legal (`Environment.action_mask`, gymnasium's
+`info["action_mask"]`): a categorical's `masked(dist, mask [..., M])` returns the same
+parameters with every illegal logit pushed to `MASKED_LOGIT`, so its sample, mode, log-prob
+and entropy are all over the legal actions alone (an illegal action's probability is exactly
+0 in float32). A Gaussian takes no mask (`mask_size` 0).
 """
 
 from __future__ import annotations
@@ -20,9 +27,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo.envs.spaces import Box, Discrete, Space
+from jaxppo.envs.spaces import Box, Discrete, MultiDiscrete, Space
 
 _LOG_2PI = float(np.log(2 * np.pi))
+# An illegal action's logit: finite, so `p log p` is 0 rather than NaN, and far enough below
+# any logit plus any float32 Gumbel (at most about 17) that it is never the argmax.
+MASKED_LOGIT = -1e9
 
 
 class DistParams(NamedTuple):
@@ -67,6 +77,10 @@ class Gaussian:
     @property
     def log_std_size(self) -> int:
         return self.action_dim
+
+    @property
+    def mask_size(self) -> int:
+        return 0
 
     @property
     def action_shape(self) -> tuple[int, ...]:
@@ -125,6 +139,10 @@ class Categorical:
         return 0
 
     @property
+    def mask_size(self) -> int:
+        return self.space.n
+
+    @property
     def action_shape(self) -> tuple[int, ...]:
         return ()
 
@@ -156,13 +174,109 @@ class Categorical:
     def mode(self, dist: DistParams) -> jax.Array:
         return jnp.argmax(dist.head, axis=-1).astype(jnp.int32)
 
+    def masked(self, dist: DistParams, mask: jax.Array) -> DistParams:
+        """The logits with every action where `mask [..., n]` is False made impossible; a row
+        with no legal action at all is left unmasked (there is nothing else to choose)."""
+        return DistParams(masked_logits(dist.head, mask), None)
+
     def to_env(self, action: jax.Array) -> jax.Array:
         """The env's integer action: index + `start` (int32 inside jit; the gymnasium side
         hands it over as `np.int64`, as gymnasium's own `Discrete.sample` does)."""
         return action.astype(jnp.int32) + self.space.start
 
 
-ActionDistribution = Gaussian | Categorical
+def masked_logits(logits: jax.Array, mask: jax.Array) -> jax.Array:
+    """`logits [..., n]` with `MASKED_LOGIT` where `mask [..., n]` is False, unless no entry
+    of the row is True."""
+    mask = jnp.asarray(mask, bool)
+    mask = mask | ~jnp.any(mask, axis=-1, keepdims=True)
+    return jnp.where(mask, logits, jnp.asarray(MASKED_LOGIT, logits.dtype))
+
+
+@dataclasses.dataclass(frozen=True)
+class MultiCategorical:
+    """Independent categoricals over a `MultiDiscrete(nvec)`: logits `[..., Σ nvec]`, dimension
+    `i` owning the `nvec[i]` entries after those of the dimensions before it.
+
+    Each dimension samples by Gumbel-max from its own slice of the pre-drawn Gumbels `[...,
+    Σ nvec]`; the log-probability and the entropy are sums over the dimensions (the factored
+    policy of Stable-Baselines3's `MultiCategoricalDistribution`). A mask is `[..., Σ nvec]`
+    in the same layout, as gymnasium's `MultiDiscrete.sample(mask=...)` takes one per
+    dimension. Samples are indices `[..., D]` int32; `to_env` adds the space's `start`.
+    """
+
+    space: MultiDiscrete
+
+    @property
+    def head_size(self) -> int:
+        return sum(self.space.nvec)
+
+    @property
+    def log_std_size(self) -> int:
+        return 0
+
+    @property
+    def mask_size(self) -> int:
+        return self.head_size
+
+    @property
+    def action_shape(self) -> tuple[int, ...]:
+        return (len(self.space.nvec),)
+
+    @property
+    def action_dtype(self) -> jnp.dtype:
+        return jnp.dtype(jnp.int32)
+
+    def _slices(self, x: jax.Array) -> list[jax.Array]:
+        """`x [..., Σ nvec]` cut into one `[..., nvec[i]]` per dimension (static slices)."""
+        ends = np.cumsum(self.space.nvec)
+        return [x[..., end - n : end] for n, end in zip(self.space.nvec, ends, strict=True)]
+
+    def noise_shape(self, batch: tuple[int, ...]) -> tuple[int, ...]:
+        return (*batch, self.head_size)
+
+    def draw_noise(self, key: jax.Array, batch: tuple[int, ...]) -> jax.Array:
+        """Standard Gumbels `[*batch, Σ nvec]`."""
+        return jax.random.gumbel(key, self.noise_shape(batch))
+
+    def sample(self, dist: DistParams, noise: jax.Array) -> jax.Array:
+        """Each dimension's `argmax(logits_i + g_i)`, `[..., D]` int32."""
+        return self.mode(DistParams(dist.head + noise, None))
+
+    def log_prob(self, dist: DistParams, action: jax.Array) -> jax.Array:
+        """`Σ_i log softmax(logits_i)[action_i]`, `[...]`."""
+        total = 0.0
+        for i, logits in enumerate(self._slices(dist.head)):
+            log_p = jax.nn.log_softmax(logits, axis=-1)
+            index = action[..., i, None].astype(jnp.int32)
+            total = total + jnp.take_along_axis(log_p, index, axis=-1)[..., 0]
+        return total
+
+    def entropy(self, dist: DistParams) -> jax.Array:
+        """`Σ_i -Σ p_i log p_i`, `[...]`."""
+        total = 0.0
+        for logits in self._slices(dist.head):
+            log_p = jax.nn.log_softmax(logits, axis=-1)
+            total = total - jnp.sum(jnp.exp(log_p) * log_p, axis=-1)
+        return total
+
+    def mode(self, dist: DistParams) -> jax.Array:
+        modes = [jnp.argmax(logits, axis=-1) for logits in self._slices(dist.head)]
+        return jnp.stack(modes, axis=-1).astype(jnp.int32)
+
+    def masked(self, dist: DistParams, mask: jax.Array) -> DistParams:
+        """Each dimension masked on its own slice of `mask [..., Σ nvec]` (see
+        `Categorical.masked`)."""
+        parts = zip(self._slices(dist.head), self._slices(mask), strict=True)
+        return DistParams(jnp.concatenate([masked_logits(h, m) for h, m in parts], -1), None)
+
+    def to_env(self, action: jax.Array) -> jax.Array:
+        """The env's integers `[..., D]`: indices + `start` (int32 inside jit; the gymnasium
+        side hands them over in the space's dtype, int64 or MultiBinary's int8)."""
+        return action.astype(jnp.int32) + jnp.asarray(self.space.start, jnp.int32)
+
+
+ActionDistribution = Gaussian | Categorical | MultiCategorical
 
 
 def distribution_for(space: Space) -> ActionDistribution:
@@ -177,4 +291,6 @@ def distribution_for(space: Space) -> ActionDistribution:
         return Gaussian(space)
     if isinstance(space, Discrete):
         return Categorical(space)
+    if isinstance(space, MultiDiscrete):
+        return MultiCategorical(space)
     raise ValueError(f"no action distribution for {space!r}")

@@ -19,6 +19,7 @@ class Minibatch(NamedTuple):
     log_prob: jax.Array  # [N] log π_old(a|s)
     advantage: jax.Array  # [N] GAE advantages (not yet normalised)
     target: jax.Array  # [N] value targets
+    action_mask: jax.Array | None = None  # [N, M] bool, the legal actions the rollout saw
 
 
 class LossTerms(NamedTuple):
@@ -52,7 +53,8 @@ def ppo_loss(
 
     Returns `(loss [], LossTerms)`; differentiate with `has_aux=True`.
     """
-    out = network.apply(params, batch.obs)
+    # The rollout's masks: the new policy's log-probs are over the actions it could draw.
+    out = network.apply(params, batch.obs, batch.action_mask)
     dist = network.distribution
     log_prob = dist.log_prob(out.dist, batch.action)
     log_ratio = log_prob - batch.log_prob

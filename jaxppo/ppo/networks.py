@@ -103,10 +103,17 @@ class Network:
         flat, _ = ravel_pytree(variables["params"])
         return flat
 
-    def apply(self, flat_params: jax.Array, obs: jax.Array) -> NetworkOutput:
+    def apply(
+        self, flat_params: jax.Array, obs: jax.Array, mask: jax.Array | None = None
+    ) -> NetworkOutput:
+        """Args: obs `[..., O]`; mask `[..., M]` bool, the legal actions (None: all). The
+        distribution's parameters come back masked (`ActionDistribution.masked`)."""
         params = self.unravel(flat_params)
         head, log_std, value = self.module.apply({"params": params}, obs)
-        return NetworkOutput(DistParams(head, log_std), value)
+        dist = DistParams(head, log_std)
+        if mask is not None:
+            dist = self.distribution.masked(dist, mask)
+        return NetworkOutput(dist, value)
 
 
 def make_network(

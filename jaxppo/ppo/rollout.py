@@ -27,6 +27,7 @@ class Transition(NamedTuple):
     truncated: jax.Array  # [B] bool
     final_obs: jax.Array  # [B, O] raw observation the step reached (before any auto-reset)
     episode_return: jax.Array  # [B] undiscounted return of the episode that ended here, else 0
+    action_mask: jax.Array | None = None  # [B, M] bool legal actions at obs (None: unmasked)
 
 
 class EnvCarry(NamedTuple):
@@ -43,10 +44,11 @@ def empty_transition(
     obs_shape: tuple[int, ...],
     distribution: ActionDistribution,
     zeros=jnp.zeros,
+    masked: bool = False,
 ) -> Transition:
     """Zeros shaped and typed like one rollout, leaves `[T, B, ...]` (e.g. to compile `learn`
     ahead of time without collecting a rollout); `zeros=np.zeros` gives host buffers to fill
-    in place, one array per leaf."""
+    in place, one array per leaf; `masked`: with an action mask `[T, B, M]`."""
     batch = (num_steps, num_envs)
     obs = batch + tuple(obs_shape)
     return Transition(
@@ -59,12 +61,14 @@ def empty_transition(
         truncated=zeros(batch, bool),
         final_obs=zeros(obs, jnp.float32),
         episode_return=zeros(batch, jnp.float32),
+        action_mask=zeros(batch + (distribution.mask_size,), bool) if masked else None,
     )
 
 
-def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, params, stats):
+def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, params, stats, masked):
     noise, key = inputs
-    action, log_prob, value = sample_action(network, params, stats, carry.obs, noise)
+    mask = vec_env.action_mask(carry.env_state, env_params) if masked else None
+    action, log_prob, value = sample_action(network, params, stats, carry.obs, noise, mask)
     next_obs, env_state, reward, terminated, truncated, info = vec_env.step(
         key, carry.env_state, network.distribution.to_env(action), env_params
     )
@@ -81,6 +85,7 @@ def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, para
         truncated=truncated,
         final_obs=info.final_obs,
         episode_return=jnp.where(done, running, 0.0),
+        action_mask=mask,
     )
     next_carry = EnvCarry(env_state, next_obs, jnp.where(done, 0.0, running))
     return next_carry, transition
@@ -97,8 +102,10 @@ def rollout(
     network: Network,
     num_steps: int,
     unroll: int = 1,
+    masked: bool = False,
 ) -> tuple[EnvCarry, Transition]:
-    """Runs the current policy for `num_steps` steps in every environment.
+    """Runs the current policy for `num_steps` steps in every environment (`masked`: only
+    the actions `vec_env.action_mask` allows, each step's mask stored in the transition).
 
     The action noise for the whole rollout (`[T, B, ...]`, the distribution's) is drawn in
     one call before the scan.
@@ -117,5 +124,6 @@ def rollout(
         network=network,
         params=params,
         stats=stats,
+        masked=masked,
     )
     return jax.lax.scan(step, carry, (noise, env_keys), unroll=unroll)

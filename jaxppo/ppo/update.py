@@ -75,20 +75,30 @@ class Components:
     env_params: Any
     vec_env: envs.VecEnv
     network: Network
+    masked: bool  # the run acts under the env's legal-action masks
 
 
 @functools.lru_cache(maxsize=32)
 def make_components(config: Config) -> Components:
     config.validate()
     env = envs.make(config.env, **dict(config.env_kwargs))
+    distribution = distribution_for(env.action_space)
     network = make_network(
         obs_dim=env.observation_space.shape[0],
-        distribution=distribution_for(env.action_space),
+        distribution=distribution,
         hidden_sizes=config.hidden_sizes,
         activation=config.activation,
         shared_backbone=config.shared_backbone,
     )
-    return Components(config, env, env.default_params, envs.VecEnv(env, config.num_envs), network)
+    vec_env = envs.VecEnv(env, config.num_envs)
+    return Components(config, env, env.default_params, vec_env, network, uses_mask(config, env))
+
+
+def uses_mask(config: Config, env: envs.Environment) -> bool:
+    """Whether a run of `config` acts under `env`'s legal-action masks: the env gives them,
+    its actions are categorical, and the config's `action_mask` is not "off"."""
+    mask_size = distribution_for(env.action_space).mask_size
+    return config.action_mask == "auto" and env.has_action_mask and mask_size > 0
 
 
 def acting_stats(config: Config, state: TrainState) -> RunningStats | None:
@@ -230,6 +240,7 @@ def make_learn(config: Config) -> LearnFn:
             log_prob=flat(traj.log_prob),
             advantage=flat(adv.advantages),
             target=flat(adv.targets),
+            action_mask=None if traj.action_mask is None else flat(traj.action_mask),
         )
         step = functools.partial(_minibatch_step, parts=parts, hparams=hp)
         (params, opt_state), _ = jax.lax.scan(
@@ -290,6 +301,7 @@ def make_collect(config: Config) -> Callable[[TrainState], tuple[UpdateKeys, Env
             network=parts.network,
             num_steps=config.num_steps,
             unroll=config.scan_unroll,
+            masked=parts.masked,
         )
         return keys, env_carry, traj
 

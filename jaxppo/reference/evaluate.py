@@ -30,6 +30,9 @@ EVAL_BATCH = 10_000  # episodes simulated at once, so that 10^7 episodes stay a 
 class EvalResult(NamedTuple):
     returns: np.ndarray  # [episodes] undiscounted episode returns
     backend: str
+    # For an env that gives legal-action masks: `(steps taken, how many of those took an
+    # action its mask forbade)`; None for an env without masks.
+    legality: tuple[int, int] | None = None
 
     @property
     def mean(self) -> float:
@@ -46,6 +49,11 @@ class EvalResult(NamedTuple):
             "episodes": int(self.returns.size),
             "backend": self.backend,
             "returns": [float(r) for r in self.returns],
+            **(
+                {}
+                if self.legality is None
+                else {"steps": self.legality[0], "illegal_actions": self.legality[1]}
+            ),
         }
 
 
@@ -109,12 +117,18 @@ def evaluate_gymnasium(
     *,
     start_states: Any = None,
     batch_size: int = EVAL_BATCH,
+    masked: bool = False,
 ) -> EvalResult:
     """Runs `episodes` episodes of gymnasium's `env_id`, `batch_size` at a time in a sync
     vector env; episode `i` is reset with seed `seed + i`.
 
+    An env whose infos give `info["action_mask"]` has every action checked against the mask
+    of the observation it was chosen from (the result's `legality`); `masked` also hands that
+    mask to the policy, as training did.
+
     Args:
-      act: `act(params, stats, obs [N, O], key) -> env action [N, ...]`, jittable.
+      act: `act(params, stats, obs [N, O], key, mask [N, M] or None) -> env action [N, ...]`,
+        jittable.
       env_kwargs: the env's parameters (a mapping or (name, value) pairs, as
         `Config.env_kwargs`); gymnasium's twin gets them, or `ConfigError` says it cannot.
       start_states: jaxppo's state pytree for the env, leaves `[episodes]` (e.g. from
@@ -125,13 +139,14 @@ def evaluate_gymnasium(
     # A twin's env, or a `gym:` env itself (which has no twin, and so no injected starts).
     twin = check_twin(env_id) if starts is not None or envs.is_jittable(env_id) else None
     act = jax.jit(act)
-    returns = []
+    returns, steps, illegal = [], 0, 0
     for start, n in batches(episodes, batch_size):
         keys = batch_keys(seed, start)
         env = make_gymnasium(env_id, env_kwargs, num_envs=n)
         try:
             with env_call(env_id, "reset"):
-                obs, _ = env.reset(seed=seed + start)
+                obs, info = env.reset(seed=seed + start)
+            mask = _masks(info, n)
             if starts is not None:
                 rows = take(starts, start, n)
                 for i, sub in enumerate(env.envs):
@@ -140,28 +155,62 @@ def evaluate_gymnasium(
             obs = np.array(obs, env.single_observation_space.dtype)
             total, alive, t = np.zeros(n), np.ones(n, bool), 0
             while alive.any():  # until gymnasium's TimeLimit (or a termination) ends each one
-                action = act(params, stats, jnp.asarray(obs), act_key(keys, t))
+                given = (jnp.asarray(mask),) if masked and mask is not None else ()
+                action = act(params, stats, jnp.asarray(obs), act_key(keys, t), *given)
                 # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
                 action = np.asarray(action, env.single_action_space.dtype)
+                if mask is not None:
+                    steps += int(alive.sum())
+                    illegal += int((alive & ~_legal(env.single_action_space, mask, action)).sum())
                 with env_call(env_id, "step"):
-                    _step_alive(env, action, alive, obs, total)
+                    _step_alive(env, action, alive, obs, total, mask)
                 t += 1
         finally:
             env.close()
         returns.append(total)
-    return EvalResult(np.concatenate(returns), "gymnasium")
+    legality = None if mask is None else (steps, illegal)
+    return EvalResult(np.concatenate(returns), "gymnasium", legality)
 
 
-def _step_alive(env, action: np.ndarray, alive: np.ndarray, obs: np.ndarray, total: np.ndarray):
+def _masks(info, n: int) -> np.ndarray | None:
+    """`info["action_mask"]` of a vector env's reset as bool `[n, M]` (a tuple of per-dimension
+    masks concatenated), or None when its infos give none."""
+    mask = info.get("action_mask") if isinstance(info, dict) else None
+    if mask is None:
+        return None
+    if isinstance(mask, tuple | list):
+        return np.concatenate([np.asarray(m, bool).reshape(n, -1) for m in mask], -1)
+    return np.asarray(mask, bool).reshape(n, -1)
+
+
+def _legal(space, mask: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """`[N]` bool: whether each row's action is allowed by its mask `[N, M]` (a Discrete's
+    index, or each dimension of a MultiDiscrete/MultiBinary in its own slice)."""
+    import gymnasium
+
+    rows = np.arange(mask.shape[0])
+    if isinstance(space, gymnasium.spaces.Discrete):
+        return mask[rows, np.asarray(action, np.int64) - int(space.start)]
+    binary = isinstance(space, gymnasium.spaces.MultiBinary)
+    nvec = np.full(space.shape, 2) if binary else space.nvec
+    start = getattr(space, "start", np.zeros_like(nvec))
+    offsets = np.concatenate([[0], np.cumsum(nvec)[:-1]])
+    index = offsets + np.asarray(action, np.int64) - start
+    return np.all(mask[rows[:, None], index], axis=-1)
+
+
+def _step_alive(env, action, alive, obs, total, mask=None):
     """Steps the vector env's episodes still running, in place: `obs [N, ...]`, `total [N]`
-    (float64 returns) and `alive [N]`.
+    (float64 returns), `alive [N]` and the legal actions `mask [N, M]` (None: none given).
 
     An ended episode's env is left alone (the vector env's own step would reset and step it
     for nothing); the policy still sees the whole batch, its ended rows frozen, so that each
     running row's action is the one a call on the same batch shape gives.
     """
     for i in np.flatnonzero(alive):
-        sub_obs, reward, terminated, truncated, _ = env.envs[i].step(action[i])
+        sub_obs, reward, terminated, truncated, info = env.envs[i].step(action[i])
         obs[i] = sub_obs
+        if mask is not None:
+            mask[i] = _masks({"action_mask": info["action_mask"]}, 1)[0]
         total[i] += float(reward)
         alive[i] = not (terminated or truncated)

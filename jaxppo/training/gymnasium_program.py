@@ -41,6 +41,7 @@ class GymnasiumFunctions(NamedTuple):
     learn: Any  # jax.stages.Compiled: (state, traj, carry, epochs key) -> (state, metrics)
     act: Any  # jitted (params, stats, obs [B, O], noise [B, ...]) -> the rollout's draw
     network: Any  # the config's Network, which `act` applies
+    masked: bool  # it acts under the env's legal-action masks
 
 
 def _compile(config: Config, key: jax.Array, hparams) -> GymnasiumFunctions:
@@ -52,13 +53,16 @@ def _compile(config: Config, key: jax.Array, hparams) -> GymnasiumFunctions:
         config.num_envs,
         parts.env.observation_space.shape,
         parts.network.distribution,
+        masked=parts.masked,
     )
     carry = GymnasiumRollout.carry_shape(config.num_envs, parts.env.observation_space.shape)
     state = state.replace(env=carry)
     keys = jax.eval_shape(split_update_key, state.key)
     learn = jax.jit(make_learn(config), donate_argnums=0)
     learn = learn.lower(state, example, carry, keys.epochs).compile()
-    return GymnasiumFunctions(lowered.compile(), learn, make_act(parts.network), parts.network)
+    return GymnasiumFunctions(
+        lowered.compile(), learn, make_act(parts.network), parts.network, parts.masked
+    )
 
 
 def _stack(tree: Any) -> Any:
@@ -91,6 +95,7 @@ def compile_gymnasium(spec: RunSpec, length: int) -> Program:
         env_kwargs=config.env_kwargs,
         mode=config.gym_vector,
         act=fns.act,
+        masked=fns.masked,
     )
     state = state.replace(env=gym.initial_carry())
     learn = fns.learn

@@ -5,7 +5,9 @@ own RNG, float64 state and `TimeLimit`, stepped from Python (or, for a `gym:<id>
 env itself, its observations flattened). The vector env runs in gymnasium's
 SAME_STEP auto-reset mode, so every stored transition is a real one and the observation a
 truncating step reached arrives in `info["final_obs"]`, exactly the contract of jaxppo's
-`VecEnv`: a truncation still bootstraps from V(final obs).
+`VecEnv`: a truncation still bootstraps from V(final obs). In that mode the info of a step
+(or of the reset that followed an ended episode) describes the observation it returns, so
+its `info["action_mask"]` is the mask the next action is drawn under.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxppo.envs.gymnasium_env import MASK_KEY
 from jaxppo.errors import EnvFailed, env_call
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.networks import Network
@@ -27,16 +30,16 @@ from jaxppo.ppo.rollout import EnvCarry, Transition, empty_transition
 from jaxppo.reference.gym_env import make_gymnasium
 
 
-def _sample_for_env(network: Network, params, stats, obs, noise):
+def _sample_for_env(network: Network, params, stats, obs, noise, mask=None):
     """`sample_action` plus the env's form of the action: `(action, env action, log_prob,
     value)`."""
-    sample = sample_action(network, params, stats, obs, noise)
+    sample = sample_action(network, params, stats, obs, noise, mask)
     return sample.action, network.distribution.to_env(sample.action), *sample[1:]
 
 
 def make_act(network: Network):
-    """The jitted draw a rollout acts with: `(params, stats, obs [B, O], noise [B, ...]) ->
-    (action, env action, log_prob [B], value [B])`."""
+    """The jitted draw a rollout acts with: `(params, stats, obs [B, O], noise [B, ...],
+    mask [B, M] or None) -> (action, env action, log_prob [B], value [B])`."""
     return jax.jit(functools.partial(_sample_for_env, network))
 
 
@@ -77,10 +80,12 @@ class GymnasiumRollout:
         env_kwargs=(),
         mode: str = "sync",
         act=None,
+        masked: bool = False,
     ):
         # `env_kwargs` (a mapping or (name, value) pairs, as `Config.env_kwargs`): the
         # parameters of jaxppo's env, given to gymnasium's twin (ConfigError if it has none),
-        # or a `gym:` env's own; `mode` is gymnasium's vectorization ("sync" or "async").
+        # or a `gym:` env's own; `mode` is gymnasium's vectorization ("sync" or "async");
+        # `masked`: act under the env's `info["action_mask"]`.
         vector_kwargs = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}
         if mode == "async":  # fresh worker processes: a fork of a process running JAX's
             vector_kwargs["context"] = "spawn"  # threads may deadlock
@@ -90,6 +95,7 @@ class GymnasiumRollout:
             )
         self.num_envs = num_envs
         self.distribution = network.distribution
+        self.masked = masked
         # The jax rollout's own draw, (action [B, ...], log_prob [B], value [B]), and the
         # conversion to what the env takes (the same `to_env` as the jax rollout's); `act`, a
         # `make_act(network)` compiled before, saves its compile.
@@ -98,8 +104,9 @@ class GymnasiumRollout:
         self._obs_shape = (num_envs, *self.env.single_observation_space.shape)
         try:
             with env_call(env_id, "reset"):
-                obs, _ = self.env.reset(seed=seed)
+                obs, info = self.env.reset(seed=seed)
             self._first_obs = self._checked_obs(obs, "reset")
+            self._mask = self._checked_mask(info, "reset")
         except BaseException:
             self.close()  # an async vector env's worker processes
             raise
@@ -115,6 +122,26 @@ class GymnasiumRollout:
                 f"its observation space has {self._obs_shape[1:]}"
             )
         return array
+
+    def _checked_mask(self, info, call: str) -> np.ndarray | None:
+        """The legal actions `[B, M]` bool of `info` (None unmasked); EnvFailed (one line)
+        when a masked env's info has none or one of another shape. A MultiDiscrete env's mask
+        may be gymnasium's tuple of one `[B, nvec[i]]` per dimension."""
+        if not self.masked:
+            return None
+        mask = info.get(MASK_KEY) if isinstance(info, dict) else None
+        if isinstance(mask, tuple | list):
+            mask = np.concatenate([np.asarray(m).reshape(self.num_envs, -1) for m in mask], -1)
+        expected = (self.num_envs, self.distribution.mask_size)
+        with env_call(self.env_id, call):
+            mask = None if mask is None else np.asarray(mask).astype(bool)
+        if mask is None or mask.shape != expected:
+            got = "none" if mask is None else f"one of shape {mask.shape[1:]}"
+            raise EnvFailed(
+                f"{self.env_id}: its {call} gave {got} as info[{MASK_KEY!r}]; its action space "
+                f"takes masks of shape {expected[1:]}"
+            )
+        return mask
 
     @staticmethod
     def carry_shape(num_envs: int, obs_shape: tuple[int, ...]) -> EnvCarry:
@@ -152,15 +179,22 @@ class GymnasiumRollout:
         running = np.asarray(carry.episode_return, np.float32).copy()
         # Host buffers `[T, B, ...]` filled row by row, then moved to the device in one call.
         rows = empty_transition(
-            num_steps, self.num_envs, self._obs_shape[1:], self.distribution, zeros=np.zeros
+            num_steps,
+            self.num_envs,
+            self._obs_shape[1:],
+            self.distribution,
+            zeros=np.zeros,
+            masked=self.masked,
         )
         action_dtype = self.env.single_action_space.dtype
         with _no_worker_reports():
             for t in range(num_steps):
                 action, env_action, rows.log_prob[t], rows.value[t] = self._act(
-                    params, stats, obs, noise[t]
+                    params, stats, obs, noise[t], self._mask
                 )
                 rows.obs[t], rows.action[t] = obs, action
+                if self.masked:
+                    rows.action_mask[t] = self._mask
                 # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a
                 # Box).
                 env_action = np.asarray(env_action).astype(action_dtype)
@@ -173,6 +207,7 @@ class GymnasiumRollout:
                     rows.final_obs[t] = obs  # and the final observations of ended episodes:
                     for i in np.flatnonzero(info.get("_final_obs", ())):
                         rows.final_obs[t, i] = info["final_obs"][i]
+                self._mask = self._checked_mask(info, "step")
                 running += rows.reward[t]
                 done = rows.terminated[t] | rows.truncated[t]
                 rows.episode_return[t] = np.where(done, running, 0.0)

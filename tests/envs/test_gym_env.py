@@ -14,7 +14,7 @@ import pytest
 
 from jaxppo import envs
 from jaxppo.config import Config, HyperParams
-from jaxppo.envs.spaces import Box, Discrete
+from jaxppo.envs.spaces import Box, Discrete, MultiDiscrete
 from jaxppo.errors import ConfigError
 from tests.launch import in_process, jaxppo, one_line_error
 
@@ -91,8 +91,8 @@ def test_bad_gym_ids_and_kwargs_are_one_line():
         Config(env="gym:CartPole-v1", env_kwargs="bogus=1").validate()
     with pytest.raises(ConfigError, match="^gym:no_such_module:X-v0: cannot import"):
         Config(env="gym:no_such_module:X-v0").validate()
-    with pytest.raises(ValueError, match="Discrete and float Box action spaces"):
-        envs.make("gym:tests.envs.toy_gym:TwoButtons")  # a MultiBinary action
+    with pytest.raises(ValueError, match="MultiDiscrete and MultiBinary action spaces; got Tuple"):
+        envs.make("gym:tests.envs.toy_gym:TwoButtons")  # a Tuple action
 
 
 def test_train_eval_render_and_plot_a_registered_gym_env(tmp_path, capsys):
@@ -318,3 +318,60 @@ def test_an_env_that_renders_no_frame_is_one_line(tmp_path, fault):
     said = {"render": "its render returned None", "resize": "its render returned a frame of"}
     assert f"{_MISBEHAVING}: {said[fault]}" in line, line
     assert not gif.exists()
+
+
+SWITCHES = "gym:tests.envs.toy_gym:jaxppo-test/Switches-v0"
+DOORS = "gym:tests.envs.toy_gym:jaxppo-test/Doors-v0"
+_SMALL = ["--total-steps", "8192", "--num-envs", "8", "--num-steps", "64",
+          "--minibatch-size", "128", "--num-epochs", "4", "--lr", "3e-3",
+          "--hidden-sizes", "32", "--no-progress"]  # fmt: skip
+
+
+def test_multi_discrete_and_multi_binary_actions_take_gymnasiums_spaces():
+    space = envs.make(SWITCHES).action_space
+    assert space == MultiDiscrete((3, 2)) and space.dtype == np.int64
+    binary = envs.make(SWITCHES, binary=True).action_space
+    assert binary == MultiDiscrete((2, 2, 2), dtype=np.int8)
+    assert not envs.make(SWITCHES).has_action_mask and envs.make(DOORS).has_action_mask
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["MultiDiscrete", "MultiBinary"])
+def test_a_factored_action_env_trains_end_to_end_and_evaluates_in_gymnasium(
+    tmp_path, capsys, binary
+):
+    run = tmp_path / "switches"
+    kwargs = ["--env-kwargs", "binary=true"] if binary else []
+    proc = in_process(capsys, "train", "--env", SWITCHES, *kwargs, *_SMALL, "--out", run)
+    assert proc.returncode == 0, proc.stderr
+    proc = in_process(capsys, "eval", run, "--episodes", "20", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)["per_seed"][0]
+    # 10 steps, one point per dimension matched: 20 (30 for three switches) when learned;
+    # a policy that had not learned matches at random (about 8, or 15).
+    best = 30.0 if binary else 20.0
+    assert report["mean_return"] > 0.9 * best, report
+    sys.path.insert(0, str(ROOT))
+    from jaxppo.analysis.policy import load_policy
+
+    action = load_policy(run)(np.eye(6 if binary else 5, dtype=np.float32)[0])
+    assert action.dtype == (np.int8 if binary else np.int64) and action.shape == (len(action),)
+
+
+def test_a_gym_envs_action_mask_is_obeyed_in_training_and_evaluation(tmp_path, capsys):
+    # Doors raises on an illegal action: training and evaluation finishing is the check.
+    run = tmp_path / "doors"
+    proc = in_process(capsys, "train", "--env", DOORS, *_SMALL, "--out", run)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((run / "config.json").read_text())["action_mask"] == "auto"
+    proc = in_process(capsys, "eval", run, "--episodes", "20", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)["per_seed"][0]
+    assert report["illegal_actions"] == 0 and report["steps"] == 200, report
+    assert report["mean_return"] > 9.0, report  # an open door, not the always-open 0-pay one
+    # With the mask off, the policy soon opens a locked door, and gymnasium's error is a line.
+    off = tmp_path / "off"
+    proc = in_process(
+        capsys, "train", "--env", DOORS, *_SMALL, "--action-mask", "off", "--out", off
+    )
+    line = one_line_error(proc, 1)
+    assert "its step raised RuntimeError: door" in line and "is locked" in line, line

@@ -8,6 +8,12 @@ trained as an unregistered class (`--env-entry-point tests.envs.toy_gym:Drift`).
   taken), so they reach jaxppo only through flattening.
 * `Drift`: a point on [-1, 1] pushed by a Box(1) action in [-1, 1]; reward -x^2; it never
   terminates (a time limit comes from `max_episode_steps`).
+* `Switches`: a MultiDiscrete((3, 2)) action (or gymnasium's MultiBinary(3) with
+  `binary=True`) that must match a target shown one-hot, one point per matching dimension,
+  10 steps (registered `jaxppo-test/Switches-v0`).
+* `Doors`: Discrete(4), a random door of 0..2 locked each step (`info["action_mask"]`, as
+  Taxi gives); the two open doors pay 1, door 3 pays 0 and is always open, and opening the
+  locked door raises, so a run ends in an error if an illegal action is ever taken.
 * `Misbehaving`: `Drift` with a fault (its step or reset raises, or its observations are
   wrong), an env as broken as a user's can be.
 """
@@ -82,11 +88,67 @@ class Drift(_Frames, gymnasium.Env):
 
 
 class TwoButtons(gymnasium.Env):
-    """An action space jaxppo does not take (MultiBinary)."""
+    """An action space jaxppo does not take (a Tuple)."""
 
     def __init__(self):
         self.observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.action_space = spaces.MultiBinary(2)
+        self.action_space = spaces.Tuple((spaces.Discrete(2), spaces.Discrete(2)))
+
+
+class Switches(gymnasium.Env):
+    def __init__(self, binary: bool = False):
+        self.binary = bool(binary)
+        self.nvec = (2, 2, 2) if self.binary else (3, 2)
+        self.observation_space = spaces.Box(0.0, 1.0, (sum(self.nvec),), np.float32)
+        self.action_space = (
+            spaces.MultiBinary(3) if self.binary else spaces.MultiDiscrete(self.nvec)
+        )
+
+    def _obs(self):
+        obs = np.zeros(sum(self.nvec), np.float32)
+        obs[np.concatenate([[0], np.cumsum(self.nvec)[:-1]]) + self.target] = 1.0
+        return obs
+
+    def _draw(self):
+        self.target = np.array([self.np_random.integers(n) for n in self.nvec])
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._draw()
+        return self._obs(), {}
+
+    def step(self, action):
+        action = np.asarray(action)
+        assert self.action_space.contains(action), action  # gymnasium's own dtype and shape
+        reward = float(np.sum(action == self.target))
+        self._draw()
+        return self._obs(), reward, False, False, {}
+
+
+class Doors(gymnasium.Env):
+    def __init__(self):
+        self.observation_space = spaces.Box(0.0, 1.0, (3,), np.float32)
+        self.action_space = spaces.Discrete(4)
+
+    def _observed(self):
+        self.locked = int(self.np_random.integers(3))
+        obs = np.zeros(3, np.float32)
+        obs[self.locked] = 1.0
+        mask = np.ones(4, np.int8)
+        mask[self.locked] = 0
+        return obs, {"action_mask": mask}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self._observed()
+
+    def step(self, action):
+        action = int(action)
+        if action == self.locked:
+            raise RuntimeError(f"door {action} is locked")
+        reward = 0.0 if action == 3 else 1.0
+        obs, info = self._observed()
+        return obs, reward, False, False, info
 
 
 class Misbehaving(Drift):
@@ -129,3 +191,5 @@ class Misbehaving(Drift):
 
 gymnasium.register("jaxppo-test/Corridor-v0", entry_point=Corridor, max_episode_steps=40)
 gymnasium.register("jaxppo-test/Drift-v0", entry_point=Drift, max_episode_steps=40)
+gymnasium.register("jaxppo-test/Switches-v0", entry_point=Switches, max_episode_steps=10)
+gymnasium.register("jaxppo-test/Doors-v0", entry_point=Doors, max_episode_steps=10)

@@ -133,6 +133,9 @@ def test_empty_transition_is_shaped_like_a_rollout():
     )
     for name in shapes._fields:
         ours, theirs = getattr(empty, name), getattr(shapes, name)
+        if theirs is None:  # an unmasked rollout stores no action mask
+            assert ours is None, name
+            continue
         assert ours.shape == theirs.shape, name
         # Under x64 the network (hence action, log_prob, value) is float64; the gymnasium
         # backend, which this template compiles `learn` for, hands over float32 throughout.

@@ -1,4 +1,5 @@
-"""Action distributions chosen by the space: Gaussian for a Box, categorical for a Discrete."""
+"""Action distributions chosen by the space: Gaussian for a Box, categorical for a Discrete,
+one categorical per dimension for a MultiDiscrete; legal-action masks."""
 
 import jax
 import jax.numpy as jnp
@@ -6,8 +7,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxppo.envs.spaces import Box, Discrete
-from jaxppo.ppo.distributions import Categorical, DistParams, Gaussian, distribution_for
+from jaxppo.envs.spaces import Box, Discrete, MultiDiscrete
+from jaxppo.ppo.distributions import (
+    Categorical,
+    DistParams,
+    Gaussian,
+    MultiCategorical,
+    distribution_for,
+)
 
 BOX = Box(low=np.full((2,), -1.0), high=np.full((2,), 1.0))
 DISCRETE = Discrete(3)
@@ -99,3 +106,88 @@ def test_discrete_space_has_gymnasiums_semantics():
     for bad in (0, -1, 2.5, True):
         with pytest.raises(ValueError, match="n must be a positive integer"):
             Discrete(bad)
+
+
+MULTI = MultiDiscrete((3, 2), start=(1, -1))
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_a_multi_categorical_is_a_sum_of_independent_categoricals(jit):
+    dist = distribution_for(MULTI)
+    assert isinstance(dist, MultiCategorical)
+    assert (dist.head_size, dist.mask_size, dist.action_shape) == (5, 5, (2,))
+    logits = jnp.array([[0.5, -1.0, 2.0, 0.3, -0.3]], jnp.float32)
+    params = DistParams(logits, None)
+    action = jnp.array([[2, 0]], jnp.int32)
+    f = (lambda fn: jax.jit(fn)) if jit else (lambda fn: fn)
+    p0 = np.asarray(jax.nn.softmax(logits[0, :3]))
+    p1 = np.asarray(jax.nn.softmax(logits[0, 3:]))
+    log_prob = f(dist.log_prob)(params, action)
+    np.testing.assert_allclose(log_prob, np.log(p0[2]) + np.log(p1[0]), rtol=1e-6)
+    entropy = f(dist.entropy)(params)
+    np.testing.assert_allclose(entropy, stats.entropy(p0) + stats.entropy(p1), rtol=1e-5)
+    assert f(dist.mode)(params).tolist() == [[2, 0]]
+    # to_env adds each dimension's start.
+    assert dist.to_env(action).tolist() == [[3, -1]]
+
+
+def test_multi_categorical_samples_each_dimension_from_its_softmax():
+    dist = distribution_for(MULTI)
+    logits = jnp.array([0.5, -1.0, 2.0, 1.0, -1.0], jnp.float32)
+    noise = dist.draw_noise(jax.random.key(0), (40_000,))
+    samples = np.asarray(
+        dist.sample(DistParams(jnp.broadcast_to(logits, (40_000, 5)), None), noise)
+    )
+    for d, (lo, hi) in enumerate(((0, 3), (3, 5))):
+        freq = np.bincount(samples[:, d], minlength=hi - lo) / len(samples)
+        np.testing.assert_allclose(freq, jax.nn.softmax(logits[lo:hi]), atol=0.01)
+
+
+@pytest.mark.parametrize("space", [DISCRETE, MULTI], ids=["Discrete", "MultiDiscrete"])
+def test_a_masked_action_is_never_sampled_nor_the_mode(space):
+    dist = distribution_for(space)
+    n = 20_000
+    # The illegal actions get the largest logits, so without the mask they would dominate.
+    logits = jnp.broadcast_to(
+        jnp.arange(dist.head_size, dtype=jnp.float32) * 3.0, (n, dist.head_size)
+    )
+    mask = jax.random.bernoulli(jax.random.key(1), 0.5, (n, dist.mask_size))
+    masked = dist.masked(DistParams(logits, None), mask)
+    samples = dist.sample(masked, dist.draw_noise(jax.random.key(2), (n,)))
+    modes = dist.mode(masked)
+    nvec = space.nvec if isinstance(space, MultiDiscrete) else (space.n,)
+    for chosen in (samples, modes):
+        chosen = np.asarray(chosen).reshape(n, -1)
+        for d, (n_d, end) in enumerate(zip(nvec, np.cumsum(nvec), strict=True)):
+            rows = np.asarray(mask[:, end - n_d : end])
+            legal_somewhere = rows.any(axis=1)
+            picked = rows[np.arange(n), chosen[:, d]]
+            assert picked[legal_somewhere].all()  # only a row with no legal action is free
+    # The log-probabilities are over the legal actions: they sum to one, and illegal ones
+    # contribute nothing to the entropy (which is finite).
+    row = DistParams(logits[:1], None)
+    one = jnp.array(
+        [[True, False, True]] if space is DISCRETE else [[True, False, True, False, True]]
+    )
+    m = dist.masked(row, one)
+    assert np.isfinite(np.asarray(dist.entropy(m))).all()
+    if space is DISCRETE:
+        p = jnp.exp(jax.nn.log_softmax(m.head))
+        np.testing.assert_allclose(p[0, 1], 0.0, atol=0)
+        np.testing.assert_allclose(p.sum(), 1.0, rtol=1e-6)
+        legal = jax.nn.softmax(logits[0, jnp.array([0, 2])])
+        np.testing.assert_allclose(dist.entropy(m), stats.entropy(np.asarray(legal)), rtol=1e-5)
+
+
+def test_multi_discrete_space_has_gymnasiums_semantics():
+    import gymnasium
+
+    assert MULTI.contains(np.array([3, 0])) and not MULTI.contains(np.array([4, 0]))
+    assert not MULTI.contains(np.array([1.0, 0.0])) and not MULTI.contains(np.array([1]))
+    theirs = MULTI.to_gymnasium()
+    assert isinstance(theirs, gymnasium.spaces.MultiDiscrete)
+    assert theirs.start.tolist() == [1, -1]
+    binary = MultiDiscrete((2, 2, 2), dtype=np.int8).to_gymnasium()
+    assert isinstance(binary, gymnasium.spaces.MultiBinary) and binary.n == 3
+    with pytest.raises(ValueError, match="nvec"):
+        MultiDiscrete((3, 0))

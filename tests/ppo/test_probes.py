@@ -77,3 +77,34 @@ def test_a_time_limit_is_bootstrapped_not_terminated():
     partial = np.mean([(1 - HPARAMS.gamma**k) / (1 - HPARAMS.gamma) for k in range(1, limit + 1)])
     terminated, _ = _train(probes.TimeLimit.id, bootstrap_truncation=False)(0.0)
     assert terminated == pytest.approx(partial, rel=0.15)
+
+
+def _trained(env_id: str, **config):
+    """The final state and metrics of a probe run, with its config."""
+    config = dataclasses.replace(PROBE, env=env_id, **config)
+    state, metrics = jax.jit(make_train(config))(jax.random.key(0), HPARAMS)
+    return config, state, metrics
+
+
+def test_a_masked_action_is_never_sampled_and_the_policy_learns_within_the_mask():
+    # Every episode is one step, so a training return above 1 means an illegal action paid.
+    config, state, metrics = _trained(probes.MaskedReward.id)
+    returns = np.asarray(metrics.episode_return)
+    assert returns.max() <= 1.0, returns.max()
+    assert returns[-10:].mean() == pytest.approx(0.5, abs=0.06)
+    network = make_components(config).network
+    legal_at_plus = jnp.asarray([[True, True, True]])
+    out = network.apply(state.params, jnp.ones((1, 1), jnp.float32), legal_at_plus)
+    assert jax.nn.softmax(out.dist.head[0])[2] > 0.9  # it learned action 2 where it is legal
+    # With the mask off, the same probe teaches the illegal action: the mask was what held.
+    _, _, unmasked = _trained(probes.MaskedReward.id, action_mask="off")
+    assert np.asarray(unmasked.episode_return)[-10:].mean() > 2.0
+
+
+def test_each_dimension_of_a_factored_action_learns_its_own_choice():
+    config, state, metrics = _trained(probes.FactoredReward.id)
+    assert np.asarray(metrics.episode_return)[-10:].mean() > 1.9
+    network = make_components(config).network
+    for sign, wanted in ((-1.0, [2, 0]), (1.0, [2, 1])):
+        out = network.apply(state.params, jnp.full((1, 1), sign, jnp.float32))
+        assert network.distribution.mode(out.dist)[0].tolist() == wanted

@@ -75,9 +75,11 @@ def test_shapes_and_dtypes_match_the_jax_backend(collected):
         network=parts.network,
         num_steps=CONFIG.num_steps,
     )
+    assert jax.tree_util.tree_structure(traj) == jax.tree_util.tree_structure(jax_traj)
     for name in traj._fields:
         ours, theirs = getattr(traj, name), getattr(jax_traj, name)
-        assert ours.shape == theirs.shape and ours.dtype == theirs.dtype, name
+        if theirs is not None:  # an unmasked env's rollouts store no action mask
+            assert ours.shape == theirs.shape and ours.dtype == theirs.dtype, name
 
 
 def test_gymnasium_backend_trains_through_the_driver(tmp_path):
