@@ -4,13 +4,19 @@ For each preset it
 - trains seeds 0-9 in one `jaxppo train --preset P --num-seeds 10` process (a seed's bits do
   not depend on how many train beside it: the first timed process below checks seed 0's
   return against it) and, with `--held-out`, seeds 10-19 the same way (the presets were tuned
-  on seeds 0-9: these say whether that carried over);
+  on seeds 0-9: these say whether that carried over); a `gym:` env's preset, whose gymnasium
+  backend trains one agent per process, trains each seed in a process of its own, two at once;
 - scores every seed's deterministic policy with `jaxppo eval RUN --episodes 100`, on
   `gymnasium.make(env)` (`--backend gymnasium`) for an env with a gymnasium twin, on jaxppo's
   env (`--backend jax`) for one without (brax's, gymnax's);
 - times the whole `jaxppo train --preset P` process a user runs (one seed; imports and
   compile included) with an empty compilation cache, `--cold` times (median reported), and
-  once more warm.
+  once more warm;
+- for an env that gives legal-action masks, counts the illegal actions each seed's policy
+  takes in `jaxppo eval RUN --episodes 1000` (over 10,000 steps for Taxi-v4);
+- for a gymnasium env with a transition table (`env.unwrapped.P`, the toy-text envs), finds
+  the optimal return of each evaluated start by value iteration on that table, so that a
+  seed's mean can be read against the best any policy gets from the same starts.
 
 A seed reaches the env's solved line (gymnasium's `reward_threshold`; jaxppo's own for
 Pendulum-v1 and brax; the return of gymnax's published PPO checkpoints for gymnax's) with a
@@ -58,7 +64,7 @@ def timed(cmd: list[str], env: dict) -> tuple[float, str]:
 
 def eval_backend(env_id: str) -> str:
     """Where a preset's policy is scored: gymnasium, unless the env has no twin there."""
-    return "gymnasium" if twins.has_twin(env_id) else "jax"
+    return "gymnasium" if twins.has_twin(env_id) or envs.is_gym_id(env_id) else "jax"
 
 
 def score(run_dir: Path, backend: str, episodes: int, env: dict) -> list[dict]:
@@ -77,12 +83,58 @@ def score(run_dir: Path, backend: str, episodes: int, env: dict) -> list[dict]:
     return rows
 
 
-def train_seeds(preset: str, first: int, run_dir: Path, env: dict) -> float:
-    """Seeds `first` .. `first + SEEDS - 1` of `preset` in one process; its wall seconds."""
-    cmd = ["jaxppo", "train", "--preset", preset, "--seed", str(first),
-           "--num-seeds", str(SEEDS), "--out", str(run_dir), "--no-progress"]  # fmt: skip
-    wall, _ = timed(cmd, env)
-    return wall
+def train_seeds(preset: str, first: int, run_dir: Path, env: dict) -> tuple[float, list[Path]]:
+    """Seeds `first` .. `first + SEEDS - 1` of `preset`: `(wall seconds, the run folders)`, one
+    folder for them all, or one per seed (two processes at a time) where the preset's backend
+    trains one agent per process."""
+    cmd = ["jaxppo", "train", "--preset", preset, "--no-progress"]
+    if get_preset(preset).config.backend_traits().envs_in_state:
+        wall, _ = timed([*cmd, "--seed", str(first), "--num-seeds", str(SEEDS),
+                         "--out", str(run_dir)], env)  # fmt: skip
+        return wall, [run_dir]
+    start, dirs, running = time.perf_counter(), [], []
+    for seed in range(first, first + SEEDS):
+        dirs.append(run_dir / f"seed-{seed}")
+        running.append(subprocess.Popen([*cmd, "--seed", str(seed), "--out", str(dirs[-1])],
+                                        env=env, stdout=subprocess.DEVNULL))  # fmt: skip
+        if len(running) == 2 or seed == first + SEEDS - 1:
+            for proc in running:
+                if proc.wait() != 0:
+                    raise SystemExit(f"{preset}: a seed's training failed ({proc.args})")
+            running = []
+    return time.perf_counter() - start, dirs
+
+
+def optimal_returns(env_id: str, episodes: int) -> list[float] | None:
+    """The best return any policy gets from each of `episodes` evaluated starts (reset seeds
+    0..episodes-1, as `jaxppo eval` resets them), by value iteration on the env's own
+    deterministic transition table `unwrapped.P`; None for an env without one."""
+    import gymnasium
+    import numpy as np
+
+    if not envs.is_gym_id(env_id):
+        return None
+    env = gymnasium.make(env_id.removeprefix(envs.GYM_PREFIX))
+    table = getattr(env.unwrapped, "P", None)
+    if table is None or any(len(o) != 1 for s in table.values() for o in s.values()):
+        return None
+    value = np.zeros(len(table))
+    for _ in range(10_000):  # undiscounted: every episode of these envs ends
+        new = np.array([max(r + (0.0 if done else value[n])
+                            for ((_, n, r, done),) in moves.values())
+                        for _, moves in sorted(table.items())])  # fmt: skip
+        if np.array_equal(new, value):
+            break
+        value = new
+    return [float(value[env.reset(seed=i)[0]]) for i in range(episodes)]
+
+
+def legality(run_dir: Path, env: dict) -> list[dict]:
+    """Each seed's `(steps, illegal actions)` over 1,000 deterministic gymnasium episodes."""
+    cmd = ["jaxppo", "eval", str(run_dir), "--backend", "gymnasium", "--json", "--episodes", "1000"]
+    _, out = timed(cmd, env)
+    return [{"seed": s["seed"], "steps": s["steps"], "illegal_actions": s["illegal_actions"]}
+            for s in json.loads(out)["per_seed"]]  # fmt: skip
 
 
 def whole_process(preset: str, run_dir: Path, cache: Path) -> dict:
@@ -106,10 +158,13 @@ def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(work / f"cache-{preset}-seeds")}
     groups = {"tuned": 0, **({"held_out": SEEDS} if held_out else {})}
     seeds, seeds_wall = {}, {}
+    masked = envs.make(config.env, **dict(config.env_kwargs)).has_action_mask
+    legal = {}
     for group, first in groups.items():
-        run_dir = work / f"{preset}-{group}"
-        seeds_wall[group] = train_seeds(preset, first, run_dir, env)
-        seeds[group] = score(run_dir, backend, episodes, env)
+        seeds_wall[group], run_dirs = train_seeds(preset, first, work / f"{preset}-{group}", env)
+        seeds[group] = [row for d in run_dirs for row in score(d, backend, episodes, env)]
+        if masked:
+            legal[group] = [row for d in run_dirs for row in legality(d, env)]
         worst = min(r["mean_return"] for r in seeds[group])
         print(f"{preset} {group} seeds: worst {worst:.1f}", flush=True)
     processes = []
@@ -132,6 +187,12 @@ def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -
         "solved_label": line[1] if line else None,
         "seeds": seeds,
         "seeds_process_s": seeds_wall,
+        **({"legality": legal} if masked else {}),
+        **(
+            {"optimal_mean": statistics.mean(best)}
+            if (best := optimal_returns(config.env, episodes))
+            else {}
+        ),  # fmt: skip
         "processes": processes,
         "machine": machine_info(),
     }
@@ -210,8 +271,17 @@ def preset_table(result: dict) -> list[str]:
         lines.append(f"| {p['cache']} cache | {p['process_s']:.1f} | {p['compile_s']:.1f} | "
                      f"{p['steady_sps']:,.0f} |")  # fmt: skip
     label = result["solved_label"] or "no solved line"
-    lines += ["", f"Solved line: {label}.", ""]
-    return lines
+    lines += ["", f"Solved line: {label}."]
+    if "optimal_mean" in result:
+        lines.append(f"The optimal policy's mean return from the same starts (value iteration "
+                     f"on the env's transition table): {result['optimal_mean']:.2f}.")  # fmt: skip
+    for group, rows in result.get("legality", {}).items():
+        steps, illegal = sum(r["steps"] for r in rows), sum(r["illegal_actions"] for r in rows)
+        lines.append(
+            f"Illegal actions ({group} seeds, 1,000 episodes each): {illegal} in "
+            f"{steps:,} steps; fewest steps of a seed {min(r['steps'] for r in rows):,}."
+        )
+    return [*lines, ""]
 
 
 def header(results: list[dict], episodes: int, cold: int) -> list[str]:

@@ -82,13 +82,14 @@ class Config:
     hidden_sizes: tuple[int, ...] = _field((64, 64), "hidden layer widths, e.g. 64,64")
     activation: str = _field("tanh", "hidden activation", choices=ACTIVATIONS)
     shared_backbone: bool = _field(True, "actor and critic share the hidden layers")
+    torso: str = _field(
+        "auto", "cnn: a convolution over grid observations first; auto: cnn for an env "
+        "with grid observations (MinAtar's), mlp otherwise", choices=("auto", "mlp", "cnn"),
+    )  # fmt: skip
     action_mask: str = _field(
-        "auto",
-        "legal-action masks: auto, used when the env gives one (a native env's action_mask, a "
-        "gym: env's info['action_mask']), so a masked action is never sampled nor chosen; off, "
-        "every action stays possible",
-        choices=("auto", "off"),
-    )
+        "auto", "auto: never take an action the env's legal-action mask forbids (gym: envs: "
+        "info['action_mask']); off: ignore the masks", choices=("auto", "off"),
+    )  # fmt: skip
     anneal_lr: bool = _field(False, "decay the learning rate linearly to 0 over the run")
     normalize_obs: bool = _field(False, "normalise observations with running mean/variance")
     bootstrap_truncation: bool = _field(

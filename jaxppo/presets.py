@@ -182,6 +182,39 @@ PRESETS: dict[str, Preset] = {
         HyperParams(lr=2.5e-3, gamma=0.99, ent_coef=0.01),
         "reach FourRooms' goal (gymnax misc) every episode, return 1",
     ),
+    # MinAtar's Breakout (gymnax): 10 x 10 x 4 grids, read by the CNN torso (torso "auto"
+    # picks it for a grid); a budget this CPU trains five seeds of in minutes.
+    "gymnax-breakout": Preset(
+        Config(
+            env="gymnax:Breakout-MinAtar",
+            total_steps=1_000_000,
+            num_envs=64,
+            num_steps=128,
+            minibatch_size=1024,
+            num_epochs=4,
+            anneal_lr=True,
+        ),
+        HyperParams(lr=5e-4, gamma=0.99, ent_coef=0.01),
+        "break MinAtar Breakout's bricks with a CNN torso (gymnax), at a CPU's budget",
+    ),
+    # gymnasium's Taxi-v4, stepped by gymnasium (a gym: env), under the legal-action masks its
+    # infos give: pickups and drop-offs only where they can succeed, no move into a wall.
+    "taxi": Preset(
+        Config(
+            env="gym:Taxi-v4",
+            total_steps=400_000,
+            num_envs=16,
+            num_steps=128,
+            minibatch_size=512,
+            num_epochs=4,
+            anneal_lr=True,
+            normalize_obs=True,
+        ),
+        # The fast preset's discount, lambda and reward scale; an entropy bonus keeps every
+        # legal move tried while the one-hot states are still being learned.
+        HyperParams(lr=1e-3, gamma=0.95, gae_lambda=0.9, ent_coef=0.01, reward_scale=0.1),
+        "deliver every Taxi-v4 passenger (gymnasium) under its action masks, no illegal move",
+    ),
 }
 DEFAULT_PRESET = "fast"
 # The preset that trains each native env (what `jaxppo check --env ID` trains and compares).

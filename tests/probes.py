@@ -32,7 +32,8 @@ class ProbeState:
 
 @struct.dataclass
 class ProbeParams:
-    pass
+    # What an evaluator runs an episode to at most (the probes end in one or two steps).
+    max_episode_steps: int = struct.field(pytree_node=False, default=8)
 
 
 def _state(time, obs, first_action=0) -> ProbeState:
@@ -200,6 +201,51 @@ class FactoredReward(_Probe):
         return self._end(state, reward, True)
 
 
+@struct.dataclass
+class GridState:
+    grid: jax.Array  # [4 * 4 * 1] float32: one lit cell
+    left: jax.Array  # [] bool: whether it is in the left half
+
+
+@dataclasses.dataclass(frozen=True)
+class GridReward(Environment[GridState, ProbeParams]):
+    """One step from a 4 x 4 grid (one channel) with one random cell lit; Discrete(2): action
+    1 pays 1 when the cell is in the left half, action 0 pays 1 when it is in the right. The
+    observation is the env's `observation_grid`, so a CNN torso reads it as a grid."""
+
+    id: str = "probe/GridReward"
+    GRID = (4, 4, 1)
+
+    @property
+    def default_params(self) -> ProbeParams:
+        return ProbeParams()
+
+    @property
+    def observation_space(self) -> Box:
+        return Box(low=np.zeros(16, np.float32), high=np.ones(16, np.float32))
+
+    @property
+    def observation_grid(self) -> tuple[int, ...]:
+        return self.GRID
+
+    @property
+    def action_space(self) -> Discrete:
+        return Discrete(2)
+
+    def observe(self, state, params):
+        return state.grid
+
+    def reset(self, key, params):
+        cell = jax.random.randint(key, (), 0, 16)
+        state = GridState(jax.nn.one_hot(cell, 16, dtype=jnp.float32), cell % 4 < 2)
+        return state.grid, state
+
+    def step(self, key, state, action, params):
+        right = jnp.where(state.left, action == 1, action == 0)
+        zero = jnp.zeros((), bool)
+        return state.grid, state, right.astype(jnp.float32), ~zero, zero, {}
+
+
 PROBES = (
     ConstantReward,
     ObservedReward,
@@ -208,6 +254,7 @@ PROBES = (
     TimeLimit,
     MaskedReward,
     FactoredReward,
+    GridReward,
 )
 
 

@@ -1,5 +1,5 @@
-"""rejax PPO on a gymnax env (Pendulum-v1 by default, CartPole-v1, or bsuite's Catch and
-misc's FourRooms), as a benchmark peer.
+"""rejax PPO on a gymnax env (Pendulum-v1 by default, CartPole-v1, bsuite's Catch, misc's
+FourRooms or MinAtar's Breakout), as a benchmark peer.
 
 Pendulum-v1 (the default) uses the article's hyperparameters, the flags' defaults. For
 CartPole-v1, `jaxppo bench` passes jaxppo's `cartpole` preset as flags
@@ -9,7 +9,8 @@ number of minibatches: batch / minibatch size), epochs, learning rate (with `--a
 gae_lambda, clip, ent_coef, vf_coef, max_grad_norm, hidden sizes and activation (tanh).
 
 rejax's own choices stay as they are and are reported: separate actor and critic MLPs (jaxppo's
-presets share the torso), each with its own Adam (optax's eps 1e-8; jaxppo's is 1e-5);
+presets share the torso; rejax 0.1.3 has no convolutional torso, so MinAtar's grids reach its
+MLPs flattened), each with its own Adam (optax's eps 1e-8; jaxppo's is 1e-5);
 `max_grad_norm` applied element-wise (`optax.clip`), not to the global norm; a clipped value
 loss (by `clip_eps`); no bootstrapping at time limits (gymnax 0.0.9's `done` ends the
 episode either way) and no reward scaling. Its periodic evaluation (stochastic actions, 128
@@ -35,7 +36,7 @@ import argparse
 import json
 import time
 
-ENVS = ("Pendulum-v1", "CartPole-v1", "Catch-bsuite", "FourRooms-misc")
+ENVS = ("Pendulum-v1", "CartPole-v1", "Catch-bsuite", "FourRooms-misc", "Breakout-MinAtar")
 TWINNED = ("Pendulum-v1", "CartPole-v1")  # what `--eval` can play in gymnasium
 
 

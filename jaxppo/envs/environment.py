@@ -55,6 +55,12 @@ class Environment(Generic[TState, TParams]):
         raise NotImplementedError
 
     @property
+    def observation_grid(self) -> tuple[int, ...] | None:
+        """`(H, W, C)` when the flat observation `[H * W * C]` is an image or a grid (row-major,
+        channels last), so a CNN torso can read it unflattened; None for a plain vector."""
+        return None
+
+    @property
     def solved_return(self) -> tuple[float, str] | None:
         """`(return, label)` of the line a learning curve draws as "solved", or None.
 

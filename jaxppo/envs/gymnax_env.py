@@ -10,8 +10,10 @@ What the adapter maps:
 * params: gymnax's `EnvParams` of the env are its jaxppo params; kwargs override its fields
   by name (`max_steps_in_episode=500`; jaxppo's usual `max_episode_steps` names the same
   field), an unknown name is refused in one line listing the known ones;
-* observations of any shape (MinAtar's 10x10xC grids) reach the policy flattened, as
-  float32 vectors; Discrete and Box action spaces become jaxppo's;
+* observations of any shape are stored flattened, as float32 vectors; a rank-3 one
+  (MinAtar's 10x10xC grids) is also the env's `observation_grid`, which a CNN torso
+  (`torso="auto"` or `"cnn"`) reads unflattened; Discrete and Box action spaces become
+  jaxppo's;
 * termination and truncation: gymnax's `step_env` reports the env's own end (`terminated`)
   without the time limit, and `is_truncated` the time limit, so a learner bootstraps at
   `max_steps_in_episode` and not at a natural end. The adapter calls `step_env`, never
@@ -186,6 +188,11 @@ class GymnaxEnv(AdaptedEnv[Any, GymnaxParams]):
         size = math.prod(self.built.obs_shape)
         high = np.full((size,), np.inf, np.float32)
         return Box(low=-high, high=high, dtype=np.float32)
+
+    @property
+    def observation_grid(self) -> tuple[int, ...] | None:
+        shape = self.built.obs_shape
+        return shape if len(shape) == 3 else None
 
     @property
     def action_space(self) -> Box | Discrete:

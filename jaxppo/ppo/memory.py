@@ -17,6 +17,7 @@ from jaxppo import envs
 from jaxppo.config import Config
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.distributions import ActionDistribution, distribution_for
+from jaxppo.ppo.networks import CONV_FEATURES, CONV_KERNEL, conv_output_size, torso_grid
 
 FLOAT = 4  # bytes
 SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the state
@@ -40,10 +41,18 @@ def available_memory() -> int:
 
 
 def num_params(
-    obs_dim: int, dist: ActionDistribution, hidden: tuple[int, ...], shared: bool
+    obs_dim: int,
+    dist: ActionDistribution,
+    hidden: tuple[int, ...],
+    shared: bool,
+    grid: tuple[int, ...] | None = None,
 ) -> int:
-    """Parameters of the actor-critic (see `ppo.networks`) whose head parameterises `dist`."""
+    """Parameters of the actor-critic (see `ppo.networks`) whose head parameterises `dist`
+    (`grid`: with a CNN torso over that `(H, W, C)` observation)."""
     torso, width = 0, obs_dim
+    if grid is not None:
+        torso = CONV_KERNEL * CONV_KERNEL * grid[2] * CONV_FEATURES + CONV_FEATURES
+        width = conv_output_size(grid)
     for h in hidden:
         torso += width * h + h
         width = h
@@ -51,9 +60,19 @@ def num_params(
     return torso * (1 if shared else 2) + policy + width + 1  # + the value head
 
 
-def _env_sizes(config: Config) -> tuple[int, ActionDistribution]:
+class _EnvSizes(NamedTuple):
+    obs_dim: int
+    dist: ActionDistribution
+    mask: int  # the legal-action mask's size: 0 for an env without masks
+    grid: tuple[int, ...] | None  # a CNN torso's grid
+
+
+def _env_sizes(config: Config) -> _EnvSizes:
     env = envs.make(config.env, **dict(config.env_kwargs))
-    return int(np.prod(env.observation_space.shape)), distribution_for(env.action_space)
+    dist = distribution_for(env.action_space)
+    mask = dist.mask_size if env.has_action_mask and config.action_mask != "off" else 0
+    grid = torso_grid(config.torso, env)
+    return _EnvSizes(int(np.prod(env.observation_space.shape)), dist, mask, grid)
 
 
 class Estimate(NamedTuple):
@@ -85,18 +104,20 @@ def _gib(nbytes: float) -> str:
 def estimate_training(config: Config, num_seeds: int = 1) -> Estimate:
     """The memory a run of `config` with `num_seeds` stacked seeds needs, in bytes (the
     network's head and the rollout's actions and noise sized from the env's distribution)."""
-    obs_dim, dist = _env_sizes(config)
+    obs_dim, dist, mask, grid = _env_sizes(config)
     hidden = tuple(config.hidden_sizes)
-    p = num_params(obs_dim, dist, hidden, config.shared_backbone)
+    p = num_params(obs_dim, dist, hidden, config.shared_backbone, grid)
     params = 8 * p * FLOAT  # params, Adam's two moments, grads, updates, host copy, ...
     action = int(np.prod(dist.action_shape, dtype=int))
     noise = int(np.prod(dist.noise_shape(()), dtype=int))
-    per_sample = 2 * obs_dim + action + noise + 10  # obs, final obs, action, noise, scalars
+    # (a legal-action mask's bools are counted as floats: an estimate errs high)
+    per_sample = 2 * obs_dim + action + noise + mask + 10  # obs, final obs, action, noise, ...
     rollout = config.batch_size * per_sample * FLOAT
-    minibatches = config.num_epochs * config.batch_size * (obs_dim + action + 4) * FLOAT
+    minibatches = config.num_epochs * config.batch_size * (obs_dim + action + mask + 4) * FLOAT
     torsos = 1 if config.shared_backbone else 2
     widest = max(config.minibatch_size, config.num_envs, config.batch_size)  # whole-batch loss
-    activations = 3 * widest * sum(hidden) * torsos * FLOAT
+    conv = 0 if grid is None else conv_output_size(grid)  # the convolution's feature maps
+    activations = 3 * widest * (sum(hidden) + conv) * torsos * FLOAT
     total = int(SAFETY * num_seeds * (params + rollout + minibatches + activations))
     return Estimate(params, rollout, minibatches, activations, total)
 

@@ -8,6 +8,7 @@ network unravels that vector into flax's tree inside `apply`, which XLA compiles
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -17,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from jaxppo.errors import ConfigError
 from jaxppo.ppo.distributions import ActionDistribution, DistParams
 
 _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
@@ -37,12 +39,42 @@ def _dense(features: int, gain: float, name: str) -> nn.Dense:
     )
 
 
+# The convolution a grid observation passes through first: MinAtar's baseline network (Young
+# and Tian 2019), 16 filters of 3 x 3, stride 1, no padding, ReLU, then flattened.
+CONV_FEATURES = 16
+CONV_KERNEL = 3
+
+
+def conv_output_size(grid: tuple[int, ...]) -> int:
+    """Features per observation after the convolution of an `(H, W, C)` grid."""
+    height, width, _ = grid
+    return (height - CONV_KERNEL + 1) * (width - CONV_KERNEL + 1) * CONV_FEATURES
+
+
+def _patches(x: jax.Array, grid: tuple[int, ...]) -> jax.Array:
+    """Every `CONV_KERNEL`-square patch of the grids `x [..., H * W * C]`, `[..., H', W', k *
+    k * C]` (H' = H - k + 1): a convolution with no padding is then one dense layer over the
+    last axis. Written as static slices and one matmul because XLA's CPU convolution (and
+    its gradient) over a few channels is many times slower than the same arithmetic as a
+    dot."""
+    height, width, _ = grid
+    x = x.reshape((*x.shape[:-1], *grid))
+    k = CONV_KERNEL
+    rows, cols = height - k + 1, width - k + 1
+    views = [x[..., i : i + rows, j : j + cols, :] for i in range(k) for j in range(k)]
+    return jnp.concatenate(views, axis=-1)
+
+
 class _Torso(nn.Module):
     hidden_sizes: Sequence[int]
     activation: str
+    grid: tuple[int, ...] | None = None  # (H, W, C): read the observation as that grid first
 
     @nn.compact
     def __call__(self, x):
+        if self.grid is not None:
+            x = nn.relu(_dense(CONV_FEATURES, np.sqrt(2), "conv")(_patches(x, self.grid)))
+            x = x.reshape((*x.shape[:-3], -1))  # [..., H', W', F] -> [..., H' * W' * F]
         act = _ACTIVATIONS[self.activation]
         for i, width in enumerate(self.hidden_sizes):
             x = act(_dense(width, np.sqrt(2), f"hidden_{i}")(x))
@@ -63,16 +95,18 @@ class ActorCritic(nn.Module):
     hidden_sizes: Sequence[int] = (64, 64)
     activation: str = "tanh"
     shared_backbone: bool = True
+    grid: tuple[int, ...] | None = None  # a CNN torso's (H, W, C); None: an MLP alone
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array | None, jax.Array]:
         """Args: obs `[..., obs_dim]`. Returns `(head [..., H], log_std [A] or None, value
         [...])`."""
-        actor_features = _Torso(self.hidden_sizes, self.activation, name="torso")(obs)
+        torso = functools.partial(_Torso, self.hidden_sizes, self.activation, self.grid)
+        actor_features = torso(name="torso")(obs)
         if self.shared_backbone:
             critic_features = actor_features
         else:
-            critic_features = _Torso(self.hidden_sizes, self.activation, name="critic_torso")(obs)
+            critic_features = torso(name="critic_torso")(obs)
         # The Gaussian keeps the names (and so the flat layout) of jaxppo's first network.
         head_name = "policy_mean" if self.log_std_size else "policy_logits"
         head = _dense(self.head_size, 0.01, head_name)(actor_features)
@@ -122,14 +156,20 @@ def make_network(
     hidden_sizes: Sequence[int] = (64, 64),
     activation: str = "tanh",
     shared_backbone: bool = True,
+    grid: tuple[int, ...] | None = None,
 ) -> Network:
-    """Builds the actor-critic for `distribution` and the flat-parameter view of it."""
+    """Builds the actor-critic for `distribution` and the flat-parameter view of it; `grid`
+    `(H, W, C)` puts a convolution over observations `[H * W * C]` before the hidden
+    layers."""
+    if grid is not None and int(np.prod(grid)) != obs_dim:
+        raise ValueError(f"a grid of {grid} is not an observation of {obs_dim}")
     module = ActorCritic(
         distribution.head_size,
         distribution.log_std_size,
         tuple(hidden_sizes),
         activation,
         shared_backbone,
+        None if grid is None else tuple(grid),
     )
     shapes = jax.eval_shape(
         lambda: module.init(jax.random.key(0), jnp.zeros((1, obs_dim), jnp.float32))
@@ -137,6 +177,18 @@ def make_network(
     return Network(
         module=module, obs_dim=obs_dim, distribution=distribution, unravel=_unravel_of(shapes)
     )
+
+
+def torso_grid(torso: str, env) -> tuple[int, ...] | None:
+    """The grid a run's CNN torso reads (`Config.torso`): the env's `observation_grid` for
+    "cnn", and for "auto" when the env has one; None for "mlp". ConfigError (one line) for
+    "cnn" on an env whose observations are a plain vector."""
+    grid = env.observation_grid
+    if torso == "cnn" and grid is None:
+        raise ConfigError(
+            f"torso: cnn reads grid observations; {env.id}'s are a plain vector (torso mlp)"
+        )
+    return None if torso == "mlp" else grid
 
 
 def _unravel_of(shapes) -> Callable[[jax.Array], Any]:

@@ -24,7 +24,7 @@ from jaxppo.ppo.acting import policy_inputs
 from jaxppo.ppo.distributions import distribution_for
 from jaxppo.ppo.gae import gae
 from jaxppo.ppo.losses import Minibatch, ppo_loss
-from jaxppo.ppo.networks import Network, make_network
+from jaxppo.ppo.networks import Network, make_network, torso_grid
 from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
 from jaxppo.ppo.optimizer import grad_steps_per_update, learning_rate, make_optimizer
 from jaxppo.ppo.rollout import EnvCarry, Transition, rollout
@@ -89,6 +89,7 @@ def make_components(config: Config) -> Components:
         hidden_sizes=config.hidden_sizes,
         activation=config.activation,
         shared_backbone=config.shared_backbone,
+        grid=torso_grid(config.torso, env),
     )
     vec_env = envs.VecEnv(env, config.num_envs)
     return Components(config, env, env.default_params, vec_env, network, uses_mask(config, env))

@@ -108,3 +108,9 @@ def test_each_dimension_of_a_factored_action_learns_its_own_choice():
     for sign, wanted in ((-1.0, [2, 0]), (1.0, [2, 1])):
         out = network.apply(state.params, jnp.full((1, 1), sign, jnp.float32))
         assert network.distribution.mode(out.dist)[0].tolist() == wanted
+
+
+def test_a_cnn_torso_learns_where_the_lit_cell_is():
+    config, state, metrics = _trained(probes.GridReward.id, torso="cnn", hidden_sizes=(16,))
+    assert np.asarray(metrics.episode_return)[-10:].mean() > 0.95
+    assert "conv" in make_components(config).network.unravel(state.params)["torso"]

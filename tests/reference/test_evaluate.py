@@ -180,3 +180,23 @@ def test_each_episode_is_stepped_until_it_ends_and_no_further(monkeypatch):
             obs, reward, terminated, truncated, _ = alone.step(int(obs[2] > 0))
             total, done = total + reward, terminated or truncated
         assert total == expected
+
+
+def _greedy_for_two(params, stats, obs, key, mask=None):
+    """Prefers action 2, then 0: the legal one it can, when given a mask."""
+    logits = jnp.broadcast_to(jnp.array([1.0, 0.0, 2.0]), (*obs.shape[:-1], 3))
+    return jnp.argmax(logits if mask is None else jnp.where(mask, logits, -jnp.inf), axis=-1)
+
+
+@pytest.mark.parametrize("host_loop", [False, True])
+def test_a_masked_policy_is_evaluated_under_the_envs_masks(monkeypatch, host_loop):
+    from tests import probes
+
+    probes.registered(monkeypatch)
+    env = envs.make(probes.MaskedReward.id)
+    # Half the starts allow action 2 (pays 1); the other half mask it (taking it pays 5).
+    masked = evaluate_jax(_greedy_for_two, None, None, env, 200, 0, host_loop=host_loop,
+                          masked=True)  # fmt: skip
+    assert set(np.unique(masked.returns)) <= {0.0, 1.0} and masked.returns.mean() > 0.3
+    unmasked = evaluate_jax(_greedy_for_two, None, None, env, 200, 0, host_loop=host_loop)
+    assert 5.0 in unmasked.returns  # without the mask the illegal action is taken
