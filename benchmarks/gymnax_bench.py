@@ -1,12 +1,14 @@
 """gymnax's envs in one jit: jaxppo's gymnax presets against rejax's PPO on the same env.
 
-For each of jaxppo's gymnax presets (`gymnax-catch`, `gymnax-four-rooms`), one whole
-`jaxppo train --preset P` process (compilation cache off) and one whole rejax process with
+For each of jaxppo's gymnax presets (`gymnax-catch`, `gymnax-four-rooms`, `gymnax-breakout`),
+one whole `jaxppo train --preset P` process (compilation cache off) and one whole rejax process with
 the preset's hyperparameters as far as rejax takes them (`jaxppo.harness.peers.rejax_flags`;
 `benchmarks/peers/rejax_ppo.py` lists what it cannot take), on the same env and steps. The
 return is each side's own evaluation after training: jaxppo's `jaxppo eval RUN` (100
 deterministic episodes on jaxppo's env), rejax's own final evaluation (128 stochastic
-episodes): gymnasium has no twin of these envs to play both in.
+episodes): gymnasium has no twin of these envs to play both in. rejax 0.1.3 has no
+convolutional torso, so MinAtar's grids reach its MLPs flattened; for `gymnax-breakout` a third
+row trains jaxppo with `--torso mlp` too, so the table separates the torso from the trainer.
 
     bash benchmarks/peers/setup.sh rejax
     python benchmarks/gymnax_bench.py
@@ -30,7 +32,9 @@ from jaxppo.presets import get_preset
 from jaxppo.system.machine import describe, machine_info
 
 RESULTS = Path(__file__).parent / "results"
-PRESETS = ("gymnax-catch", "gymnax-four-rooms")
+PRESETS = ("gymnax-catch", "gymnax-four-rooms", "gymnax-breakout")
+# The presets whose grids jaxppo reads with a CNN: also trained with `--torso mlp`, as rejax's.
+GRID_PRESETS = ("gymnax-breakout",)
 
 
 def _jaxppo(*args: str) -> str:
@@ -39,16 +43,16 @@ def _jaxppo(*args: str) -> str:
     return subprocess.run(command, capture_output=True, text=True, env=env, check=True).stdout
 
 
-def jaxppo_row(preset: str, work: Path) -> dict:
-    run = work / preset
+def jaxppo_row(preset: str, work: Path, *flags: str) -> dict:
+    run = work / (preset + "".join(flags))
     start = time.perf_counter()
     summary = json.loads(
-        _jaxppo("train", "--preset", preset, "--json", "--no-progress", "--out", str(run))
+        _jaxppo("train", "--preset", preset, *flags, "--json", "--no-progress", "--out", str(run))
     )
     process_s = time.perf_counter() - start
     evaluation = json.loads(_jaxppo("eval", str(run), "--json"))["per_seed"][0]
     return {
-        "system": "jaxppo",
+        "system": " ".join(("jaxppo", *flags)),
         "steps": summary["env_steps"],
         "process_s": process_s,
         "compile_s": summary["compile_s"],
@@ -81,13 +85,16 @@ def main() -> None:
     for preset in PRESETS:
         env = get_preset(preset).config.env
         ours = jaxppo_row(preset, work)
-        theirs = rejax_row(preset, peers)
-        for row in (ours, theirs):
+        group = [ours]
+        if preset in GRID_PRESETS:
+            group.append(jaxppo_row(preset, work, "--torso", "mlp"))
+        group.append(rejax_row(preset, peers))
+        for row in group:
             row.update(preset=preset, env=env)
             if "error" not in row:
                 row["process_vs_jaxppo"] = row["process_s"] / ours["process_s"]
                 row["sps_vs_jaxppo"] = ours["steady_sps"] / row["steady_sps"]
-        rows += [ours, theirs]
+        rows += group
     ok = [r for r in rows if "error" not in r]
     columns = [
         ("env", "env"),

@@ -51,7 +51,7 @@ from jaxppo.reference import twins
 from jaxppo.system.machine import describe, machine_info
 
 RESULTS = Path(__file__).parent / "results"
-SEEDS = 10
+SEEDS = 10  # `--seeds` changes it
 
 
 def timed(cmd: list[str], env: dict) -> tuple[float, str]:
@@ -87,8 +87,8 @@ def train_seeds(preset: str, first: int, run_dir: Path, env: dict) -> tuple[floa
     """Seeds `first` .. `first + SEEDS - 1` of `preset`: `(wall seconds, the run folders)`, one
     folder for them all, or one per seed (two processes at a time) where the preset's backend
     trains one agent per process."""
-    cmd = ["jaxppo", "train", "--preset", preset, "--no-progress"]
-    if get_preset(preset).config.backend_traits().envs_in_state:
+    cmd = ["jaxppo", "train", "--preset", *preset.split(), "--no-progress"]
+    if get_preset(_name(preset)).config.backend_traits().envs_in_state:
         wall, _ = timed([*cmd, "--seed", str(first), "--num-seeds", str(SEEDS),
                          "--out", str(run_dir)], env)  # fmt: skip
         return wall, [run_dir]
@@ -140,7 +140,7 @@ def legality(run_dir: Path, env: dict) -> list[dict]:
 def whole_process(preset: str, run_dir: Path, cache: Path) -> dict:
     """One `jaxppo train --preset P` (seed 0) as a user runs it: wall, compile, steady SPS."""
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(cache)}
-    cmd = ["jaxppo", "train", "--preset", preset, "--out", str(run_dir), "--no-progress"]
+    cmd = ["jaxppo", "train", "--preset", *preset.split(), "--out", str(run_dir), "--no-progress"]
     wall, out = timed(cmd, env)
     summary = out.strip().splitlines()[-1]
     return {
@@ -150,18 +150,27 @@ def whole_process(preset: str, run_dir: Path, cache: Path) -> dict:
     }
 
 
+def _name(spec: str) -> str:
+    """The preset a `--preset` spec names: its first word (the rest are `jaxppo train` flags,
+    e.g. "gymnax-memory-chain --memory none", a variant measured beside the preset)."""
+    return spec.split()[0]
+
+
 def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -> dict:
-    config = get_preset(preset).config
+    config, target = get_preset(_name(preset)).config, get_preset(_name(preset)).target
+    slug = re.sub(r"[^\w.-]+", "_", preset)
     line = envs.make(config.env, **dict(config.env_kwargs)).solved_return
+    if target is not None:
+        line = (target, f"the preset's own promise ({target:g}; the env's line: {line})")
     backend = eval_backend(config.env)
     # The seeds' runs share one cache: their returns are the point, not their compile.
-    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(work / f"cache-{preset}-seeds")}
+    env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(work / f"cache-{slug}-seeds")}
     groups = {"tuned": 0, **({"held_out": SEEDS} if held_out else {})}
     seeds, seeds_wall = {}, {}
     masked = envs.make(config.env, **dict(config.env_kwargs)).has_action_mask
     legal = {}
     for group, first in groups.items():
-        seeds_wall[group], run_dirs = train_seeds(preset, first, work / f"{preset}-{group}", env)
+        seeds_wall[group], run_dirs = train_seeds(preset, first, work / f"{slug}-{group}", env)
         seeds[group] = [row for d in run_dirs for row in score(d, backend, episodes, env)]
         if masked:
             legal[group] = [row for d in run_dirs for row in legality(d, env)]
@@ -169,12 +178,12 @@ def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -
         print(f"{preset} {group} seeds: worst {worst:.1f}", flush=True)
     processes = []
     for k in range(cold):
-        row = whole_process(preset, work / f"{preset}-cold-{k}", work / f"cache-{preset}-{k}")
+        row = whole_process(preset, work / f"{slug}-cold-{k}", work / f"cache-{slug}-{k}")
         processes.append({**row, "cache": "cold"})
         print(f"{preset} cold process {k}: {row['process_s']:.1f} s", flush=True)
-    warm = whole_process(preset, work / f"{preset}-warm", work / f"cache-{preset}-0")
+    warm = whole_process(preset, work / f"{slug}-warm", work / f"cache-{slug}-0")
     processes.append({**warm, "cache": "warm"})
-    (alone,) = score(work / f"{preset}-cold-0", backend, episodes, env)
+    (alone,) = score(work / f"{slug}-cold-0", backend, episodes, env)
     if alone["mean_return"] != seeds["tuned"][0]["mean_return"]:
         raise SystemExit(f"{preset}: seed 0 alone scored {alone['mean_return']} but "
                          f"{seeds['tuned'][0]['mean_return']} beside nine others")  # fmt: skip
@@ -229,7 +238,8 @@ def _seeds_cell(v: dict) -> str:
 def summary_table(results: list[dict], held_out: bool) -> list[str]:
     extra = " seeds 10–19 reaching it (held out) |" if held_out else ""
     lines = [
-        "| preset | env | steps | solved line | seeds 0–9 reaching it | worst seed (± s.e.) | "
+        f"| preset | env | steps | solved line | seeds 0–{SEEDS - 1} reaching it | worst seed "
+        "(± s.e.) | "
         f"IQM |{extra} median (slowest) cold process s | warm s | measured |",
         "|" + " --- |" * (10 + held_out),
     ]
@@ -301,7 +311,7 @@ def header(results: list[dict], episodes: int, cold: int) -> list[str]:
     ]
 
 
-GROUPS = (("tuned", "tab:blue", "seeds 0-9"), ("held_out", "tab:orange", "seeds 10-19 (held out)"))
+GROUPS = (("tuned", "tab:blue", "tuned seeds"), ("held_out", "tab:orange", "held-out seeds"))
 
 
 def plot(results: list[dict], path: Path) -> None:
@@ -342,7 +352,7 @@ def write(results: list[dict], name: str, episodes: int, cold: int) -> str:
     """NAME.md, NAME.json and NAME.png from `results`; returns the Markdown."""
     held_out = any("held_out" in r for r in results)
     lines = [
-        "# Presets on seeds 0–9: deterministic return of every seed, whole-process time",
+        f"# Presets on seeds 0–{SEEDS - 1}: deterministic return of every seed, whole-process time",
         "",
         *header(results, episodes, cold),
         *summary_table(results, held_out),
@@ -354,26 +364,30 @@ def write(results: list[dict], name: str, episodes: int, cold: int) -> str:
     RESULTS.mkdir(exist_ok=True)
     text = "\n".join(lines)
     (RESULTS / f"{name}.md").write_text(text)
-    payload = {"episodes": episodes, "cold": cold, "presets": results}  # each with its machine
+    payload = {"episodes": episodes, "cold": cold, "seeds": SEEDS, "presets": results}
     (RESULTS / f"{name}.json").write_text(json.dumps(payload, indent=1) + "\n")
     plot(results, RESULTS / f"{name}.png")
     return text
 
 
 def main() -> None:
+    global SEEDS
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", action="append", default=[], help="repeat for several")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--cold", type=int, default=3, help="cold whole processes per preset")
     parser.add_argument("--held-out", action="store_true", help="also seeds 10-19")
     parser.add_argument("--name", default="presets_10_seeds", help="results/NAME.*")
+    parser.add_argument("--seeds", type=int, default=SEEDS, help="seeds per group")
     parser.add_argument("--add", action="store_true", help="keep NAME.json's other presets")
     parser.add_argument(
         "--replot", action="store_true", help="measure nothing: NAME.md, .png from NAME.json"
     )
     args = parser.parse_args()
+    SEEDS = args.seeds
     saved = RESULTS / f"{args.name}.json"
     if args.replot:
+        SEEDS = json.loads(saved.read_text()).get("seeds", SEEDS)
         data = json.loads(saved.read_text())
         print(write(data["presets"], args.name, data["episodes"], data.get("cold", args.cold)))
         return

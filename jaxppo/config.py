@@ -13,13 +13,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import numpy as np
 from flax import struct
 
 from jaxppo import envs
+from jaxppo.backend_traits import BACKEND_TRAITS, BACKENDS, BackendTraits  # noqa: F401 (config's names)
 from jaxppo.envs import registered_ids
 from jaxppo.envs.kwargs import normalize_env_kwargs
 from jaxppo.errors import ConfigError
@@ -27,22 +28,6 @@ from jaxppo.errors import ConfigError
 INT32_MAX = 2**31 - 1
 SEED_LAYOUTS = ("map", "vmap")
 ACTIVATIONS = ("tanh", "relu", "gelu", "elu", "silu")
-
-
-class BackendTraits(NamedTuple):
-    """What a training backend is, as far as the layers below the driver must know; the
-    driver's side of each (its program, its refusals) is `training.backends`."""
-
-    envs_in_state: bool  # the run's state carries its envs (else the host holds them)
-    resumable: bool  # a checkpoint restores the whole run, its envs included
-
-
-BACKEND_TRAITS = {
-    "jax": BackendTraits(envs_in_state=True, resumable=True),
-    # gymnasium's vector env lives in the host process: it cannot be checkpointed.
-    "gymnasium": BackendTraits(envs_in_state=False, resumable=False),
-}
-BACKENDS = tuple(BACKEND_TRAITS)  # what `env_backend="auto"` resolves to one of
 
 
 def _field(default: Any, help: str, **kwargs) -> Any:
@@ -85,6 +70,10 @@ class Config:
     torso: str = _field(
         "auto", "cnn: a convolution over grid observations first; auto: cnn for an env "
         "with grid observations (MinAtar's), mlp otherwise", choices=("auto", "mlp", "cnn"),
+    )  # fmt: skip
+    memory: str = _field(
+        "none", "a recurrent cell after the hidden layers (its width the last one's), trained "
+        "on whole rollouts from their stored state", choices=("none", "gru", "lstm"),
     )  # fmt: skip
     action_mask: str = _field(
         "auto", "auto: never take an action the env's legal-action mask forbids (gym: envs: "
@@ -179,18 +168,27 @@ class Config:
         self._validate_env_kwargs()
         self._validate_backend()
         self._validate_budget()
+        self._validate_memory()
         return self
+
+    def _validate_memory(self) -> None:
+        """A recurrent policy trains on whole env sequences through one shared torso."""
+        if self.memory == "none":
+            return
+        needs = None
+        if self.minibatch_size % self.num_steps:
+            needs = f"minibatch_size a multiple of num_steps ({self.num_steps}): whole rollouts"
+        elif not self.shared_backbone:
+            needs = "shared_backbone true: one torso and one cell for actor and critic"
+        elif not self.backend_traits().envs_in_state:
+            needs = "env_backend jax: gymnasium's backend steps its envs outside the program"
+        if needs:
+            raise ConfigError(f"memory={self.memory!r} needs {needs}")
 
     def _validate_sizes(self) -> None:
         """Every count a positive integer, the hidden sizes one or more of them."""
-        for name in (
-            "total_steps",
-            "num_envs",
-            "num_steps",
-            "minibatch_size",
-            "num_epochs",
-            "scan_unroll",
-        ):
+        counts = ("total_steps", "num_envs", "num_steps", "minibatch_size", "num_epochs")
+        for name in (*counts, "scan_unroll"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")

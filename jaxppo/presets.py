@@ -21,6 +21,9 @@ class Preset:
     config: Config
     hparams: HyperParams
     summary: str
+    # The mean return every seed's deterministic policy is promised to reach, where it is not
+    # the env's own solved line (`Environment.solved_return`); None: that line.
+    target: float | None = None
 
 
 # The recipe of the brax presets (see them below). They name brax's `spring` pipeline, the
@@ -181,6 +184,40 @@ PRESETS: dict[str, Preset] = {
         ),
         HyperParams(lr=2.5e-3, gamma=0.99, ent_coef=0.01),
         "reach FourRooms' goal (gymnax misc) every episode, return 1",
+    ),
+    # CartPole without its velocities: a GRU infers them from the positions and angles it
+    # has seen. The cartpole preset's layout, with rollouts of whole 32-step windows.
+    "stateless-cartpole": Preset(
+        Config(
+            env="StatelessCartPole-v1",
+            total_steps=600_000,
+            num_envs=16,
+            num_steps=32,
+            minibatch_size=128,
+            num_epochs=8,
+            anneal_lr=True,
+            memory="gru",
+        ),
+        HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.01),
+        "balance CartPole-v1 seeing only position and angle, with a GRU (threshold 475)",
+    ),
+    # bsuite's MemoryChain (gymnax) with a 10-step memory: the context bit is shown at the
+    # start and asked for 10 steps later; without memory a policy can only guess (return 0).
+    "gymnax-memory-chain": Preset(
+        Config(
+            env="gymnax:MemoryChain-bsuite",
+            env_kwargs={"memory_length": 10},
+            total_steps=200_000,
+            num_envs=32,
+            num_steps=32,
+            minibatch_size=256,
+            num_epochs=4,
+            anneal_lr=True,
+            memory="gru",
+        ),
+        HyperParams(lr=1e-3, gamma=0.99, ent_coef=0.01),
+        "remember bsuite MemoryChain's context bit for 10 steps with a GRU (gymnax), return 1",
+        target=0.9,  # gymnax-blines' 0.1 is what guessing gets
     ),
     # MinAtar's Breakout (gymnax): 10 x 10 x 4 grids, read by the CNN torso (torso "auto"
     # picks it for a grid); a budget this CPU trains five seeds of in minutes.

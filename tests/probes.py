@@ -201,6 +201,27 @@ class FactoredReward(_Probe):
         return self._end(state, reward, True)
 
 
+@dataclasses.dataclass(frozen=True)
+class RecallReward(_Probe):
+    """Two steps: step 0 shows -1 or +1 (a coin flip) and pays nothing whatever is done;
+    step 1 shows 0 and pays 1 for action 1 if the coin was +1, for action 0 if it was -1.
+    Step 1's observation is the same after either coin, so only a policy that remembers step
+    0 can do better than half (best return 1; without memory 0.5)."""
+
+    id: str = "probe/RecallReward"
+
+    def reset(self, key, params):
+        coin = jnp.where(jax.random.bernoulli(key), 1.0, -1.0)
+        state = _state(0, coin, (coin > 0).astype(jnp.int32))
+        return state.obs, state
+
+    def step(self, key, state, action, params):
+        first = state.time == 0
+        reward = jnp.where(first, 0.0, (action == state.first_action).astype(jnp.float32))
+        after = _state(state.time + 1, 0.0, state.first_action)
+        return self._end(after, reward, ~first)
+
+
 @struct.dataclass
 class GridState:
     grid: jax.Array  # [4 * 4 * 1] float32: one lit cell
@@ -255,6 +276,7 @@ PROBES = (
     MaskedReward,
     FactoredReward,
     GridReward,
+    RecallReward,
 )
 
 

@@ -18,6 +18,7 @@ RANKS = {
     "system": 0,
     "envs": 1,
     "config": 2,
+    "backend_traits": 2,
     "config_files": 2,
     "presets": 2,
     "ppo": 3,

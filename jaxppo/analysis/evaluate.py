@@ -27,6 +27,7 @@ from jaxppo.reference.evaluate import (
     batches,
     check_starts,
     evaluate_gymnasium,
+    masks_for,
     take,
 )
 from jaxppo.store.spec import combo_text
@@ -92,34 +93,39 @@ def _step(env, env_params, keys: BatchKeys, state, action, t):
     return jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, state, action, env_params)
 
 
-def masks_for(mask) -> tuple:
-    """The trailing arguments of an `act` call: `(mask,)`, or none when unmasked (so an `act`
-    of four arguments, written before masks, still evaluates)."""
-    return () if mask is None else (mask,)
-
-
 def _mask(env, env_params, state, masked: bool):
     """The legal actions `[n, M]` of a batch of states when the policy acts under masks."""
     return jax.vmap(env.action_mask, in_axes=(0, None))(state, env_params) if masked else None
 
 
-def _fused_batch(act, env, horizon, masked, params, stats, env_params, keys, n, starts):
+def acted(act, params, stats, obs, key, mask, memory):
+    """`(action, memory)` of one `act` call: a recurrent act (`memory`, `[n, S]`, not None)
+    returns its new state; any other takes the mask only when there is one (so an `act` of
+    four arguments, written before masks, still evaluates)."""
+    if memory is not None:
+        return act(params, stats, obs, key, mask, memory)
+    return act(params, stats, obs, key, *masks_for(mask)), None
+
+
+def _fused_batch(act, env, horizon, masked, memory_size, params, stats, env_params, keys, n,
+                 starts):  # fmt: skip
     """One batch's returns `[n]`: the policy and the env fused into one scan of `horizon`."""
     obs, state = _start(env, env_params, keys, n, starts)
 
     def body(carry, t):
-        obs, state, total, alive = carry
+        obs, state, memory, total, alive = carry
         mask = _mask(env, env_params, state, masked)
-        action = act(params, stats, obs, act_key(keys, t), *masks_for(mask))
+        action, memory = acted(act, params, stats, obs, act_key(keys, t), mask, memory)
         obs, state, reward, terminated, truncated, _ = _step(
             env, env_params, keys, state, action, t
         )
         total = total + jnp.where(alive, reward, 0.0)
         alive = alive & ~(terminated | truncated)
-        return (obs, state, total, alive), None
+        return (obs, state, memory, total, alive), None
 
-    init = (obs, state, jnp.zeros((n,), float_dtype()), jnp.ones((n,), bool))
-    (_, _, total, _), _ = jax.lax.scan(body, init, jnp.arange(horizon))
+    memory = jnp.zeros((n, memory_size), jnp.float32) if memory_size else None
+    init = (obs, state, memory, jnp.zeros((n,), float_dtype()), jnp.ones((n,), bool))
+    (*_, total, _), _ = jax.lax.scan(body, init, jnp.arange(horizon))
     return total
 
 
@@ -136,9 +142,12 @@ def evaluate_jax(
     host_loop: bool = False,
     batch_size: int = EVAL_BATCH,
     masked: bool = False,
+    memory_size: int = 0,
 ) -> EvalResult:
     """Runs `episodes` whole episodes in jaxppo's env, `batch_size` at a time (vmapped);
-    `masked`: the policy acts under the env's `action_mask`, as it trained.
+    `masked`: the policy acts under the env's `action_mask`, as it trained; `memory_size` S
+    > 0: `act` is recurrent (`ppo.acting.make_recurrent_act`), its state carried through each
+    episode from zeros.
 
     Each episode runs until it terminates or reaches `env_params.max_episode_steps` (the
     env's own limit); the return counts the rewards up to that step.
@@ -157,7 +166,10 @@ def evaluate_jax(
     env_params = env.default_params if env_params is None else env_params
     horizon = int(env_params.max_episode_steps)
     starts = check_starts(episodes, start_states)
-    fused = jax.jit(functools.partial(_fused_batch, act, env, horizon, masked), static_argnames="n")
+    fused = jax.jit(
+        functools.partial(_fused_batch, act, env, horizon, masked, memory_size),
+        static_argnames="n",
+    )
     act_c = jax.jit(act)
     start_c = jax.jit(functools.partial(_start, env), static_argnames="n")
     step_c = jax.jit(functools.partial(_step, env))
@@ -172,9 +184,10 @@ def evaluate_jax(
             continue
         obs, state = start_c(env_params, keys, n=n, starts=rows)
         total, alive = np.zeros(n), np.ones(n, bool)
+        memory = jnp.zeros((n, memory_size), jnp.float32) if memory_size else None
         for t in range(horizon):
             mask = mask_c(env_params, state) if masked else None
-            action = act_c(params, stats, obs, act_key(keys, t), *masks_for(mask))
+            action, memory = acted(act_c, params, stats, obs, act_key(keys, t), mask, memory)
             obs, state, reward, terminated, truncated, _ = step_c(
                 env_params, keys, state, action, t
             )
@@ -312,6 +325,7 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
                 episodes,
                 seed,
                 masked=parts.masked,
+                memory_size=parts.network.state_size,
             )
         else:
             result = evaluate_gymnasium(
@@ -323,6 +337,7 @@ def evaluate_run(run, episodes: int, seed: int, backend: str = "jax", stochastic
                 seed,
                 config.env_kwargs,
                 masked=parts.masked,
+                memory_size=parts.network.state_size,
             )
         results.append(result)
     seeds = tuple(m.seed for m in run.spec.members)

@@ -12,7 +12,7 @@ import numpy as np
 from jaxppo import envs
 from jaxppo.config import Config
 from jaxppo.errors import RunFolderError
-from jaxppo.ppo.acting import make_act
+from jaxppo.ppo.acting import policy_act
 from jaxppo.ppo.memory import check_training_fits
 from jaxppo.ppo.seeding import key_from_seed
 from jaxppo.ppo.update import TrainState, acting_stats, make_components
@@ -32,7 +32,9 @@ class Policy:
     MultiDiscrete env `[D]` or `[N, D]` in the space's dtype (int64, or MultiBinary's int8).
     `stochastic=True` samples instead. `policy(obs, mask)` takes only the actions the legal-
     action mask `[M]` or `[N, M]` allows (gymnasium's `info["action_mask"]`), as a run that
-    trained under masks did; `self.masked` says whether it did.
+    trained under masks did; `self.masked` says whether it did. A policy with memory carries
+    its recurrent state from call to call (one per row of a batch): `policy.reset()` when an
+    episode starts.
     """
 
     def __init__(self, config: Config, state: TrainState, stochastic: bool = False, seed: int = 0):
@@ -42,16 +44,24 @@ class Policy:
         self.obs_stats = acting_stats(config, state)
         self.observation_space = parts.env.observation_space
         self.action_space = parts.env.action_space
-        self.act_fn = jax.jit(make_act(parts.network, stochastic))
-        # `act_fn(params, stats, obs, key, mask) -> action`: the compiled policy, for evaluators.
+        self.act_fn = jax.jit(policy_act(parts.network, stochastic))
+        # `act_fn(params, stats, obs, key, mask) -> action`: the compiled policy, for evaluators
+        # (with memory, `act_fn(..., mask, memory) -> (action, memory)`).
         self.masked = parts.masked
         self._mask_size = parts.network.distribution.mask_size
+        self.memory_size = parts.network.state_size
+        self.memory = None  # a recurrent policy's state, carried from call to call
         self._key = key_from_seed(seed)
 
     def act(self, obs: jax.Array, key: jax.Array | None = None, mask=None) -> jax.Array:
-        """The jittable form: JAX arrays in and out."""
+        """The jittable form: JAX arrays in and out (a recurrent policy's: see `act_fn`)."""
         key = self._key if key is None else key
         return self.act_fn(self.params, self.obs_stats, obs, key, mask)
+
+    def reset(self) -> None:
+        """Forgets a recurrent policy's state: call it when an episode starts (a policy
+        without memory has none to forget)."""
+        self.memory = None
 
     def _checked_mask(self, mask, obs: np.ndarray):
         if mask is None:
@@ -71,7 +81,14 @@ class Policy:
             )
         self._key, sub = jax.random.split(self._key)
         mask = self._checked_mask(mask, obs)
-        action = self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub, mask)
+        if self.memory_size:
+            if self.memory is None or self.memory.shape[:-1] != obs.shape[:-1]:
+                self.memory = jnp.zeros((*obs.shape[:-1], self.memory_size), jnp.float32)
+            action, self.memory = self.act_fn(
+                self.params, self.obs_stats, jnp.asarray(obs), sub, mask, self.memory
+            )
+        else:
+            action = self.act_fn(self.params, self.obs_stats, jnp.asarray(obs), sub, mask)
         action = np.asarray(action)
         if isinstance(self.action_space, envs.Discrete):
             action = action.astype(np.int64)

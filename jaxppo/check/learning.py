@@ -122,7 +122,9 @@ def train_seed(config: Config, hparams: HyperParams, seed: int, root: Path, eval
     result = train(config, hparams, seed=seed, out_dir=root / f"seed-{seed}", progress=False)
     curve = (result.metrics["env_steps"][0], result.metrics["episode_return"][0])
     policy = parity.policy_functions(str(result.run_dir))
-    final = evaluate_gymnasium(*policy, config.env, eval_eps, 10_000, config.env_kwargs)
+    final = evaluate_gymnasium(
+        *policy.args, config.env, eval_eps, 10_000, config.env_kwargs, **policy.options
+    )
     return SeedResult(result.run_dir, curve, final.mean)
 
 

@@ -13,6 +13,7 @@ parameters on both sides: jaxppo's `envs.make(env_id, **env_kwargs)` and gymnasi
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
@@ -290,6 +291,17 @@ class PolicyUnderTest(NamedTuple):
     act: ActFn  # act(params, stats, obs [N, O], key) -> env action [N, ...] (`make_act`)
     params: Any
     stats: Any
+    memory_size: int = 0  # S > 0: `act` is recurrent (`make_recurrent_act`)
+
+    @property
+    def args(self) -> tuple:
+        """The evaluators' first three arguments."""
+        return self.act, self.params, self.stats
+
+    @property
+    def options(self) -> dict:
+        """The evaluators' keyword arguments for this policy."""
+        return {"memory_size": self.memory_size}
 
 
 def evaluation_parity(
@@ -315,16 +327,17 @@ def evaluation_parity(
     starts = {"start_states": env.state_from(values, env.default_params)}
     # (a) calls the compiled policy once per step from Python on both sides, on batches of the
     # same shape, so identical observations get bit-identical actions.
-    ours = evaluate_jax(
-        *policy, env, num_injected, seed, env_params=params, host_loop=True, **starts
-    ).returns
-    ref = evaluate_gymnasium(*policy, env_id, num_injected, seed, env_kwargs, **starts).returns
+    options = policy.options
+    on_ours = functools.partial(evaluate_jax, *policy.args, env, env_params=params, **options)
+    on_ref = functools.partial(evaluate_gymnasium, *policy.args, env_id, **options)
+    ours = on_ours(num_injected, seed, host_loop=True, **starts).returns
+    ref = on_ref(num_injected, seed, env_kwargs, **starts).returns
     max_diff = float(np.max(np.abs(ours - ref)))
     tol = 1e-9 if _x64() else 1e-3
     agree = int(np.sum(np.abs(ours - ref) <= tol))
     needed = 1.0 if _x64() else twin.float32_same_returns
-    own_ours = evaluate_jax(*policy, env, num_episodes, seed + 1, env_params=params).returns
-    own_ref = evaluate_gymnasium(*policy, env_id, num_episodes, seed + 1, env_kwargs).returns
+    own_ours = on_ours(num_episodes, seed + 1).returns
+    own_ref = on_ref(num_episodes, seed + 1, env_kwargs).returns
     ks = stats.ks_2samp(own_ours, own_ref)
     means = welch(own_ours, own_ref, 0.99)
     diff = float(own_ours.mean() - own_ref.mean())
@@ -361,4 +374,4 @@ def policy_functions(run_dir: str) -> PolicyUnderTest:
     from jaxppo.analysis.policy import load_policy
 
     policy = load_policy(run_dir)
-    return PolicyUnderTest(policy.act_fn, policy.params, policy.obs_stats)
+    return PolicyUnderTest(policy.act_fn, policy.params, policy.obs_stats, policy.memory_size)

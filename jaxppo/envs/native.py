@@ -16,6 +16,7 @@ from jaxppo.envs.cartpole import CartPole
 from jaxppo.envs.environment import Environment
 from jaxppo.envs.mountain_car import MountainCar, MountainCarContinuous
 from jaxppo.envs.pendulum import Pendulum
+from jaxppo.envs.stateless_cartpole import StatelessCartPole
 
 
 class NativeEnv(NamedTuple):
@@ -40,4 +41,5 @@ NATIVE_ENVS = (
     NativeEnv(
         MountainCarContinuous, "mountain_car.MountainCarContinuousTwin", "mountain-car-continuous"
     ),
+    NativeEnv(StatelessCartPole, "stateless_cartpole.StatelessCartPoleTwin", "stateless-cartpole"),
 )

@@ -111,22 +111,25 @@ def jaxppo_steps_per_second(
     return num_envs * num_steps / _time_best(lambda: run(jax.random.key(0)), repeats)
 
 
-def gymnax_problem() -> str | None:
-    """Why gymnax's column is empty (None when gymnax imports)."""
+def gymnax_problem(env_id: str | None = None) -> str | None:
+    """Why gymnax's column is empty (None when gymnax imports and has `env_id`)."""
     try:
-        import gymnax  # noqa: F401
+        import gymnax
     except ImportError as e:
         return f"gymnax is not installed (pip install -e '.[bench]'): {e}"
     except Exception as e:  # an import that fails on this jax, say
         return f"gymnax does not import here ({type(e).__name__}: {e})"
+    if env_id is not None and env_id not in gymnax.registered_envs:
+        return f"gymnax has no {env_id}"
     return None
 
 
 def gymnax_steps_per_second(
     num_envs: int, num_steps: int, repeats: int = 3, env_id: str = DEFAULT_ENV
 ) -> float | None:
-    """gymnax's `env_id` in the same loop; None when gymnax is not installed."""
-    if gymnax_problem() is not None:
+    """gymnax's `env_id` in the same loop; None when gymnax is not installed or has no
+    such env."""
+    if gymnax_problem(env_id) is not None:
         return None
     import gymnax
 
@@ -178,9 +181,9 @@ def env_only_rows(
     num_envs_list, jax_steps: int, gym_steps: int, ids: tuple[str, ...] = (DEFAULT_ENV,)
 ) -> list[dict]:
     """One row per (env id, num_envs): jaxppo's, gymnax's and gymnasium's steps per second."""
-    problem = gymnax_problem()
     rows = []
     for env_id in ids:
+        problem = gymnax_problem(env_id)
         mode = gymnasium_vector_mode(env_id)
         for n in num_envs_list:
             # Fewer loop iterations for wide batches keep each measurement near the same

@@ -74,3 +74,27 @@ def make_act(network: Network, stochastic: bool = False) -> ActFn:
         return dist.to_env(action)
 
     return act
+
+
+def make_recurrent_act(network: Network, stochastic: bool = False):
+    """`make_act` for a network with memory: `act(params, stats, obs [..., O], key, mask,
+    memory [..., S]) -> (action, new memory)`; the caller carries `memory` from step to step,
+    starting each episode from `network.initial_state` (mask None: every action legal)."""
+    dist = network.distribution
+
+    def act(params, stats, obs, key, mask, memory):
+        obs = obs.astype(jnp.float32)
+        out, memory = network.step(params, memory, policy_inputs(stats, obs), mask)
+        if stochastic:
+            action = dist.sample(out.dist, dist.draw_noise(key, obs.shape[:-1]))
+        else:
+            action = dist.mode(out.dist)
+        return dist.to_env(action), memory
+
+    return act
+
+
+def policy_act(network: Network, stochastic: bool = False):
+    """The act function a trained policy is evaluated with: `make_recurrent_act` for a
+    network with memory, `make_act` otherwise."""
+    return (make_recurrent_act if network.recurrent else make_act)(network, stochastic)

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 
 from jaxppo.config import HyperParams
 from jaxppo.ppo.networks import Network
+from jaxppo.ppo.recurrent import unroll
 
 
 class Minibatch(NamedTuple):
@@ -20,6 +21,9 @@ class Minibatch(NamedTuple):
     advantage: jax.Array  # [N] GAE advantages (not yet normalised)
     target: jax.Array  # [N] value targets
     action_mask: jax.Array | None = None  # [N, M] bool, the legal actions the rollout saw
+    # With memory (`ppo.minibatches`) the fields above are `[T, b, ...]`, whole sequences:
+    memory: jax.Array | None = None  # [b, S] each sequence's state at its first step
+    first: jax.Array | None = None  # [T, b] bool: an episode starts at step t
 
 
 class LossTerms(NamedTuple):
@@ -54,7 +58,10 @@ def ppo_loss(
     Returns `(loss [], LossTerms)`; differentiate with `has_aux=True`.
     """
     # The rollout's masks: the new policy's log-probs are over the actions it could draw.
-    out = network.apply(params, batch.obs, batch.action_mask)
+    if batch.memory is None:
+        out = network.apply(params, batch.obs, batch.action_mask)
+    else:  # replayed through each sequence from its stored state; every term is a mean
+        out = unroll(network, params, batch.memory, batch.obs, batch.first, batch.action_mask)
     dist = network.distribution
     log_prob = dist.log_prob(out.dist, batch.action)
     log_ratio = log_prob - batch.log_prob

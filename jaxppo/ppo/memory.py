@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import envs
@@ -18,6 +20,7 @@ from jaxppo.config import Config
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.distributions import ActionDistribution, distribution_for
 from jaxppo.ppo.networks import CONV_FEATURES, CONV_KERNEL, conv_output_size, torso_grid
+from jaxppo.ppo.recurrent import MemoryCell, state_size
 
 FLOAT = 4  # bytes
 SAFETY = 2.0  # XLA temporaries, donation double-buffering, host copies of the state
@@ -46,18 +49,32 @@ def num_params(
     hidden: tuple[int, ...],
     shared: bool,
     grid: tuple[int, ...] | None = None,
+    memory: str = "none",
 ) -> int:
     """Parameters of the actor-critic (see `ppo.networks`) whose head parameterises `dist`
-    (`grid`: with a CNN torso over that `(H, W, C)` observation)."""
+    (`grid`: with a CNN torso over that `(H, W, C)` observation; `memory`: with that cell)."""
     torso, width = 0, obs_dim
     if grid is not None:
         torso = CONV_KERNEL * CONV_KERNEL * grid[2] * CONV_FEATURES + CONV_FEATURES
         width = conv_output_size(grid)
+    cell = cell_params(memory, hidden[-1])
     for h in hidden:
         torso += width * h + h
         width = h
     policy = width * dist.head_size + dist.head_size + dist.log_std_size
-    return torso * (1 if shared else 2) + policy + width + 1  # + the value head
+    return torso * (1 if shared else 2) + cell + policy + width + 1  # + the value head
+
+
+def cell_params(memory: str, width: int) -> int:
+    """Parameters of a `memory` cell over `width` features (0 for "none"), counted from the
+    cell's own shapes (traced abstractly: nothing is allocated)."""
+    if memory == "none":
+        return 0
+    state = jnp.zeros((1, state_size(memory, width)))
+    shapes = jax.eval_shape(
+        MemoryCell(memory, width).init, jax.random.key(0), state, jnp.zeros((1, width))
+    )
+    return sum(int(np.prod(x.shape)) for x in jax.tree_util.tree_leaves(shapes))
 
 
 class _EnvSizes(NamedTuple):
@@ -106,18 +123,21 @@ def estimate_training(config: Config, num_seeds: int = 1) -> Estimate:
     network's head and the rollout's actions and noise sized from the env's distribution)."""
     obs_dim, dist, mask, grid = _env_sizes(config)
     hidden = tuple(config.hidden_sizes)
-    p = num_params(obs_dim, dist, hidden, config.shared_backbone, grid)
+    p = num_params(obs_dim, dist, hidden, config.shared_backbone, grid, config.memory)
+    recurrent = state_size(config.memory, hidden[-1])  # S per env, and its gates per sample
     params = 8 * p * FLOAT  # params, Adam's two moments, grads, updates, host copy, ...
     action = int(np.prod(dist.action_shape, dtype=int))
     noise = int(np.prod(dist.noise_shape(()), dtype=int))
     # (a legal-action mask's bools are counted as floats: an estimate errs high)
     per_sample = 2 * obs_dim + action + noise + mask + 10  # obs, final obs, action, noise, ...
-    rollout = config.batch_size * per_sample * FLOAT
+    rollout = (
+        config.batch_size * (per_sample + bool(recurrent)) + config.num_envs * recurrent
+    ) * FLOAT
     minibatches = config.num_epochs * config.batch_size * (obs_dim + action + mask + 4) * FLOAT
     torsos = 1 if config.shared_backbone else 2
     widest = max(config.minibatch_size, config.num_envs, config.batch_size)  # whole-batch loss
     conv = 0 if grid is None else conv_output_size(grid)  # the convolution's feature maps
-    activations = 3 * widest * (sum(hidden) + conv) * torsos * FLOAT
+    activations = 3 * widest * (sum(hidden) + conv + 4 * recurrent) * torsos * FLOAT
     total = int(SAFETY * num_seeds * (params + rollout + minibatches + activations))
     return Estimate(params, rollout, minibatches, activations, total)
 

@@ -20,6 +20,7 @@ from jax.flatten_util import ravel_pytree
 
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.distributions import ActionDistribution, DistParams
+from jaxppo.ppo.recurrent import MemoryCell, state_size
 
 _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "tanh": jnp.tanh,
@@ -96,13 +97,17 @@ class ActorCritic(nn.Module):
     activation: str = "tanh"
     shared_backbone: bool = True
     grid: tuple[int, ...] | None = None  # a CNN torso's (H, W, C); None: an MLP alone
+    memory: str = "none"  # "gru" or "lstm": a recurrent cell after the (shared) torso
 
     @nn.compact
-    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array | None, jax.Array]:
-        """Args: obs `[..., obs_dim]`. Returns `(head [..., H], log_std [A] or None, value
-        [...])`."""
+    def __call__(self, obs: jax.Array, state: jax.Array | None = None):
+        """Args: obs `[..., obs_dim]`; state `[..., S]`, a recurrent cell's (None without one).
+        Returns `(head [..., H], log_std [A] or None, value [...], new state or None)`."""
         torso = functools.partial(_Torso, self.hidden_sizes, self.activation, self.grid)
         actor_features = torso(name="torso")(obs)
+        if self.memory != "none":
+            cell = MemoryCell(self.memory, self.hidden_sizes[-1], name="memory")
+            actor_features, state = cell(state, actor_features)
         if self.shared_backbone:
             critic_features = actor_features
         else:
@@ -114,7 +119,7 @@ class ActorCritic(nn.Module):
         if self.log_std_size:
             log_std = self.param("log_std", nn.initializers.zeros, (self.log_std_size,))
         value = _dense(1, 1.0, "value")(critic_features)[..., 0]
-        return head, log_std, value
+        return head, log_std, value, state
 
 
 class NetworkOutput(NamedTuple):
@@ -132,22 +137,47 @@ class Network:
     distribution: ActionDistribution
     unravel: Callable[[jax.Array], dict]
 
+    @property
+    def state_size(self) -> int:
+        """S, the width of the recurrent state (0 for a network without memory)."""
+        return state_size(self.module.memory, self.module.hidden_sizes[-1])
+
+    @property
+    def recurrent(self) -> bool:
+        return self.state_size > 0
+
+    def initial_state(self, batch: tuple[int, ...]) -> jax.Array | None:
+        """The state an episode starts from, zeros `[*batch, S]` (None without memory)."""
+        return jnp.zeros((*batch, self.state_size), jnp.float32) if self.recurrent else None
+
     def init(self, key: jax.Array) -> jax.Array:
-        variables = self.module.init(key, jnp.zeros((1, self.obs_dim), jnp.float32))
+        obs = jnp.zeros((1, self.obs_dim), jnp.float32)
+        variables = self.module.init(key, obs, self.initial_state((1,)))
         flat, _ = ravel_pytree(variables["params"])
         return flat
+
+    def step(
+        self,
+        flat_params: jax.Array,
+        state: jax.Array | None,
+        obs: jax.Array,
+        mask: jax.Array | None = None,
+    ) -> tuple[NetworkOutput, jax.Array | None]:
+        """One step: `(NetworkOutput [...], new state [..., S] or None)` for obs `[..., O]`
+        and the recurrent `state [..., S]` (None without memory); mask `[..., M]` bool, the
+        legal actions (None: all), comes back applied (`ActionDistribution.masked`)."""
+        params = self.unravel(flat_params)
+        head, log_std, value, state = self.module.apply({"params": params}, obs, state)
+        dist = DistParams(head, log_std)
+        if mask is not None:
+            dist = self.distribution.masked(dist, mask)
+        return NetworkOutput(dist, value), state
 
     def apply(
         self, flat_params: jax.Array, obs: jax.Array, mask: jax.Array | None = None
     ) -> NetworkOutput:
-        """Args: obs `[..., O]`; mask `[..., M]` bool, the legal actions (None: all). The
-        distribution's parameters come back masked (`ActionDistribution.masked`)."""
-        params = self.unravel(flat_params)
-        head, log_std, value = self.module.apply({"params": params}, obs)
-        dist = DistParams(head, log_std)
-        if mask is not None:
-            dist = self.distribution.masked(dist, mask)
-        return NetworkOutput(dist, value)
+        """`step` of a network without memory: `NetworkOutput [...]` for obs `[..., O]`."""
+        return self.step(flat_params, None, obs, mask)[0]
 
 
 def make_network(
@@ -157,10 +187,11 @@ def make_network(
     activation: str = "tanh",
     shared_backbone: bool = True,
     grid: tuple[int, ...] | None = None,
+    memory: str = "none",
 ) -> Network:
     """Builds the actor-critic for `distribution` and the flat-parameter view of it; `grid`
     `(H, W, C)` puts a convolution over observations `[H * W * C]` before the hidden
-    layers."""
+    layers; `memory` "gru" or "lstm" a recurrent cell after them (`ppo.recurrent`)."""
     if grid is not None and int(np.prod(grid)) != obs_dim:
         raise ValueError(f"a grid of {grid} is not an observation of {obs_dim}")
     module = ActorCritic(
@@ -170,9 +201,12 @@ def make_network(
         activation,
         shared_backbone,
         None if grid is None else tuple(grid),
+        memory,
     )
+    width = state_size(memory, tuple(hidden_sizes)[-1])
+    state = jnp.zeros((1, width), jnp.float32) if width else None
     shapes = jax.eval_shape(
-        lambda: module.init(jax.random.key(0), jnp.zeros((1, obs_dim), jnp.float32))
+        lambda: module.init(jax.random.key(0), jnp.zeros((1, obs_dim), jnp.float32), state)
     )
     return Network(
         module=module, obs_dim=obs_dim, distribution=distribution, unravel=_unravel_of(shapes)

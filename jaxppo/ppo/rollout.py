@@ -9,10 +9,11 @@ import jax
 import jax.numpy as jnp
 
 from jaxppo.envs import VecEnv
-from jaxppo.ppo.acting import sample_action
+from jaxppo.ppo.acting import policy_inputs, sample_action
 from jaxppo.ppo.distributions import ActionDistribution
 from jaxppo.ppo.networks import Network
 from jaxppo.ppo.normalization import RunningStats
+from jaxppo.ppo.recurrent import reset_where
 
 
 class Transition(NamedTuple):
@@ -28,6 +29,8 @@ class Transition(NamedTuple):
     final_obs: jax.Array  # [B, O] raw observation the step reached (before any auto-reset)
     episode_return: jax.Array  # [B] undiscounted return of the episode that ended here, else 0
     action_mask: jax.Array | None = None  # [B, M] bool legal actions at obs (None: unmasked)
+    # With memory: V(final_obs) from the state the step left (before an ended episode's reset).
+    final_value: jax.Array | None = None  # [B]
 
 
 class EnvCarry(NamedTuple):
@@ -36,6 +39,7 @@ class EnvCarry(NamedTuple):
     env_state: Any  # batched env state, leaves [B]
     obs: jax.Array  # [B, O] current raw observations
     episode_return: jax.Array  # [B] return accumulated in the running episodes
+    memory: jax.Array | None = None  # [B, S] the policy's recurrent state (None: no memory)
 
 
 def empty_transition(
@@ -45,10 +49,12 @@ def empty_transition(
     distribution: ActionDistribution,
     zeros=jnp.zeros,
     masked: bool = False,
+    recurrent: bool = False,
 ) -> Transition:
     """Zeros shaped and typed like one rollout, leaves `[T, B, ...]` (e.g. to compile `learn`
     ahead of time without collecting a rollout); `zeros=np.zeros` gives host buffers to fill
-    in place, one array per leaf; `masked`: with an action mask `[T, B, M]`."""
+    in place, one array per leaf; `masked`: with an action mask `[T, B, M]`; `recurrent`: with
+    the final observations' values `[T, B]`."""
     batch = (num_steps, num_envs)
     obs = batch + tuple(obs_shape)
     return Transition(
@@ -62,13 +68,21 @@ def empty_transition(
         final_obs=zeros(obs, jnp.float32),
         episode_return=zeros(batch, jnp.float32),
         action_mask=zeros(batch + (distribution.mask_size,), bool) if masked else None,
+        final_value=zeros(batch, jnp.float32) if recurrent else None,
     )
 
 
 def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, params, stats, masked):
     noise, key = inputs
     mask = vec_env.action_mask(carry.env_state, env_params) if masked else None
-    action, log_prob, value = sample_action(network, params, stats, carry.obs, noise, mask)
+    memory = None
+    if network.recurrent:
+        dist = network.distribution
+        out, memory = network.step(params, carry.memory, policy_inputs(stats, carry.obs), mask)
+        action = dist.sample(out.dist, noise)
+        log_prob, value = dist.log_prob(out.dist, action), out.value
+    else:
+        action, log_prob, value = sample_action(network, params, stats, carry.obs, noise, mask)
     next_obs, env_state, reward, terminated, truncated, info = vec_env.step(
         key, carry.env_state, network.distribution.to_env(action), env_params
     )
@@ -87,7 +101,11 @@ def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, para
         episode_return=jnp.where(done, running, 0.0),
         action_mask=mask,
     )
-    next_carry = EnvCarry(env_state, next_obs, jnp.where(done, 0.0, running))
+    if memory is not None:  # the value a truncation bootstraps from, then a fresh state
+        final = policy_inputs(stats, info.final_obs)
+        transition = transition._replace(final_value=network.step(params, memory, final)[0].value)
+        memory = reset_where(done, memory)
+    next_carry = EnvCarry(env_state, next_obs, jnp.where(done, 0.0, running), memory)
     return next_carry, transition
 
 

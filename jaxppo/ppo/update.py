@@ -24,6 +24,7 @@ from jaxppo.ppo.acting import policy_inputs
 from jaxppo.ppo.distributions import distribution_for
 from jaxppo.ppo.gae import gae
 from jaxppo.ppo.losses import Minibatch, ppo_loss
+from jaxppo.ppo.minibatches import epoch_minibatches, rollout_samples
 from jaxppo.ppo.networks import Network, make_network, torso_grid
 from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
 from jaxppo.ppo.optimizer import grad_steps_per_update, learning_rate, make_optimizer
@@ -90,6 +91,7 @@ def make_components(config: Config) -> Components:
         activation=config.activation,
         shared_backbone=config.shared_backbone,
         grid=torso_grid(config.torso, env),
+        memory=config.memory,
     )
     vec_env = envs.VecEnv(env, config.num_envs)
     return Components(config, env, env.default_params, vec_env, network, uses_mask(config, env))
@@ -129,7 +131,12 @@ def make_init(config: Config) -> Callable[[jax.Array, HyperParams], TrainState]:
             params=params,
             opt_state=make_optimizer(config, hparams).init(params),
             obs_stats=init_stats(parts.network.obs_dim),
-            env=EnvCarry(env_state, obs, jnp.zeros((config.num_envs,), jnp.float32)),
+            env=EnvCarry(
+                env_state,
+                obs,
+                jnp.zeros((config.num_envs,), jnp.float32),
+                parts.network.initial_state((config.num_envs,)),
+            ),
             key=key,
             update_step=jnp.zeros((), jnp.int32),
             hparams=hparams,
@@ -143,7 +150,9 @@ def _bootstrap_values(parts: Components, params, stats, traj: Transition, last_v
     next_value = jnp.concatenate([traj.value[1:], last_value[None]], axis=0)
     if not parts.config.bootstrap_truncation:
         return next_value  # truncation is then treated as termination by the caller
-    final_value = parts.network.apply(params, policy_inputs(stats, traj.final_obs)).value
+    final_value = traj.final_value  # a recurrent rollout's, from the state before its reset
+    if final_value is None:
+        final_value = parts.network.apply(params, policy_inputs(stats, traj.final_obs)).value
     return jnp.where(traj.truncated, final_value, next_value)
 
 
@@ -155,22 +164,6 @@ def _minibatch_step(carry, batch: Minibatch, *, parts: Components, hparams: Hype
     tx = make_optimizer(parts.config, hparams)
     updates, opt_state = tx.update(grads, opt_state, params)
     return (optax.apply_updates(params, updates), opt_state), None
-
-
-def _epoch_minibatches(key: jax.Array, samples: Minibatch, config: Config) -> Minibatch:
-    """Every epoch's minibatches, `[num_epochs * num_minibatches, minibatch_size, ...]`.
-
-    One permutation per epoch, all drawn in one batched call, and one gather for the lot: on
-    a CPU the per-epoch sort and gather were a tenth of the update when done epoch by epoch.
-    """
-    keys = jax.random.split(key, config.num_epochs)
-    perms = jax.vmap(lambda k: jax.random.permutation(k, config.batch_size))(keys)
-    order = perms.reshape(-1)  # epoch-major: epoch e's minibatches are contiguous
-    steps = config.num_epochs * config.num_minibatches
-    return jax.tree_util.tree_map(
-        lambda x: jnp.take(x, order, axis=0).reshape((steps, config.minibatch_size) + x.shape[1:]),
-        samples,
-    )
 
 
 def _explained_variance(values: jax.Array, targets: jax.Array) -> jax.Array:
@@ -185,7 +178,8 @@ def _advantages(parts: Components, state: TrainState, stats, traj: Transition, e
     statistics the policy acts with): bootstrapped from V(final obs) at a time limit when the
     config says so, never at a termination."""
     config, hp = parts.config, state.hparams
-    last_value = parts.network.apply(state.params, policy_inputs(stats, env_carry.obs)).value
+    inputs = policy_inputs(stats, env_carry.obs)
+    last_value = parts.network.step(state.params, env_carry.memory, inputs)[0].value
     next_value = _bootstrap_values(parts, state.params, stats, traj, last_value)
     done = jnp.logical_or(traj.terminated, traj.truncated)
     no_bootstrap = traj.terminated if config.bootstrap_truncation else done
@@ -234,20 +228,13 @@ def make_learn(config: Config) -> LearnFn:
         hp = state.hparams
         stats = acting_stats(config, state)
         adv, done = _advantages(parts, state, stats, traj, env_carry)
-        flat = lambda x: x.reshape((config.batch_size,) + x.shape[2:])  # noqa: E731
-        samples = Minibatch(
-            obs=flat(policy_inputs(stats, traj.obs)),
-            action=flat(traj.action),
-            log_prob=flat(traj.log_prob),
-            advantage=flat(adv.advantages),
-            target=flat(adv.targets),
-            action_mask=None if traj.action_mask is None else flat(traj.action_mask),
-        )
+        obs = policy_inputs(stats, traj.obs)
+        samples = rollout_samples(config, obs, traj, adv, state.env.memory)
         step = functools.partial(_minibatch_step, parts=parts, hparams=hp)
         (params, opt_state), _ = jax.lax.scan(
             step,
             (state.params, state.opt_state),
-            _epoch_minibatches(key, samples, config),
+            epoch_minibatches(key, samples, config),
             unroll=config.scan_unroll,
         )
         # Diagnostics of the update as a whole: the loss terms of the new parameters on the

@@ -73,7 +73,7 @@ def gymnasium_steps(twin: Twin, cases: Cases, env: gymnasium.Env) -> StepOutputs
         for f, v in twin.read(env).items():
             state[f][i] = v
         reward[i], terminated[i] = r, term
-        obs.append(np.asarray(o, np.float32))
+        obs.append(np.asarray(twin.wrapped_observation(o), np.float32))
     return StepOutputs(state, reward, np.stack(obs), terminated)
 
 

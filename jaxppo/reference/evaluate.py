@@ -118,13 +118,15 @@ def evaluate_gymnasium(
     start_states: Any = None,
     batch_size: int = EVAL_BATCH,
     masked: bool = False,
+    memory_size: int = 0,
 ) -> EvalResult:
     """Runs `episodes` episodes of gymnasium's `env_id`, `batch_size` at a time in a sync
     vector env; episode `i` is reset with seed `seed + i`.
 
     An env whose infos give `info["action_mask"]` has every action checked against the mask
     of the observation it was chosen from (the result's `legality`); `masked` also hands that
-    mask to the policy, as training did.
+    mask to the policy, as training did. `memory_size` S > 0: `act` is recurrent
+    (`ppo.acting.make_recurrent_act`), its state carried through each episode from zeros.
 
     Args:
       act: `act(params, stats, obs [N, O], key, mask [N, M] or None) -> env action [N, ...]`,
@@ -154,9 +156,14 @@ def evaluate_gymnasium(
                 obs = np.stack([twin.observe(sub) for sub in env.envs])
             obs = np.array(obs, env.single_observation_space.dtype)
             total, alive, t = np.zeros(n), np.ones(n, bool), 0
+            memory = jnp.zeros((n, memory_size), jnp.float32) if memory_size else None
             while alive.any():  # until gymnasium's TimeLimit (or a termination) ends each one
-                given = (jnp.asarray(mask),) if masked and mask is not None else ()
-                action = act(params, stats, jnp.asarray(obs), act_key(keys, t), *given)
+                given = jnp.asarray(mask) if masked and mask is not None else None
+                key = act_key(keys, t)
+                if memory is None:
+                    action = act(params, stats, jnp.asarray(obs), key, *masks_for(given))
+                else:
+                    action, memory = act(params, stats, jnp.asarray(obs), key, given, memory)
                 # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
                 action = np.asarray(action, env.single_action_space.dtype)
                 if mask is not None:
@@ -170,6 +177,12 @@ def evaluate_gymnasium(
         returns.append(total)
     legality = None if mask is None else (steps, illegal)
     return EvalResult(np.concatenate(returns), "gymnasium", legality)
+
+
+def masks_for(mask) -> tuple:
+    """The trailing arguments of an `act` call: `(mask,)`, or none when unmasked (so an `act`
+    of four arguments, written before masks, still evaluates)."""
+    return () if mask is None else (mask,)
 
 
 def _masks(info, n: int) -> np.ndarray | None:

@@ -341,15 +341,18 @@ def render_episode(
         fps = env.metadata.get("render_fps") or DEFAULT_FPS
         limit = env.spec.max_episode_steps if env.spec is not None else None
         with env_call(config.env, "reset"):
-            obs, _ = env.reset(seed=seed)
+            obs, info = env.reset(seed=seed)
         first = _rendered(env, config.env)
         check_frames_fit(first, size, limit)
         frames, labels = Frames(), []
         total, step, done = 0.0, 0, False
+        # A policy trained under masks plays under the env's (a recurrent one starts afresh).
+        masked = getattr(policy, "masked", False)
+        getattr(policy, "reset", lambda: None)()
         while not done:
-            action = policy(obs)
+            action = policy(obs, info["action_mask"]) if masked else policy(obs)
             with env_call(config.env, "step"):
-                obs, reward, terminated, truncated, _ = env.step(action)
+                obs, reward, terminated, truncated, info = env.step(action)
                 total += float(reward)
             step += 1
             done = bool(terminated or truncated)

@@ -139,6 +139,18 @@ def _as_current(saved: Any, path: Path) -> Any:
         return saved  # reported as the config that differs, below
 
 
+def _with_absent_nones(template: Any, saved: Any) -> Any:
+    """`saved` (a state dict) with every key the `template`'s state dict holds as None but
+    `saved` lacks put back as None: a field added to the state since (an action mask's, a
+    recurrent state's), which a run without that feature leaves None, is absent from the
+    checkpoints older versions wrote, and those still load."""
+    if not isinstance(template, dict) or not isinstance(saved, dict):
+        return saved
+    merged = {k: _with_absent_nones(template.get(k), v) for k, v in saved.items()}
+    merged.update({k: None for k, v in template.items() if v is None and k not in saved})
+    return merged
+
+
 def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any, dict]:
     """Restores the checkpoint at `path` into the structure of `target`.
 
@@ -173,7 +185,8 @@ def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any
             f"(fields differ: {', '.join(diff)})"
         )
     try:
-        restored = serialization.from_state_dict(expected, payload["state"])
+        saved_state = _with_absent_nones(serialization.to_state_dict(expected), payload["state"])
+        restored = serialization.from_state_dict(expected, saved_state)
         pairs = list(
             zip(
                 jax.tree_util.tree_leaves(restored),

@@ -65,7 +65,7 @@ def test_gymnasium_has_no_twin_of_a_brax_env():
 
 
 def test_other_ids_are_still_refused_by_config():
-    with pytest.raises(ConfigError, match="env must be one of .*Pendulum-v1, brax:<name>"):
+    with pytest.raises(ConfigError, match="env must be one of .*Pendulum-v1, .*brax:<name>"):
         Config(env="CartPole-v9").validate()
     Config(env="CartPole-v1").validate()  # a native env since the classic-control family
 

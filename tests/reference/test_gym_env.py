@@ -103,14 +103,14 @@ def test_policy_trained_at_default_g_evaluates_alike_at_g12_on_both_sides(traine
     starts = {"start_states": env10.state_from(values, env10.default_params)}
     g12 = {"g": 12.0}
     env12 = envs.make("Pendulum-v1", **g12)
-    ours = evaluate_jax(*trained_policy, env12, n, 0, host_loop=True, **starts).returns
-    ref = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, g12, **starts).returns
+    ours = evaluate_jax(*trained_policy.args, env12, n, 0, host_loop=True, **starts).returns
+    ref = evaluate_gymnasium(*trained_policy.args, "Pendulum-v1", n, 0, g12, **starts).returns
     # Alike within float32's drift from gymnasium's float64 over 200 steps (returns of about
     # -1e3: this bound is a relative 1e-5); g=10 against 12 parts them by far more (below).
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-2)
     # ... and g=12 is not the system the policy was trained on, on either side.
-    ours10 = evaluate_jax(*trained_policy, env10, n, 0, host_loop=True, **starts).returns
-    ref10 = evaluate_gymnasium(*trained_policy, "Pendulum-v1", n, 0, **starts).returns
+    ours10 = evaluate_jax(*trained_policy.args, env10, n, 0, host_loop=True, **starts).returns
+    ref10 = evaluate_gymnasium(*trained_policy.args, "Pendulum-v1", n, 0, **starts).returns
     assert np.max(np.abs(ours - ours10)) > 1.0 and np.max(np.abs(ref - ref10)) > 1.0
     # The check's section, given the kwargs, compares the same system on both sides.
     section = parity.evaluation_parity(

@@ -202,3 +202,50 @@ def test_the_python_entry_takes_a_preset_or_an_env_id_as_the_command_line_does()
         jaxppo.train("LunarLander-v3")
     with pytest.raises(ConfigError, match="a Config, a preset's name or an env id, got int"):
         jaxppo.train(3)
+
+
+@pytest.mark.parametrize("memory", ["gru", "lstm"])
+def test_a_recurrent_run_resumes_to_the_uninterrupted_run_and_its_policy_remembers(
+    tmp_path, memory
+):
+    from jaxppo.analysis.evaluate import evaluate_jax, evaluate_run
+    from jaxppo.ppo.update import make_components
+
+    config = dataclasses.replace(SMALL, env="CartPole-v1", memory=memory, minibatch_size=64,
+                                 total_steps=12 * 256)  # fmt: skip
+    whole = train(config, HyperParams(), seed=1, out_dir=tmp_path / "whole", progress=False)
+    out = tmp_path / "resumed"
+    train(config, HyperParams(), seed=1, out_dir=out, progress=False, stop_after=5)
+    resumed = train(None, out_dir=out, resume=True, progress=False)
+    assert resumed.state.env.memory is not None and resumed.state.env.memory.any()
+    ours, theirs = (
+        checkpoint.to_host(jax.tree_util.tree_leaves(r.state)) for r in (resumed, whole)
+    )
+    for a, b in zip(ours, theirs, strict=True):
+        np.testing.assert_array_equal(a, b)  # the checkpoint held the recurrent state
+    # The loaded policy carries its state from call to call, and forgets it on reset().
+    policy = load_policy(out)
+    obs = np.array([0.01, 0.0, 0.02, 0.0], np.float32)
+    first = [int(policy(obs)) for _ in range(3)]
+    assert policy.memory is not None and policy.memory.shape == (policy.memory_size,)
+    policy.reset()
+    assert policy.memory is None and [int(policy(obs)) for _ in range(3)] == first
+    # The gymnasium evaluator carries the state through each episode as a loop by hand does.
+    import gymnasium
+
+    report = evaluate_run(load_run(out), 4, seed=0, backend="gymnasium")
+    env, by_hand = gymnasium.make("CartPole-v1"), []
+    for i in range(4):
+        (obs, _), total, done = env.reset(seed=i), 0.0, False
+        policy.reset()
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(int(policy(obs)))
+            total, done = total + reward, terminated or truncated
+        by_hand.append(total)
+    np.testing.assert_array_equal(report.results[0].returns, by_hand)
+    # So does the jax evaluator, fused into one scan or stepped from Python.
+    fused = evaluate_run(load_run(out), 4, seed=0).results[0].returns
+    parts = make_components(config)
+    host = evaluate_jax(policy.act_fn, policy.params, policy.obs_stats, parts.env, 4, 0,
+                        host_loop=True, memory_size=policy.memory_size).returns  # fmt: skip
+    np.testing.assert_array_equal(fused, host)

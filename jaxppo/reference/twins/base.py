@@ -87,6 +87,11 @@ class Twin:
         values = np.asarray(env.unwrapped.state, np.float64).reshape(-1)
         return {f: float(v) for f, v in zip(self.fields, values, strict=True)}
 
+    def wrapped_observation(self, obs: np.ndarray) -> np.ndarray:
+        """What gymnasium's wrapped env returns for its core's observation `obs` (the same,
+        unless a wrapper of the twin's changes it)."""
+        return obs
+
     def observe(self, env: Any) -> np.ndarray:
         """The observation gymnasium's env would return for its current state (float32)."""
         return np.asarray(env.unwrapped.state, np.float32)
