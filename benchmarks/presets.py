@@ -161,7 +161,8 @@ def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -
     slug = re.sub(r"[^\w.-]+", "_", preset)
     line = envs.make(config.env, **dict(config.env_kwargs)).solved_return
     if target is not None:
-        line = (target, f"the preset's own promise ({target:g}; the env's line: {line})")
+        own = "none" if line is None else line[1]
+        line = (target, f"the preset's own promise ({target:g}; the env's line: {own})")
     backend = eval_backend(config.env)
     # The seeds' runs share one cache: their returns are the point, not their compile.
     env = {**os.environ, "JAXPPO_COMPILE_CACHE": str(work / f"cache-{slug}-seeds")}
@@ -184,10 +185,15 @@ def measure(preset: str, episodes: int, cold: int, held_out: bool, work: Path) -
     warm = whole_process(preset, work / f"{slug}-warm", work / f"cache-{slug}-0")
     processes.append({**warm, "cache": "warm"})
     (alone,) = score(work / f"{slug}-cold-0", backend, episodes, env)
-    if alone["mean_return"] != seeds["tuned"][0]["mean_return"]:
-        raise SystemExit(f"{preset}: seed 0 alone scored {alone['mean_return']} but "
-                         f"{seeds['tuned'][0]['mean_return']} beside nine others")  # fmt: skip
+    # The layout guarantee: seed 0 trained alone scores what it scores beside the others.
+    # Where it does not hold, that is recorded and shown, not hidden (nor the run lost).
+    beside = seeds["tuned"][0]["mean_return"]
+    if alone["mean_return"] != beside:
+        print(f"{preset}: seed 0 alone scored {alone['mean_return']} but {beside} beside "
+              f"{SEEDS - 1} others", flush=True)  # fmt: skip
     result = {
+        "seed0_alone": alone["mean_return"],
+        "seed0_beside_others": beside,
         "preset": preset,
         "env": config.env,
         "eval_backend": backend,
@@ -282,6 +288,13 @@ def preset_table(result: dict) -> list[str]:
                      f"{p['steady_sps']:,.0f} |")  # fmt: skip
     label = result["solved_label"] or "no solved line"
     lines += ["", f"Solved line: {label}."]
+    if (
+        result.get("seed0_alone", result["seeds"]["tuned"][0]["mean_return"])
+        != result["seeds"]["tuned"][0]["mean_return"]
+    ):
+        lines.append(f"Seed 0 trained alone scored {result['seed0_alone']:.2f}, beside the other "
+                     f"seeds {result['seed0_beside_others']:.2f}: the layout guarantee does not "
+                     "hold for this preset.")  # fmt: skip
     if "optimal_mean" in result:
         lines.append(f"The optimal policy's mean return from the same starts (value iteration "
                      f"on the env's transition table): {result['optimal_mean']:.2f}.")  # fmt: skip

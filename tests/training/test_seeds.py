@@ -45,6 +45,15 @@ def test_seed_alone_equals_seed_among_sixteen(tmp_path, sixteen):
     assert _rows(tmp_path / "alone", 5) == _rows(sixteen.run_dir, 5)
 
 
+def test_a_recurrent_seed_alone_against_the_same_seed_among_others(tmp_path):
+    # The layout guarantee for a policy with memory, checked at the parameters' bits.
+    config = dataclasses.replace(TINY, env="CartPole-v1", memory="gru")
+    alone = train(config, HyperParams(), seed=1, out_dir=tmp_path / "alone", progress=False)
+    three = train(config, HyperParams(), seed=0, num_seeds=3, out_dir=tmp_path / "three",
+                  processes=1, progress=False)  # fmt: skip
+    np.testing.assert_array_equal(alone.state.params[0], three.state.params[1])
+
+
 def test_vmap_layout_is_close_not_identical(tmp_path, sixteen):
     # Batched matmuls and reductions may round differently from unbatched ones: a few ulps.
     # Seed 5 batched with three others against seed 5 run as the map layout runs it (the
