@@ -23,11 +23,11 @@ from jaxppo.reference.evaluate import (
     BatchKeys,
     EvalResult,
     act_key,
+    acted,
     batch_keys,
     batches,
     check_starts,
     evaluate_gymnasium,
-    masks_for,
     take,
 )
 from jaxppo.store.spec import combo_text
@@ -96,15 +96,6 @@ def _step(env, env_params, keys: BatchKeys, state, action, t):
 def _mask(env, env_params, state, masked: bool):
     """The legal actions `[n, M]` of a batch of states when the policy acts under masks."""
     return jax.vmap(env.action_mask, in_axes=(0, None))(state, env_params) if masked else None
-
-
-def acted(act, params, stats, obs, key, mask, memory):
-    """`(action, memory)` of one `act` call: a recurrent act (`memory`, `[n, S]`, not None)
-    returns its new state; any other takes the mask only when there is one (so an `act` of
-    four arguments, written before masks, still evaluates)."""
-    if memory is not None:
-        return act(params, stats, obs, key, mask, memory)
-    return act(params, stats, obs, key, *masks_for(mask)), None
 
 
 def _fused_batch(act, env, horizon, masked, memory_size, params, stats, env_params, keys, n,

@@ -49,12 +49,11 @@ def empty_transition(
     distribution: ActionDistribution,
     zeros=jnp.zeros,
     masked: bool = False,
-    recurrent: bool = False,
 ) -> Transition:
     """Zeros shaped and typed like one rollout, leaves `[T, B, ...]` (e.g. to compile `learn`
     ahead of time without collecting a rollout); `zeros=np.zeros` gives host buffers to fill
-    in place, one array per leaf; `masked`: with an action mask `[T, B, M]`; `recurrent`: with
-    the final observations' values `[T, B]`."""
+    in place, one array per leaf; `masked`: with an action mask `[T, B, M]` (a rollout with
+    memory, which only the jax backend collects, also has `final_value`)."""
     batch = (num_steps, num_envs)
     obs = batch + tuple(obs_shape)
     return Transition(
@@ -68,7 +67,6 @@ def empty_transition(
         final_obs=zeros(obs, jnp.float32),
         episode_return=zeros(batch, jnp.float32),
         action_mask=zeros(batch + (distribution.mask_size,), bool) if masked else None,
-        final_value=zeros(batch, jnp.float32) if recurrent else None,
     )
 
 

@@ -160,10 +160,7 @@ def evaluate_gymnasium(
             while alive.any():  # until gymnasium's TimeLimit (or a termination) ends each one
                 given = jnp.asarray(mask) if masked and mask is not None else None
                 key = act_key(keys, t)
-                if memory is None:
-                    action = act(params, stats, jnp.asarray(obs), key, *masks_for(given))
-                else:
-                    action, memory = act(params, stats, jnp.asarray(obs), key, given, memory)
+                action, memory = acted(act, params, stats, jnp.asarray(obs), key, given, memory)
                 # In the dtype gymnasium's own space has (int64 for a Discrete, float32 for a Box).
                 action = np.asarray(action, env.single_action_space.dtype)
                 if mask is not None:
@@ -183,6 +180,15 @@ def masks_for(mask) -> tuple:
     """The trailing arguments of an `act` call: `(mask,)`, or none when unmasked (so an `act`
     of four arguments, written before masks, still evaluates)."""
     return () if mask is None else (mask,)
+
+
+def acted(act, params, stats, obs, key, mask, memory):
+    """`(action, memory)` of one `act` call: a recurrent act (`memory`, `[n, S]`, not None)
+    returns its new state; any other takes the mask only when there is one (so an `act` of
+    four arguments, written before masks, still evaluates)."""
+    if memory is not None:
+        return act(params, stats, obs, key, mask, memory)
+    return act(params, stats, obs, key, *masks_for(mask)), None
 
 
 def _masks(info, n: int) -> np.ndarray | None:
