@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jaxppo.analysis.policy import load_policy, load_run
-from jaxppo.config import HyperParams
+from jaxppo.config import Config, HyperParams
 from jaxppo.training.trainer import train
 from tests.helpers import SEEDS_FLAGS as FLAGS
 from tests.helpers import SLOW_SEEDS_FLAGS as SLOW
@@ -52,6 +52,18 @@ def test_a_recurrent_seed_alone_against_the_same_seed_among_others(tmp_path):
     three = train(config, HyperParams(), seed=0, num_seeds=3, out_dir=tmp_path / "three",
                   processes=1, progress=False)  # fmt: skip
     np.testing.assert_array_equal(alone.state.params[0], three.state.params[1])
+
+
+def test_a_lone_seed_is_compiled_as_a_seed_among_others(tmp_path):
+    # XLA simplifies an axis of one and, for some shapes, a lone seed's program then rounds
+    # as a seed's among others does not: this config did, before a lone seed ran in a stack
+    # of two.
+    config = Config(env="StatelessCartPole-v1", total_steps=2 * 512, num_envs=16, num_steps=32,
+                    minibatch_size=128, num_epochs=2, hidden_sizes=(16, 16))  # fmt: skip
+    alone = train(config, HyperParams(), seed=1, out_dir=tmp_path / "alone", progress=False)
+    two = train(config, HyperParams(), seed=0, num_seeds=2, out_dir=tmp_path / "two",
+                processes=1, progress=False)  # fmt: skip
+    np.testing.assert_array_equal(alone.state.params[0], two.state.params[1])
 
 
 def test_vmap_layout_is_close_not_identical(tmp_path, sixteen):
