@@ -20,7 +20,7 @@ from jax.flatten_util import ravel_pytree
 
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.distributions import ActionDistribution, DistParams
-from jaxppo.ppo.recurrent import MemoryCell, state_size
+from jaxppo.ppo.recurrent import MemoryCell, SequenceCell, state_size
 
 _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "tanh": jnp.tanh,
@@ -100,14 +100,26 @@ class ActorCritic(nn.Module):
     memory: str = "none"  # "gru" or "lstm": a recurrent cell after the (shared) torso
 
     @nn.compact
-    def __call__(self, obs: jax.Array, state: jax.Array | None = None):
-        """Args: obs `[..., obs_dim]`; state `[..., S]`, a recurrent cell's (None without one).
-        Returns `(head [..., H], log_std [A] or None, value [...], new state or None)`."""
+    def __call__(
+        self, obs: jax.Array, state: jax.Array | None = None, first: jax.Array | None = None
+    ):
+        """Args: obs `[..., obs_dim]`; state `[..., S]`, a recurrent cell's (None without one);
+        first `[T, B]` bool: obs is then `[T, B, obs_dim]`, whole sequences from `state
+        [B, S]`, the state zeroed where an episode begins. Returns `(head [..., H], log_std
+        [A] or None, value [...], new state or None)`."""
         torso = functools.partial(_Torso, self.hidden_sizes, self.activation, self.grid)
+        # Over a sequence the torso and the heads see every step at once; only the cell loops.
         actor_features = torso(name="torso")(obs)
         if self.memory != "none":
-            cell = MemoryCell(self.memory, self.hidden_sizes[-1], name="memory")
-            actor_features, state = cell(state, actor_features)
+            width = self.hidden_sizes[-1]
+            if first is None:
+                state, actor_features = MemoryCell(self.memory, width, name="memory")(
+                    state, actor_features
+                )
+            else:
+                state, actor_features = SequenceCell(self.memory, width, name="memory")(
+                    state, actor_features, first
+                )
         if self.shared_backbone:
             critic_features = actor_features
         else:
@@ -166,12 +178,31 @@ class Network:
         """One step: `(NetworkOutput [...], new state [..., S] or None)` for obs `[..., O]`
         and the recurrent `state [..., S]` (None without memory); mask `[..., M]` bool, the
         legal actions (None: all), comes back applied (`ActionDistribution.masked`)."""
-        params = self.unravel(flat_params)
-        head, log_std, value, state = self.module.apply({"params": params}, obs, state)
+        head, log_std, value, state = self.module.apply(
+            {"params": self.unravel(flat_params)}, obs, state
+        )
+        return self._output(head, log_std, value, mask), state
+
+    def sequence(
+        self,
+        flat_params: jax.Array,
+        state: jax.Array,
+        obs: jax.Array,
+        first: jax.Array,
+        mask: jax.Array | None = None,
+    ) -> NetworkOutput:
+        """`step` over whole sequences: `NetworkOutput [T, B]` for obs `[T, B, O]` from the
+        recurrent `state [B, S]`, zeroed where `first [T, B]`; mask `[T, B, M]` or None."""
+        head, log_std, value, _ = self.module.apply(
+            {"params": self.unravel(flat_params)}, obs, state, first
+        )
+        return self._output(head, log_std, value, mask)
+
+    def _output(self, head, log_std, value, mask) -> NetworkOutput:
         dist = DistParams(head, log_std)
         if mask is not None:
             dist = self.distribution.masked(dist, mask)
-        return NetworkOutput(dist, value), state
+        return NetworkOutput(dist, value)
 
     def apply(
         self, flat_params: jax.Array, obs: jax.Array, mask: jax.Array | None = None

@@ -30,19 +30,28 @@ class MemoryCell(nn.Module):
     features: int
 
     @nn.compact
-    def __call__(self, state: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Returns `(output [..., features], new state [..., S])`."""
+    def __call__(
+        self, state: jax.Array, x: jax.Array, first: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array]:
+        """Returns `(new state [..., S], output [..., features])`, a scan's carry then output;
+        `first [...]` (an episode starts here) zeroes the state before the step."""
+        if first is not None:
+            state = reset_where(first, state)
         if self.kind == "gru":
-            new, out = nn.GRUCell(self.features, name="gru")(state, x)
-            return out, new
+            return nn.GRUCell(self.features, name="gru")(state, x)
         c, h = jnp.split(state, 2, axis=-1)
         (c, h), out = nn.OptimizedLSTMCell(self.features, name="lstm")((c, h), x)
-        return out, jnp.concatenate([c, h], axis=-1)
+        return jnp.concatenate([c, h], axis=-1), out
+
+
+# The cell over a leading time axis, its parameters shared by every step (the same tree as
+# one cell's): how a sequence is replayed with only the cell inside the loop.
+SequenceCell = nn.scan(MemoryCell, variable_broadcast="params", split_rngs={"params": False})
 
 
 def reset_where(first: jax.Array, state: jax.Array) -> jax.Array:
-    """`state [B, S]` with the rows where `first [B]` (an episode starts) zeroed."""
-    return jnp.where(first[:, None], jnp.zeros_like(state), state)
+    """`state [..., S]` with the rows where `first [...]` (an episode starts) zeroed."""
+    return jnp.where(first[..., None], jnp.zeros_like(state), state)
 
 
 def episode_starts(done: jax.Array) -> jax.Array:
@@ -60,11 +69,4 @@ def unroll(network, params, state0, obs, first, mask=None):
       obs: `[T, B, O]` network inputs; first: `[T, B]` bool (`episode_starts`); mask:
         `[T, B, M]` legal actions or None.
     """
-
-    def body(state, inputs):
-        obs_t, first_t, mask_t = inputs
-        out, state = network.step(params, reset_where(first_t, state), obs_t, mask_t)
-        return state, out
-
-    _, outs = jax.lax.scan(body, state0, (obs, first, mask))
-    return outs
+    return network.sequence(params, state0, obs, first, mask)
