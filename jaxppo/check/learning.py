@@ -83,9 +83,15 @@ class LearningRuns:
 
     @property
     def at_preset_budget(self) -> bool:
-        """Whether the runs learn for the preset's own budget: their seed 0 is then the
-        preset's run of seed 0."""
-        return self.config.total_steps == PRESETS[self.preset_name].config.total_steps
+        """Whether the runs learn the preset itself at its own budget: their seed 0 is then
+        the preset's run of seed 0."""
+        preset = PRESETS[self.preset_name].config
+        return (self.config.total_steps, self.config.memory) == (preset.total_steps, preset.memory)
+
+    @property
+    def without_memory(self) -> bool:
+        """Whether the preset's memory was left out (the gymnasium backend carries none)."""
+        return self.config.memory != PRESETS[self.preset_name].config.memory
 
 
 def learning_runs(plan, out: Path, env_kwargs=(), env_id: str = parity.DEFAULT_ENV_ID):
@@ -96,6 +102,9 @@ def learning_runs(plan, out: Path, env_kwargs=(), env_id: str = parity.DEFAULT_E
     config = dataclasses.replace(preset.config, env_kwargs=env_kwargs)
     if plan.learn_steps is not None:
         config = dataclasses.replace(config, total_steps=plan.learn_steps)
+    # Learning parity compares the envs, so both sides train what the gymnasium backend can:
+    # it carries no recurrent state, and a preset with memory is trained without it here too.
+    config = dataclasses.replace(config, memory="none")
     # Each env (and its parameters) has its own learning runs, which the next check of it
     # replaces: a check of another env in the same --out keeps them.
     root = out / "runs" / f"learning-{system_name(env_id, env_kwargs)}"
@@ -204,7 +213,13 @@ def learning_parity(
         TITLE,
         bool(test.pvalue > 0.01),
         {
-            "config": f"{runs.preset_name} preset on {env_id}, {config.total_steps:,} steps",
+            "config": f"{runs.preset_name} preset"
+            + (
+                " with --memory none (the gymnasium backend carries no state)"
+                if runs.without_memory
+                else ""
+            )
+            + f" on {env_id}, {config.total_steps:,} steps",
             "seeds": runs.seeds,
             "final return, jax (mean ± std)": _mean_std(jax_final),
             "final return, gymnasium (mean ± std)": _mean_std(gym_final),

@@ -91,3 +91,15 @@ def test_learning_bands_stay_within_what_the_seeds_returned():
     assert (low >= 9.3).all() and (high <= 500.0).all() and (low <= mean).all()
     assert (mean <= high).all() and (high > low).all()
     assert learning_band([(steps, np.full(50, np.nan))]) is None  # no finished episode
+
+
+def test_learning_parity_trains_a_preset_with_memory_without_it_on_both_sides(tmp_path):
+    # The gymnasium backend carries no recurrent state; learning parity compares the envs.
+    from jaxppo.check.learning import learning_runs
+    from jaxppo.check.suite import PLANS
+
+    runs = learning_runs(PLANS["full"], tmp_path, env_id="StatelessCartPole-v1")
+    assert runs.preset_name == "stateless-cartpole" and runs.config.memory == "none"
+    assert runs.without_memory and not runs.at_preset_budget  # the policy under test: its own
+    pendulum = learning_runs(PLANS["full"], tmp_path)
+    assert pendulum.at_preset_budget and not pendulum.without_memory

@@ -242,3 +242,20 @@ def test_an_episodes_frames_are_held_compressed_and_read_back_whole():
     assert first.shape == second.shape and first.shape[0] > 400
     assert np.array_equal(first[:400], raw[0]) and (first[400:] < 100).any()
     assert (second[400:] == second[400, 0]).all()  # the others' bands are blank
+
+
+def test_a_recurrent_policy_is_drawn_with_its_state_carried_from_a_fresh_start(tmp_path):
+    config = dataclasses.replace(TINY, env="CartPole-v1", memory="gru")
+    jaxppo.train(config, HyperParams(), out_dir=tmp_path / "run", progress=False)
+    run = load_run(tmp_path / "run")
+    policy = Policy(run.config, run.seed_state(0))
+    policy(np.zeros(4, np.float32))  # a state left over from elsewhere: the episode forgets it
+    result = render.render_episode(run.config, policy, tmp_path / "e.gif", seed=3)
+    policy.reset()
+    env = gymnasium.make("CartPole-v1")
+    obs, _ = env.reset(seed=3)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        total, done = total + float(reward), terminated or truncated
+    assert result.episode_return == total and result.frames == total

@@ -77,6 +77,18 @@ def test_random_search_and_static_groups(tmp_path, capsys):
         assert r["num_envs"] == r["run"].rpartition("=")[2]
 
 
+def test_a_sweep_over_memory_trains_each_cell_and_stores_its_state(tmp_path, capsys):
+    out = tmp_path / "memory"
+    args = ["--memory", "none,gru", "--lr", "1e-3,3e-3", "--num-seeds", "2", "--processes", "1"]
+    assert main(["sweep", *TINY, *args, "--out", str(out)]) == 0, capsys.readouterr().err
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["run"] for r in rows} == {"runs/memory=none", "runs/memory=gru"} and len(rows) == 4
+    gru = load_run(out / "runs" / "memory=gru")
+    assert gru.config.memory == "gru" and gru.state.env.memory.shape[:2] == (4, 8)
+    assert np.isfinite([float(r["iqm"]) for r in rows]).all()
+
+
 def test_json_prints_the_ranked_results(tmp_path, capsys):
     out = tmp_path / "json"
     code = main(["sweep", *TINY, "--lr", "1e-4,1e-3", "--num-envs", "4,8", "--num-seeds", "4",
