@@ -158,6 +158,18 @@ def make_vec(name: str, kwargs: dict[str, Any], num_envs: int, mode: str, **vect
     )
 
 
+def vector_mask(info, n: int) -> np.ndarray | None:
+    """`info[MASK_KEY]` of a vector env's call as `[n, M]` bool, or None when its info holds
+    none; a MultiDiscrete env's may be gymnasium's tuple of one `[n, nvec[i]]` per dimension,
+    concatenated here. An error converting it is the env's (the caller names the call)."""
+    mask = info.get(MASK_KEY) if isinstance(info, dict) else None
+    if mask is None:
+        return None
+    if isinstance(mask, tuple | list):
+        return np.concatenate([np.asarray(m, bool).reshape(n, -1) for m in mask], -1)
+    return np.asarray(mask).astype(bool).reshape(n, -1)
+
+
 def _gives_masks(env) -> bool:
     """Whether the env's reset info holds gymnasium's `info["action_mask"]` (one reset, seed
     0). A reset that raises says no here: the run's own first reset reports its error in one

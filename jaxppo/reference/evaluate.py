@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxppo import envs
+from jaxppo.envs.gymnasium_env import vector_mask
 from jaxppo.errors import env_call
 from jaxppo.ppo.seeding import key_from_seed
 from jaxppo.reference.gym_env import check_twin, make_gymnasium
@@ -148,7 +149,7 @@ def evaluate_gymnasium(
         try:
             with env_call(env_id, "reset"):
                 obs, info = env.reset(seed=seed + start)
-            mask = _masks(info, n)
+            mask = vector_mask(info, n)
             if starts is not None:
                 rows = take(starts, start, n)
                 for i, sub in enumerate(env.envs):
@@ -191,17 +192,6 @@ def acted(act, params, stats, obs, key, mask, memory):
     return act(params, stats, obs, key, *masks_for(mask)), None
 
 
-def _masks(info, n: int) -> np.ndarray | None:
-    """`info["action_mask"]` of a vector env's reset as bool `[n, M]` (a tuple of per-dimension
-    masks concatenated), or None when its infos give none."""
-    mask = info.get("action_mask") if isinstance(info, dict) else None
-    if mask is None:
-        return None
-    if isinstance(mask, tuple | list):
-        return np.concatenate([np.asarray(m, bool).reshape(n, -1) for m in mask], -1)
-    return np.asarray(mask, bool).reshape(n, -1)
-
-
 def _legal(space, mask: np.ndarray, action: np.ndarray) -> np.ndarray:
     """`[N]` bool: whether each row's action is allowed by its mask `[N, M]` (a Discrete's
     index, or each dimension of a MultiDiscrete/MultiBinary in its own slice)."""
@@ -230,6 +220,6 @@ def _step_alive(env, action, alive, obs, total, mask=None):
         sub_obs, reward, terminated, truncated, info = env.envs[i].step(action[i])
         obs[i] = sub_obs
         if mask is not None:
-            mask[i] = _masks({"action_mask": info["action_mask"]}, 1)[0]
+            mask[i] = vector_mask(info, 1)[0]
         total[i] += float(reward)
         alive[i] = not (terminated or truncated)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxppo.envs.gymnasium_env import MASK_KEY
+from jaxppo.envs.gymnasium_env import MASK_KEY, vector_mask
 from jaxppo.errors import EnvFailed, env_call
 from jaxppo.ppo.acting import sample_action
 from jaxppo.ppo.networks import Network
@@ -129,12 +129,9 @@ class GymnasiumRollout:
         may be gymnasium's tuple of one `[B, nvec[i]]` per dimension."""
         if not self.masked:
             return None
-        mask = info.get(MASK_KEY) if isinstance(info, dict) else None
-        if isinstance(mask, tuple | list):
-            mask = np.concatenate([np.asarray(m).reshape(self.num_envs, -1) for m in mask], -1)
         expected = (self.num_envs, self.distribution.mask_size)
         with env_call(self.env_id, call):
-            mask = None if mask is None else np.asarray(mask).astype(bool)
+            mask = vector_mask(info, self.num_envs)
         if mask is None or mask.shape != expected:
             got = "none" if mask is None else f"one of shape {mask.shape[1:]}"
             raise EnvFailed(
