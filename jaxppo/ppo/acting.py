@@ -28,6 +28,7 @@ class ActionSample(NamedTuple):
     action: jax.Array  # [..., *action_shape]: a Box's unclipped sample, a Discrete's index
     log_prob: jax.Array  # [...] log π(action | obs)
     value: jax.Array  # [...] V(obs)
+    memory: jax.Array | None = None  # [..., S]: a recurrent policy's state after the step
 
 
 def policy_inputs(stats: RunningStats | None, obs: jax.Array) -> jax.Array:
@@ -42,15 +43,30 @@ def sample_action(
     obs: jax.Array,
     noise: jax.Array,
     mask: jax.Array | None = None,
+    memory: jax.Array | None = None,
 ) -> ActionSample:
     """A sample for raw observations `obs [..., O]` from pre-drawn `noise` (the
     distribution's `noise_shape`: normals `[..., A]` or Gumbels `[..., n]`), with its
     log-probability and the critic's value; `mask [..., M]`: the legal actions (None: all),
-    the only ones it can draw."""
-    out = network.apply(params, policy_inputs(stats, obs), mask)
+    the only ones it can draw; `memory [..., S]`: a recurrent network's state (None without
+    memory), its next state coming back in the sample."""
+    out, memory = network.step(params, memory, policy_inputs(stats, obs), mask)
     dist = network.distribution
     action = dist.sample(out.dist, noise)
-    return ActionSample(action, dist.log_prob(out.dist, action), out.value)
+    return ActionSample(action, dist.log_prob(out.dist, action), out.value, memory)
+
+
+def _env_action(network: Network, stochastic: bool, params, stats, obs, key, mask, memory):
+    """`(action as the env takes it, new memory or None)`: the mode, or a sample drawn from
+    `key`, one independent draw per observation."""
+    obs = obs.astype(jnp.float32)
+    dist = network.distribution
+    if stochastic:
+        noise = dist.draw_noise(key, obs.shape[:-1])
+        sample = sample_action(network, params, stats, obs, noise, mask, memory)
+        return dist.to_env(sample.action), sample.memory
+    out, memory = network.step(params, memory, policy_inputs(stats, obs), mask)
+    return dist.to_env(dist.mode(out.dist)), memory
 
 
 def make_act(network: Network, stochastic: bool = False) -> ActFn:
@@ -62,16 +78,9 @@ def make_act(network: Network, stochastic: bool = False) -> ActFn:
     the distribution's `to_env` conversion: clipped and in the space's dtype for a Box, the
     integer action for a Discrete.
     """
-    dist = network.distribution
 
     def act(params, stats, obs, key, mask=None):
-        obs = obs.astype(jnp.float32)
-        if stochastic:
-            noise = dist.draw_noise(key, obs.shape[:-1])
-            action = sample_action(network, params, stats, obs, noise, mask).action
-        else:
-            action = dist.mode(network.apply(params, policy_inputs(stats, obs), mask).dist)
-        return dist.to_env(action)
+        return _env_action(network, stochastic, params, stats, obs, key, mask, None)[0]
 
     return act
 
@@ -80,16 +89,9 @@ def make_recurrent_act(network: Network, stochastic: bool = False):
     """`make_act` for a network with memory: `act(params, stats, obs [..., O], key, mask,
     memory [..., S]) -> (action, new memory)`; the caller carries `memory` from step to step,
     starting each episode from `network.initial_state` (mask None: every action legal)."""
-    dist = network.distribution
 
     def act(params, stats, obs, key, mask, memory):
-        obs = obs.astype(jnp.float32)
-        out, memory = network.step(params, memory, policy_inputs(stats, obs), mask)
-        if stochastic:
-            action = dist.sample(out.dist, dist.draw_noise(key, obs.shape[:-1]))
-        else:
-            action = dist.mode(out.dist)
-        return dist.to_env(action), memory
+        return _env_action(network, stochastic, params, stats, obs, key, mask, memory)
 
     return act
 

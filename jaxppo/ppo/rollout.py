@@ -73,14 +73,9 @@ def empty_transition(
 def _rollout_step(carry: EnvCarry, inputs, *, vec_env, env_params, network, params, stats, masked):
     noise, key = inputs
     mask = vec_env.action_mask(carry.env_state, env_params) if masked else None
-    memory = None
-    if network.recurrent:
-        dist = network.distribution
-        out, memory = network.step(params, carry.memory, policy_inputs(stats, carry.obs), mask)
-        action = dist.sample(out.dist, noise)
-        log_prob, value = dist.log_prob(out.dist, action), out.value
-    else:
-        action, log_prob, value = sample_action(network, params, stats, carry.obs, noise, mask)
+    action, log_prob, value, memory = sample_action(
+        network, params, stats, carry.obs, noise, mask, carry.memory
+    )
     next_obs, env_state, reward, terminated, truncated, info = vec_env.step(
         key, carry.env_state, network.distribution.to_env(action), env_params
     )

@@ -34,7 +34,8 @@ def _sample_for_env(network: Network, params, stats, obs, noise, mask=None):
     """`sample_action` plus the env's form of the action: `(action, env action, log_prob,
     value)`."""
     sample = sample_action(network, params, stats, obs, noise, mask)
-    return sample.action, network.distribution.to_env(sample.action), *sample[1:]
+    to_env = network.distribution.to_env
+    return sample.action, to_env(sample.action), sample.log_prob, sample.value
 
 
 def make_act(network: Network):

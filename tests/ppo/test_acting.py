@@ -76,7 +76,8 @@ def test_stochastic_act_is_the_clipped_sample(network, params, obs_stats, jit):
 def test_sample_matches_its_log_prob_and_value(network, params, obs_stats, jit):
     draw = jax.jit(sample_action, static_argnums=0) if jit else sample_action
     noise = jax.random.normal(jax.random.key(8), (50, 1))
-    action, log_prob, value = draw(network, params, obs_stats, OBS, noise)
+    action, log_prob, value, memory = draw(network, params, obs_stats, OBS, noise)
+    assert memory is None  # a network without memory has no state to pass on
     out = network.apply(params, policy_inputs(obs_stats, OBS))
     std = np.exp(np.asarray(out.dist.log_std, np.float64))
     mean = np.asarray(out.dist.head, np.float64)
