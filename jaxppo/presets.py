@@ -198,7 +198,7 @@ PRESETS: dict[str, Preset] = {
             anneal_lr=True,
             memory="gru",
         ),
-        HyperParams(lr=1e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.01),
+        HyperParams(lr=2.5e-3, gamma=0.99, gae_lambda=0.9, ent_coef=0.003),
         "balance CartPole-v1 seeing only position and angle, with a GRU (threshold 475)",
     ),
     # bsuite's MemoryChain (gymnax) with a 10-step memory: the context bit is shown at the

@@ -50,6 +50,12 @@ if ENV_ID not in gymnasium.registry:
 
 class StatelessCartPoleTwin(CartPoleTwin):
     env_id = ENV_ID
+    # A policy with memory infers the velocities from successive float32 positions and
+    # angles, where gymnasium's state is float64: in closed loop the two trajectories part
+    # where CartPole's own policy (whose observations hold the velocities) keeps them
+    # together. Under x64 every episode agrees, bit for bit; in float32, 62 of 100 from the
+    # same injected starts did for the preset's seed 0 (and the own-reset distributions agree).
+    float32_same_returns = 0.5
 
     def wrapped_observation(self, obs: np.ndarray) -> np.ndarray:
         return np.asarray(obs, np.float32)[list(OBSERVED)]
