@@ -53,8 +53,8 @@ class StatelessCartPoleTwin(CartPoleTwin):
     # A policy with memory infers the velocities from successive float32 positions and
     # angles, where gymnasium's state is float64: in closed loop the two trajectories part
     # where CartPole's own policy (whose observations hold the velocities) keeps them
-    # together. Under x64 every episode agrees, bit for bit; in float32, 62 of 100 from the
-    # same injected starts did for the preset's seed 0 (and the own-reset distributions agree).
+    # together. Under x64 every episode agrees, bit for bit; the float32 share measured for
+    # the preset's policy is in the README (and the own-reset distributions agree).
     float32_same_returns = 0.5
 
     def wrapped_observation(self, obs: np.ndarray) -> np.ndarray:
