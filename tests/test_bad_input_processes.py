@@ -19,6 +19,11 @@ _CASES = [
     (["--gym-vector", "async"], "gym_vector='async'"),
     (["--lr", "1e-3", "--learning-rate", "3e-3"], "--learning-rate and --lr both set lr"),
     (["--preset", "nope", "--help"], "preset must be one of"),
+    (["--env", "gym:Taxi-v3"], "Please use `Taxi-v4` instead"),  # not gymnasium's warning too
+    (["--memory", "gru", "--env-backend", "gymnasium"], "memory='gru' needs env_backend jax"),
+    (["--torso", "cnn"], "torso: cnn reads grid observations"),
+    (["--memory", "rnn"], "memory must be one of none, gru, lstm"),
+    (["--action-mask", "on"], "action_mask must be one of"),
 ]
 
 

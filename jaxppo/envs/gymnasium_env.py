@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -132,13 +133,19 @@ def make_env(name: str, kwargs: dict[str, Any], **extra):
     e.g. `render_mode`). ValueError (one line) for an id or a parameter gymnasium refuses."""
     import gymnasium
 
-    spec, kwargs = _spec_and_kwargs(name, kwargs)
-    try:
-        env = gymnasium.make(spec, **kwargs, **extra)
-    except Exception as e:  # gymnasium's errors for bad ids and kwargs are of many kinds
-        raise ValueError(
-            f"{PREFIX}{name}: gymnasium cannot make it: {first_line(e, type(e).__name__)}"
-        ) from None
+    # gymnasium warns before it refuses (an outdated version, say): a refusal is one line,
+    # so its warnings are shown only when the env was made.
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        spec, kwargs = _spec_and_kwargs(name, kwargs)
+        try:
+            env = gymnasium.make(spec, **kwargs, **extra)
+        except Exception as e:  # gymnasium's errors for bad ids and kwargs are of many kinds
+            raise ValueError(
+                f"{PREFIX}{name}: gymnasium cannot make it: {first_line(e, type(e).__name__)}"
+            ) from None
+    for warning in said:
+        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
     return gymnasium.wrappers.FlattenObservation(env)
 
 

@@ -357,6 +357,24 @@ def test_a_factored_action_env_trains_end_to_end_and_evaluates_in_gymnasium(
     assert action.dtype == (np.int8 if binary else np.int64) and action.shape == (len(action),)
 
 
+@pytest.mark.parametrize(
+    "fault, said",
+    [
+        ("short", "gave one of shape (3,)"),
+        ("none", "gave none"),
+        ("text", "gave one of shape (1,)"),
+    ],
+)
+def test_a_gym_envs_broken_mask_is_one_line_naming_the_env(tmp_path, fault, said, capsys):
+    # The reset's mask is sound, the steps' are not (words become one flag per env): the
+    # rollout checks each call's before a step is taken with it.
+    run = tmp_path / fault
+    flags = ["--env", DOORS, "--env-kwargs", f"fault={fault}", *_SMALL, "--out", run]
+    line = one_line_error(in_process(capsys, "train", *flags), 1)
+    assert "jaxppo-test/Doors-v0: its step" in line and said in line, line
+    assert "as info['action_mask']; its action space takes masks of shape (4,)" in line, line
+
+
 def test_a_gym_envs_action_mask_is_obeyed_in_training_and_evaluation(tmp_path, capsys):
     # Doors raises on an illegal action: training and evaluation finishing is the check.
     run = tmp_path / "doors"

@@ -13,7 +13,9 @@ trained as an unregistered class (`--env-entry-point tests.envs.toy_gym:Drift`).
   10 steps (registered `jaxppo-test/Switches-v0`).
 * `Doors`: Discrete(4), a random door of 0..2 locked each step (`info["action_mask"]`, as
   Taxi gives); the two open doors pay 1, door 3 pays 0 and is always open, and opening the
-  locked door raises, so a run ends in an error if an illegal action is ever taken.
+  locked door raises, so a run ends in an error if an illegal action is ever taken; with
+  `fault="short"` its steps' masks lose an entry, with `fault="none"` they vanish, and with
+  `fault="text"` they are words.
 * `Misbehaving`: `Drift` with a fault (its step or reset raises, or its observations are
   wrong), an env as broken as a user's can be.
 """
@@ -126,7 +128,8 @@ class Switches(gymnasium.Env):
 
 
 class Doors(gymnasium.Env):
-    def __init__(self):
+    def __init__(self, fault: str = ""):
+        self.fault = fault
         self.observation_space = spaces.Box(0.0, 1.0, (3,), np.float32)
         self.action_space = spaces.Discrete(4)
 
@@ -148,6 +151,12 @@ class Doors(gymnasium.Env):
             raise RuntimeError(f"door {action} is locked")
         reward = 0.0 if action == 3 else 1.0
         obs, info = self._observed()
+        if self.fault == "short":
+            info["action_mask"] = info["action_mask"][:3]
+        if self.fault == "none":
+            del info["action_mask"]
+        if self.fault == "text":
+            info["action_mask"] = "open sesame"
         return obs, reward, False, False, info
 
 

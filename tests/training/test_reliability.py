@@ -157,6 +157,36 @@ def test_kill_before_first_checkpoint_then_resume_starts_over(tmp_path):
     assert metric_updates(run) == list(range(1, UPDATES + 1))
 
 
+@pytest.mark.integration
+def test_a_recurrent_run_killed_mid_checkpoint_resumes_to_the_uninterrupted_run(tmp_path):
+    # The checkpoint holds the cells' state: killed as its second replace was due (the
+    # first checkpoint kept, rows ahead of it), the resumed run is the uninterrupted one.
+    flags = [*TINY, "--memory", "gru", "--hidden-sizes", "16"]
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert jaxppo("train", *flags, "--out", whole).returncode == 0
+    proc = jaxppo("train", *flags, "--out", killed, kill_at="before-rename:checkpoint.msgpack:2")
+    assert proc.returncode == -signal.SIGKILL
+    assert checkpoint_update(killed) < UPDATES
+    proc = jaxppo("train", "--resume", killed)
+    assert proc.returncode == 0, proc.stderr
+    with (killed / "metrics.csv").open() as f, (whole / "metrics.csv").open() as g:
+        ours, ref = list(csv.DictReader(f)), list(csv.DictReader(g))
+    assert len(ours) == UPDATES
+    for a, b in zip(ours, ref, strict=True):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == {
+            k: v for k, v in b.items() if k != "wall_s"
+        }
+
+
+def test_a_checkpoint_of_another_memory_is_refused_in_one_line(tmp_path, trained, capsys):
+    # A GRU run's folder holding an MLP run's checkpoint (a planted or mixed-up file).
+    run = copy_run(trained, tmp_path / "mixed")
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "memory": "gru"}))
+    line = in_process_error(capsys, "train", "--resume", run)
+    assert "written for another config (fields differ: memory)" in line, line
+
+
 # --- corrupt files -------------------------------------------------------------------------------
 
 
