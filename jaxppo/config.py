@@ -22,12 +22,13 @@ from flax import struct
 from jaxppo import envs
 from jaxppo.backend_traits import BACKEND_TRAITS, BACKENDS, BackendTraits  # noqa: F401 (config's names)
 from jaxppo.envs import registered_ids
-from jaxppo.envs.kwargs import normalize_env_kwargs
+from jaxppo.envs.kwargs import all_finite, normalize_env_kwargs
 from jaxppo.errors import ConfigError
 
 INT32_MAX = 2**31 - 1
 SEED_LAYOUTS = ("map", "vmap")
 ACTIVATIONS = ("tanh", "relu", "gelu", "elu", "silu")
+ALL_DEVICES = 0  # `devices`: every local device the run finds
 
 
 def _field(default: Any, help: str, **kwargs) -> Any:
@@ -99,6 +100,14 @@ class Config:
     scan_unroll: int = _field(
         1, "loop iterations XLA unrolls in the rollout, GAE and minibatch scans"
     )
+    devices: int = _field(
+        1, "local devices the run's agents split over, one program (jax.sharding); all: "
+        "every one", kind="count_or_all",
+    )  # fmt: skip
+    data_parallel: bool = _field(
+        False, "split each agent's environments and minibatches over the devices instead, "
+        "its gradients and statistics reduced across them", kind="switch",
+    )  # fmt: skip
     seed_layout: str = _field(
         "map",
         "how the seeds one process trains share its program: map runs them one after another "
@@ -169,7 +178,20 @@ class Config:
         self._validate_backend()
         self._validate_budget()
         self._validate_memory()
+        self._validate_devices()
         return self
+
+    def _validate_devices(self) -> None:
+        """A device count (0: all) on a backend that can use them (`training.devices`: more)."""
+        value = self.devices
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise ConfigError(f"devices must be a positive integer or all, got {value!r}")
+        if value != 1 and not self.backend_traits().envs_in_state:
+            raise ConfigError(
+                "devices needs env_backend jax: gymnasium's steps its envs on the host"
+            )
+        if self.data_parallel and value == 1:
+            raise ConfigError("data_parallel splits an agent over devices: set devices (N or all)")
 
     def _validate_memory(self) -> None:
         """A recurrent policy trains on whole env sequences through one shared torso."""
@@ -210,7 +232,7 @@ class Config:
             if f.name == "env" and envs.is_env_id(self.env):
                 continue  # a brax:<name> id is checked by envs.make with the env kwargs
             if choices and getattr(self, f.name) not in choices:
-                hint = _gym_hint(self.env) if f.name == "env" else ""
+                hint = envs.gym_hint(self.env) if f.name == "env" else ""
                 raise ConfigError(
                     f"{f.name} must be one of {', '.join(choices)}; got "
                     f"{getattr(self, f.name)!r}{hint}"
@@ -273,7 +295,7 @@ class Config:
         if len(set(names)) != len(names):
             raise ConfigError(f"env_kwargs names a parameter twice: {', '.join(names)}")
         for name, value in kwargs:  # config.json records them: JSON has no nan or inf
-            if not _finite(value):
+            if not all_finite(value):
                 raise ConfigError(f"env_kwargs: {name} must be finite, got {value!r}")
         try:
             envs.make(self.env, **dict(kwargs))
@@ -283,27 +305,6 @@ class Config:
                 envs.is_brax_id(self.env) or envs.is_gymnax_id(self.env) or envs.is_gym_id(self.env)
             )
             raise ConfigError(str(e) if named else f"env_kwargs: {e}") from None
-
-
-def _gym_hint(env_id: Any) -> str:
-    """ "; did you mean gym:ID?" when gymnasium's registry has `env_id` (given without the
-    prefix), else ""."""
-    if not isinstance(env_id, str):
-        return ""
-    import gymnasium
-
-    return f"; did you mean {envs.GYM_PREFIX}{env_id}?" if env_id in gymnasium.registry else ""
-
-
-def _finite(value: Any) -> bool:
-    """No float inside `value` (a number, or a list, tuple or table of them) is nan or inf."""
-    if isinstance(value, float):
-        return math.isfinite(value)
-    if isinstance(value, list | tuple):
-        return all(_finite(v) for v in value)
-    if isinstance(value, dict):
-        return all(_finite(v) for v in value.values())
-    return True
 
 
 @struct.dataclass
@@ -364,6 +365,8 @@ def _coerced(config_updates: dict[str, Any]) -> dict[str, Any]:
     sizes = out.get("hidden_sizes")
     if isinstance(sizes, list):
         out["hidden_sizes"] = tuple(sizes)
+    if out.get("devices") == "all":  # as a config file may say it
+        out["devices"] = ALL_DEVICES
     return out
 
 

@@ -98,23 +98,17 @@ def run_train(args: argparse.Namespace) -> int:
 
 def _resume_train(args: argparse.Namespace, overrides: dict[str, Any]):
     """`train --resume RUN`: everything from the run folder (a flag that would change the run
-    is refused). Returns the `TrainResult`, or a distributed process's exit status."""
+    is refused; `--devices`, where it trains, is not). Returns the `TrainResult`, or a
+    distributed process's exit status."""
     from jaxppo.system import compile_cache, threads
     from jaxppo.training.trainer import train
 
-    given = [
-        flag
-        for flag, value in (
-            ("--preset", args.preset),
-            ("--config", args.config),
-            ("--seed", args.seed),
-            ("--num-seeds", args.num_seeds),
-            ("--processes", args.processes),
-            ("--out", args.out),
-            *((f"--{name.replace('_', '-')}", v) for name, v in overrides.items()),
-        )
-        if value is not None
-    ]
+    flags = ("--preset", "--config", "--seed", "--num-seeds", "--processes", "--out")
+    values = (args.preset, args.config, args.seed, args.num_seeds, args.processes, args.out)
+    named = dict(zip(flags, values, strict=True))
+    # Every field would change the run but `devices`, where it trains.
+    named.update({f"--{k.replace('_', '-')}": v for k, v in overrides.items() if k != "devices"})
+    given = [flag for flag, value in named.items() if value is not None]
     if given:
         raise UsageError(
             "jaxppo train: error: --resume takes everything from the run folder; "
@@ -131,6 +125,7 @@ def _resume_train(args: argparse.Namespace, overrides: dict[str, Any]):
         resume=True,
         progress=not args.no_progress,
         log_every=args.log_every,
+        devices=overrides.get("devices"),
     )
 
 

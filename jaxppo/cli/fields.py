@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from jaxppo.config import CONFIG_FIELDS, HPARAM_FIELDS, Config, HyperParams
+from jaxppo.config import ALL_DEVICES, CONFIG_FIELDS, HPARAM_FIELDS, Config, HyperParams
 from jaxppo.envs.kwargs import parse_env_kwargs
 from jaxppo.errors import ConfigError
 from jaxppo.presets import DEFAULT_PRESET, get_preset, resolve
@@ -51,6 +51,15 @@ def _parse_sizes(text: str) -> tuple[int, ...]:
         ) from None
 
 
+def _parse_count_or_all(text: str) -> int:
+    if text.strip().lower() == "all":
+        return ALL_DEVICES
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number or all, got {text!r}") from None
+
+
 def parse_env_kwargs_flag(text: str) -> tuple:
     try:
         return parse_env_kwargs(text)
@@ -69,6 +78,8 @@ def flag_type(field: dataclasses.Field):
     kind = _field_types()[field.name]
     if field.metadata.get("kind") == "pairs":
         return parse_env_kwargs_flag, "NAME=VALUE,..."
+    if field.metadata.get("kind") == "count_or_all":
+        return _parse_count_or_all, "N|all"
     if kind is bool:
         return _parse_bool, "BOOL"
     if kind is int:
@@ -99,6 +110,8 @@ class HelpDefaults(NamedTuple):
             return "true" if value else "false"
         if name == "env_kwargs":
             return ",".join(f"{k}={v}" for k, v in value) or "none"
+        if name == "devices" and value == ALL_DEVICES:
+            return "all"
         if isinstance(value, tuple):
             return ",".join(str(v) for v in value)
         if name in HPARAM_FIELDS:
@@ -175,6 +188,8 @@ def add_train_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefault
             parse, metavar = flag_type(field)
             choices = field.metadata.get("choices")
             among = f"{'|'.join(choices)}; " if choices else ""
+            # A switch reads as a bare flag too (`--data-parallel`: true).
+            bare = {"nargs": "?", "const": True} if field.metadata.get("kind") == "switch" else {}
             group.add_argument(
                 *option_strings(name),
                 dest=name,
@@ -182,6 +197,7 @@ def add_train_field_flags(parser: argparse.ArgumentParser, defaults: HelpDefault
                 type=parse,
                 metavar=metavar,
                 default=None,
+                **bare,
                 help=_help(f"{field.metadata['help']} ({among}default {defaults.value(name)})"),
             )
 

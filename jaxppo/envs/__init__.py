@@ -117,6 +117,7 @@ __all__ = [
     "angle_normalize",
     "is_brax_id",
     "is_env_id",
+    "gym_hint",
     "is_gym_id",
     "is_gymnax_id",
     "is_jittable",
@@ -125,3 +126,13 @@ __all__ = [
     "registered_ids",
     "to_brax",
 ]
+
+
+def gym_hint(env_id: Any) -> str:
+    """ "; did you mean gym:ID?" when gymnasium's registry has `env_id` (given without the
+    prefix), else ""."""
+    if not isinstance(env_id, str):
+        return ""
+    import gymnasium
+
+    return f"; did you mean {GYM_PREFIX}{env_id}?" if env_id in gymnasium.registry else ""

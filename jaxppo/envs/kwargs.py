@@ -171,3 +171,14 @@ def normalize_env_kwargs(value: Any) -> Any:
         return tuple(value) if isinstance(value, list) else value
     items = [(k, tuple(v) if isinstance(v, list) else v) for k, v in items]  # keep it hashable
     return tuple(sorted(items, key=lambda kv: str(kv[0])))
+
+
+def all_finite(value: Any) -> bool:
+    """No float inside `value` (a number, or a list, tuple or table of them) is nan or inf."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, list | tuple):
+        return all(all_finite(v) for v in value)
+    if isinstance(value, dict):
+        return all(all_finite(v) for v in value.values())
+    return True

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 
 from jaxppo.config import Config
 from jaxppo.ppo.losses import Minibatch
+from jaxppo.ppo.placement import split
 from jaxppo.ppo.recurrent import episode_starts
 from jaxppo.ppo.rollout import Transition
 
@@ -54,15 +55,16 @@ def epoch_minibatches(key: jax.Array, samples: Minibatch, config: Config) -> Min
     perms = jax.vmap(lambda k: jax.random.permutation(k, count))(keys)
     order = perms.reshape(-1)  # epoch-major: epoch e's minibatches are contiguous
     steps = config.num_epochs * config.num_minibatches
-    if not sequences:
-        return jax.tree_util.tree_map(
+    if not sequences:  # data parallel: each device takes its share of every minibatch
+        batches = jax.tree_util.tree_map(
             lambda x: jnp.take(x, order, axis=0).reshape((steps, -1) + x.shape[1:]), samples
         )
+        return split(config, batches, axis=1)
 
     def in_time(x):  # [T, B, ...] -> [steps, T, B / minibatches, ...]
         x = jnp.take(x, order, axis=1).reshape((x.shape[0], steps, -1) + x.shape[2:])
         return jnp.moveaxis(x, 1, 0)
 
-    memory = jnp.take(samples.memory, order, axis=0)
-    batches = jax.tree_util.tree_map(in_time, samples._replace(memory=None))
-    return batches._replace(memory=memory.reshape((steps, -1) + memory.shape[1:]))
+    memory = jnp.take(samples.memory, order, axis=0).reshape((steps, -1) + samples.memory.shape[1:])
+    batches = split(config, jax.tree_util.tree_map(in_time, samples._replace(memory=None)), axis=2)
+    return batches._replace(memory=split(config, memory, axis=1))

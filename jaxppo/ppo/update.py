@@ -28,6 +28,7 @@ from jaxppo.ppo.minibatches import epoch_minibatches, rollout_samples
 from jaxppo.ppo.networks import Network, make_network, torso_grid
 from jaxppo.ppo.normalization import RunningStats, init_stats, update_stats
 from jaxppo.ppo.optimizer import grad_steps_per_update, learning_rate, make_optimizer
+from jaxppo.ppo.placement import split
 from jaxppo.ppo.rollout import EnvCarry, Transition, rollout
 from jaxppo.system import compile_cache
 
@@ -43,6 +44,12 @@ class TrainState:
     key: jax.Array  # PRNG key (typed)
     update_step: jax.Array  # [] int32, updates done so far
     hparams: HyperParams  # traced hyperparameters (leaves may be batched under vmap)
+
+    @classmethod
+    def prefix(cls, rest: Any, env: Any) -> TrainState:
+        """A state whose fields are `rest` but for its env carry, `env`: a prefix of the
+        state's tree (shardings for `jit`, say)."""
+        return cls(**{**{name: rest for name in cls.__dataclass_fields__}, "env": env})
 
 
 class UpdateMetrics(NamedTuple):
@@ -303,6 +310,8 @@ def make_update(config: Config) -> Callable[[TrainState], tuple[TrainState, Upda
     learn = make_learn(config)
 
     def update(state: TrainState) -> tuple[TrainState, UpdateMetrics]:
+        # Data parallel: each device steps its share of the envs (`ppo.placement`).
+        state = state.replace(env=split(config, state.env))
         keys, env_carry, traj = collect(state)
         return learn(state.replace(key=keys.next), traj, env_carry, keys.epochs)
 

@@ -22,6 +22,7 @@ from flax import serialization
 
 from jaxppo._version import __version__
 from jaxppo.errors import CheckpointError, ConfigError, RunFolderError
+from jaxppo.ppo.placement import PLACEMENT_FIELDS
 from jaxppo.ppo.stacking import over_seeds
 from jaxppo.ppo.update import TrainState, make_init
 from jaxppo.store.files import read_bounded, write_atomic
@@ -139,6 +140,14 @@ def _as_current(saved: Any, path: Path) -> Any:
         return saved  # reported as the config that differs, below
 
 
+def _without_placement(config: Any) -> Any:
+    """A run's flat config without the fields that say where it trains (`PLACEMENT_FIELDS`):
+    an agent's state does not depend on them, so a run resumes on another device count."""
+    if not isinstance(config, dict):
+        return config
+    return {k: v for k, v in config.items() if k not in PLACEMENT_FIELDS}
+
+
 def _with_absent_nones(template: Any, saved: Any) -> Any:
     """`saved` (a state dict) with every key the `template`'s state dict holds as None but
     `saved` lacks put back as None: a field added to the state since (an action mask's, a
@@ -175,9 +184,10 @@ def load(path: str | Path, target: Any, config: dict | None = None) -> tuple[Any
         raise CheckpointError(
             f"checkpoint {str(path)!r} has format {payload['format']}; expected {FORMAT}"
         )
-    saved = payload["config"]
-    if config is not None and saved != config:
-        saved = _as_current(saved, path)
+    if config is not None:  # where the run trains is not what it computes
+        config, saved = _without_placement(config), _without_placement(payload["config"])
+        if saved != config:
+            saved = _without_placement(_as_current(saved, path))
     if config is not None and saved != config:
         diff = sorted(k for k in set(config) | set(saved) if config.get(k) != saved.get(k))
         raise CheckpointError(

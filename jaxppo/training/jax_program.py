@@ -16,8 +16,9 @@ import jax
 import numpy as np
 
 from jaxppo.config import Config
+from jaxppo.ppo.placement import place
 from jaxppo.ppo.stacking import over_seeds
-from jaxppo.ppo.update import make_init, make_run_chunk
+from jaxppo.ppo.update import TrainState, make_init, make_run_chunk
 from jaxppo.store.spec import RunSpec, member_inputs
 from jaxppo.training.program import KeptPrograms, Program
 
@@ -49,12 +50,12 @@ KEPT = KeptPrograms()
 
 
 def program_functions(config: Config, length: int):
-    """`(init, run)`: the run's init over a stack of agents and its jitted chunk of `length`
-    updates (input state donated), before tracing; `compile_pair` compiles them."""
+    """`(init, run)`: the run's init over a stack of agents and its chunk of `length`
+    updates (input state donated), jitted for the run's devices (`ppo.placement`) and not yet
+    traced; `compile_pair` compiles them."""
     init = over_seeds(config, make_init(config), stacked=2)
-    chunk = make_run_chunk(config, length)
-    run = jax.jit(over_seeds(config, chunk, stacked=1, shared=1), donate_argnums=0)
-    return init, run
+    chunk = over_seeds(config, make_run_chunk(config, length), stacked=1, shared=1)
+    return place(config, init, chunk, TrainState.prefix)
 
 
 def compile_pair(
@@ -80,7 +81,7 @@ def compile_pair(
 def _compile(config, keys, hparams, length, before_compile) -> CompiledPair:
     init, run = program_functions(config, length)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        init_lowered = jax.jit(init).lower(keys, hparams)
+        init_lowered = init.lower(keys, hparams)
         if before_compile is None:
             init_compiled = pool.submit(init_lowered.compile, INIT_COMPILER_OPTIONS)
         run_lowered = run.lower(init_lowered.out_info, np.int32(length))

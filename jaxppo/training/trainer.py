@@ -22,6 +22,7 @@ from jaxppo.store.shards import check_shards
 from jaxppo.store.spec import Combo, RunSpec
 from jaxppo.system import compile_cache
 from jaxppo.training.backends import check_backend, resume_hint
+from jaxppo.training.devices import check_devices
 from jaxppo.training.local import train_locked
 from jaxppo.training.processes import default_processes, describe_processes, train_local_processes
 from jaxppo.training.result import TrainResult
@@ -42,6 +43,7 @@ def train(
     stop_after: int | None = None,
     log_every: int | None = None,
     sinks: Sequence[Sink] = (),
+    devices: int | None = None,
 ) -> TrainResult:
     """Trains `num_seeds` agents (seeds `seed`, `seed + 1`, ...) of every sweep combination in
     one compile, writing the run folder `out_dir` (default
@@ -70,6 +72,9 @@ def train(
         run's own outputs (`training.sinks.Chunk`: its metrics rows, the agents' state on
         the host, the updates done, SPS, the recent return): a live plot, a logger. They run
         in this process, so a run with sinks trains here (`processes` None or 1).
+      devices: the local devices to train on (0: all), in place of `config.devices`; with
+        `resume=True`, in place of the run's own: an agent's state does not depend on how
+        many devices it trained on, so a run resumes on another count.
 
     Raises:
       ConfigError (and its RunFolderError, CheckpointError): bad input, one line.
@@ -83,7 +88,11 @@ def train(
             raise ConfigError("resume needs out_dir, the run folder to continue")
         folder, choice = RunFolder(out_dir), ""
         spec = folder.read_spec()
+        if devices is not None:
+            spec = dataclasses.replace(spec, config=spec.config.replace(devices=devices))
     else:
+        if isinstance(config, Config) and devices is not None:
+            config = config.replace(devices=devices)
         folder, spec, choice = _new_run(
             config, hparams, seed, num_seeds, tuple(sweep), out_dir, processes, bool(sinks)
         )
@@ -140,8 +149,8 @@ def _new_run(config, hparams, seed, num_seeds, sweep, out_dir, processes, has_si
     if out_dir is None:
         out_dir = default_run_path(config.env, preset_of(config, hparams), seed, num_seeds)
     choice = ""
-    if processes is None and has_sinks:
-        processes = 1  # the sinks are this process's objects
+    if processes is None and (has_sinks or config.devices != 1):
+        processes = 1  # the sinks are this process's objects; devices span one process
     if processes is None:
         processes = default_processes(spec)
         choice = describe_processes(spec, processes)
@@ -162,3 +171,4 @@ def check_trainable(spec: RunSpec, resume: bool) -> None:
     """What is refused before anything is written or compiled (one line each)."""
     check_backend(spec, resume)
     check_training_fits(spec.config, spec.agents, spec.processes)
+    check_devices(spec)
