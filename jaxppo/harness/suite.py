@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from jaxppo.harness import env_only, peers, scale, suite_report, training
+from jaxppo.harness.devices import device_rows
 from jaxppo.presets import PRESETS
 from jaxppo.system.machine import describe, machine_info
 
@@ -203,16 +204,19 @@ def _seed_rows(plan: Plan, article, progress: bool) -> list[dict]:
 
 
 # The sections of `run`'s results whose rows carry the machine they were measured on.
-SECTIONS = ("training", "seeds", "sweep", "distributed", "tensorboard", "brax", "num_envs")
+SECTIONS = (
+    "training", "seeds", "sweep", "distributed", "devices", "tensorboard", "brax", "num_envs",
+)  # fmt: skip
 
 
 def _full_only_rows(plan: Plan, article, progress: bool) -> dict:
-    """The sections `--quick` leaves out: a sweep, a jax.distributed job, num_envs at a
-    2048-step batch, TensorBoard's cost and brax's task."""
-    _say("sweep and jax.distributed ...", progress)
+    """The sections `--quick` leaves out: a sweep, a jax.distributed job, a run over two
+    devices, num_envs at a 2048-step batch, TensorBoard's cost and brax's task."""
+    _say("sweep, jax.distributed and devices ...", progress)
     results = {
         "sweep": [scale.sweep_row(plan.scale_steps)],
         "distributed": scale.distributed_rows(plan.scale_steps),
+        "devices": device_rows(plan.scale_steps, agents=(4,), devices=(1, 2)),
     }
     results["num_envs"] = [
         training.measure(

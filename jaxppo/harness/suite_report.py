@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from jaxppo.harness import env_only, report
+from jaxppo.harness.devices import device_table
 from jaxppo.system.machine import describe
 
 
@@ -74,7 +75,7 @@ def _full_only_sections(results: dict) -> list[str]:
     a first look says so instead)."""
     if "sweep" not in results:
         return [
-            "## Sweep, jax.distributed, TensorBoard, brax's task, num_envs",
+            "## Sweep, jax.distributed, devices, TensorBoard, brax's task, num_envs",
             "",
             "Not measured: `jaxppo bench --full` only (each is a program or a command of its own). "
             "The training rows' compile s is what the cold process reported before its first "
@@ -109,6 +110,13 @@ def _full_only_sections(results: dict) -> list[str]:
                 ("per_chunk_ms", "per chunk ms"),
             ],
         ),
+        "",
+        "## devices: 4 agents split over 1 and 2 devices, and one agent data parallel",
+        "",
+        "Whole cold processes; on a CPU the devices are forced host devices sharing its cores "
+        "(`benchmarks/devices.py` says more).",
+        "",
+        device_table(results.get("devices", [])),
         "",
         "## brax's inverted_pendulum: jaxppo and brax's own PPO trainer (whole processes)",
         "",

@@ -14,14 +14,15 @@ from jaxppo.store.spec import RunSpec
 SHARDABLE_PLATFORMS = ("cpu", "gpu", "cuda", "rocm", "tpu")
 
 
-def check_devices(spec: RunSpec) -> None:
+def check_devices(spec: RunSpec, hosts: bool = False) -> None:
     """`spec`'s devices exist, are of one kind that can be sharded over, and divide its work:
-    its agents, or (data parallel) each agent's envs and minibatches; and the work fits each
+    its agents (with `hosts`, a `jax.distributed` job's: each process's share over its own
+    devices), or (data parallel) each agent's envs and minibatches; and the work fits each
     device's memory where the device says how much it has."""
     config = spec.config
     if config.devices == 1:
         return
-    if spec.processes > 1:
+    if spec.processes > 1 and not hosts:
         raise ConfigError(
             f"devices and processes: a run spans {_asked(config)} devices in one process or "
             f"splits over {spec.processes} processes, not both; drop --processes"
@@ -39,15 +40,17 @@ def check_devices(spec: RunSpec) -> None:
             f"devices: this process's devices are {', '.join(platforms)}; a run spans devices "
             f"of one kind among {', '.join(SHARDABLE_PLATFORMS)}"
         )
-    if not config.data_parallel and spec.agents % count:
+    agents = spec.agents // spec.processes if hosts else spec.agents  # this process's
+    if not config.data_parallel and agents % count:
+        where = f" per process of {spec.processes}" if hosts else ""
         raise ConfigError(
-            f"devices: {spec.agents} agents ({spec.num_seeds} seed(s) x {len(spec.combos)} "
-            f"combination(s)) do not split evenly over {count} devices; train a multiple of "
-            f"{count}, or --data-parallel to split each agent"
+            f"devices: {agents} agents{where} ({spec.num_seeds} seed(s) x {len(spec.combos)} "
+            f"combination(s) in all) do not split evenly over {count} devices; train a "
+            f"multiple of {count}, or --data-parallel to split each agent"
         )
     if config.data_parallel:
         _check_data_split(config, count)
-    _check_device_memory(config, spec.agents, count, present[0])
+    _check_device_memory(config, agents, count, present[0])
 
 
 def _asked(config: Config) -> str:

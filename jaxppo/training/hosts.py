@@ -205,7 +205,7 @@ def train_on_hosts(folder: RunFolder, spec: RunSpec | None, cluster: Cluster) ->
         spec = RunSpec(
             spec.config, spec.hparams, spec.seed, spec.num_seeds, spec.sweep, processes=count
         ).validate()
-        check_trainable(spec, resume=False)
+        check_trainable(spec, resume=False, hosts=True)
         _agree(spec)
         if index != 0:
             run_distributed(folder, spec)

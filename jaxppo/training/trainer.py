@@ -167,8 +167,9 @@ def config_of_name(name: str) -> tuple[Config, HyperParams]:
     return config.validate(), start.hparams
 
 
-def check_trainable(spec: RunSpec, resume: bool) -> None:
-    """What is refused before anything is written or compiled (one line each)."""
+def check_trainable(spec: RunSpec, resume: bool, hosts: bool = False) -> None:
+    """What is refused before anything is written or compiled (one line each); `hosts`: a
+    process of a `jax.distributed` job, whose `spec.processes` are the job's."""
     check_backend(spec, resume)
     check_training_fits(spec.config, spec.agents, spec.processes)
-    check_devices(spec)
+    check_devices(spec, hosts)

@@ -9,6 +9,7 @@ subprocesses (`integration`); one probe process trains every layout the comparis
 import csv
 import json
 import signal
+import socket
 import subprocess
 import sys
 
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import TINY_RUN_FLAGS as TINY
-from tests.launch import ROOT, environment, in_process_error, jaxppo, one_line_error
+from tests.launch import ROOT, environment, in_process_error, jaxppo, one_line_error, start
 
 
 def forced(count: int) -> dict[str, str]:
@@ -68,24 +69,79 @@ def test_data_parallel_equals_one_device_within_float32_rounding(probe, name):
     assert probe["data_4_reduces"]  # the gradients are reduced across devices, not recomputed
 
 
+FOUR = [*TINY, "--num-seeds", "4", "--hidden-sizes", "16"]  # four agents, tiny
+
+
+@pytest.fixture(scope="module")
+def one_device(tmp_path_factory):
+    """FOUR trained on one device, in a process of its own."""
+    run = tmp_path_factory.mktemp("one-device") / "run"
+    proc = jaxppo("train", *FOUR, "--out", run)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return run
+
+
+def _rows(run) -> list[dict]:
+    """metrics.csv's rows without their wall-clock column, in a stable order."""
+    with (run / "metrics.csv").open() as f:
+        rows = [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+    return sorted(rows, key=lambda r: (int(r["combo"]), int(r["seed"]), int(r["update"])))
+
+
 @pytest.mark.integration
-def test_a_run_killed_on_4_devices_resumes_on_2_as_the_uninterrupted_run(tmp_path):
-    flags = [*TINY, "--num-seeds", "4", "--hidden-sizes", "16"]
-    whole, killed = tmp_path / "whole", tmp_path / "killed"
-    assert jaxppo("train", *flags, "--out", whole).returncode == 0
+def test_a_run_killed_on_4_devices_resumes_on_2_as_the_uninterrupted_run(tmp_path, one_device):
+    flags, killed = FOUR, tmp_path / "killed"
     proc = jaxppo(
         "train", *flags, "--devices", "4", "--out", killed, env=forced(4), kill_at="after-metrics:3"
     )
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     proc = jaxppo("train", "--resume", killed, "--devices", "2", env=forced(4))
     assert proc.returncode == 0, proc.stderr[-2000:]
-    with (killed / "metrics.csv").open() as f, (whole / "metrics.csv").open() as g:
-        ours, ref = list(csv.DictReader(f)), list(csv.DictReader(g))
-    assert len(ours) == len(ref) > 0
-    for a, b in zip(ours, ref, strict=True):
-        assert {k: v for k, v in a.items() if k != "wall_s"} == {
-            k: v for k, v in b.items() if k != "wall_s"
-        }
+    assert _rows(killed) == _rows(one_device) != []
+
+
+@pytest.mark.integration
+def test_a_jax_distributed_job_splits_each_hosts_share_over_its_devices(tmp_path, one_device):
+    # Two processes of two devices each: each share of two agents spans its own devices.
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "job"
+    cluster = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    procs = [
+        start(
+            "train",
+            *FOUR,
+            "--devices",
+            "all",
+            "--out",
+            out,
+            *cluster,
+            "--process-id",
+            i,
+            env=forced(2),
+        )  # fmt: skip
+        for i in (1, 0)
+    ]
+    outputs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs[1][1][-2000:]
+    assert _rows(out) == _rows(one_device)
+
+
+@pytest.mark.integration
+def test_a_hosts_share_that_does_not_split_over_its_devices_is_refused_by_every_process(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cluster = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    flags = [*TINY, "--num-seeds", "2", "--devices", "2", "--out", tmp_path / "job", *cluster]
+    procs = [start("train", *flags, "--process-id", i, env=forced(2)) for i in (1, 0)]
+    for proc in procs:
+        _, err = proc.communicate(timeout=300)
+        done = subprocess.CompletedProcess(proc.args, proc.returncode, "", err)
+        line = one_line_error(done, 2)
+        assert "devices: 1 agents per process of 2" in line and "over 2 devices" in line, line
+    assert not (tmp_path / "job").exists()
 
 
 _REFUSED = [
