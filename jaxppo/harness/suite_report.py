@@ -111,13 +111,7 @@ def _full_only_sections(results: dict) -> list[str]:
             ],
         ),
         "",
-        "## devices: 4 agents split over 1 and 2 devices, and one agent data parallel",
-        "",
-        "Whole cold processes; on a CPU the devices are forced host devices sharing its cores "
-        "(`benchmarks/devices.py` says more).",
-        "",
-        device_table(results.get("devices", [])),
-        "",
+        *_devices_section(results),
         "## brax's inverted_pendulum: jaxppo and brax's own PPO trainer (whole processes)",
         "",
         _brax_table(results.get("brax", [])),
@@ -133,6 +127,18 @@ def _full_only_sections(results: dict) -> list[str]:
                 ("compile_s", "compile s"),
             ],
         ),
+        "",
+    ]
+
+
+def _devices_section(results: dict) -> list[str]:
+    return [
+        "## devices: 4 agents split over 1 and 2 devices, and one agent data parallel",
+        "",
+        "Whole cold processes; on a CPU the devices are forced host devices sharing its cores "
+        "(`benchmarks/devices.py` says more).",
+        "",
+        device_table(results.get("devices", [])),
         "",
     ]
 

@@ -175,3 +175,26 @@ def test_what_the_devices_cannot_do_is_one_line_and_writes_nothing(tmp_path, fla
 def test_device_fields_that_cannot_work_are_one_line(tmp_path, flags, said, capsys):
     line = in_process_error(capsys, "train", *TINY, *flags, "--out", tmp_path / "run")
     assert said in line, line
+
+
+def test_each_device_must_hold_its_share_of_the_run():
+    from jaxppo.errors import ConfigError
+    from jaxppo.ppo.memory import estimate_training
+    from jaxppo.training import devices
+    from tests.helpers import TINY_RUN
+
+    class SmallGpu:  # a device that says how much memory it has
+        platform = "gpu"
+
+        def memory_stats(self):
+            return {"bytes_limit": 1024}
+
+    # Agents split: a device holds its share of the agents; data parallel: every agent's
+    # parameters, and its share of each one's batch.
+    assert devices.per_device_bytes(TINY_RUN, 4, 2) == estimate_training(TINY_RUN, 2).total
+    parallel = TINY_RUN.replace(devices=2, data_parallel=True)
+    whole = estimate_training(parallel, 1).total
+    assert whole / 2 < devices.per_device_bytes(parallel, 1, 2) < whole
+    with pytest.raises(ConfigError, match="each of the 2 devices needs about .* GiB but has"):
+        devices._check_device_memory(TINY_RUN, 4, 2, SmallGpu())
+    devices._check_device_memory(TINY_RUN, 4, 2, object())  # no statistics: nothing to check
