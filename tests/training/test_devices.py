@@ -146,7 +146,8 @@ def test_a_hosts_share_that_does_not_split_over_its_devices_is_refused_by_every_
 
 _REFUSED = [
     (["--devices", "4"], "devices: 4 asked for, but this process has 2 (cpu); a CPU shows 4"),
-    (["--devices", "all", "--num-seeds", "3"], "3 agents (3 seed(s) x 1 combination(s)) do not"),
+    (["--devices", "all", "--num-seeds", "3"],
+     "3 agents (3 seed(s) x 1 combination(s) in all) do not split evenly over 2 devices"),
     (["--devices", "2", "--processes", "2", "--num-seeds", "2"], "devices and processes"),
     (["--devices", "all", "--data-parallel", "--num-envs", "3", "--minibatch-size", "128"],
      "data_parallel: num_envs 3 does not split evenly over 2 devices"),
