@@ -9,6 +9,7 @@ which SIGKILLs it at a named instant; `cores` pins it to those CPU cores.
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 from collections.abc import Iterable, Mapping
@@ -129,3 +130,17 @@ def in_process(capsys, *args) -> Ran:
     code = main([str(a) for a in args])
     captured = capsys.readouterr()
     return Ran(code, captured.out, captured.err)
+
+
+def free_port() -> int:
+    """A loopback port nobody listens on now (for a `jax.distributed` job's coordinator)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loopback_job(processes: int = 2) -> list[str]:
+    """`jaxppo train` flags of a `processes`-process job on this machine (add
+    `--process-id I`)."""
+    port = free_port()
+    return ["--coordinator", f"127.0.0.1:{port}", "--num-processes", str(processes)]

@@ -9,7 +9,6 @@ subprocesses (`integration`); one probe process trains every layout the comparis
 import csv
 import json
 import signal
-import socket
 import subprocess
 import sys
 
@@ -17,7 +16,15 @@ import numpy as np
 import pytest
 
 from tests.helpers import TINY_RUN_FLAGS as TINY
-from tests.launch import ROOT, environment, in_process_error, jaxppo, one_line_error, start
+from tests.launch import (
+    ROOT,
+    environment,
+    in_process_error,
+    jaxppo,
+    loopback_job,
+    one_line_error,
+    start,
+)
 
 
 def forced(count: int) -> dict[str, str]:
@@ -103,11 +110,7 @@ def test_a_run_killed_on_4_devices_resumes_on_2_as_the_uninterrupted_run(tmp_pat
 @pytest.mark.integration
 def test_a_jax_distributed_job_splits_each_hosts_share_over_its_devices(tmp_path, one_device):
     # Two processes of two devices each: each share of two agents spans its own devices.
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    out = tmp_path / "job"
-    cluster = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    out, cluster = tmp_path / "job", loopback_job()
     procs = [
         start(
             "train",
@@ -130,10 +133,7 @@ def test_a_jax_distributed_job_splits_each_hosts_share_over_its_devices(tmp_path
 
 @pytest.mark.integration
 def test_a_hosts_share_that_does_not_split_over_its_devices_is_refused_by_every_process(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    cluster = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    cluster = loopback_job()
     flags = [*TINY, "--num-seeds", "2", "--devices", "2", "--out", tmp_path / "job", *cluster]
     procs = [start("train", *flags, "--process-id", i, env=forced(2)) for i in (1, 0)]
     for proc in procs:

@@ -1,13 +1,12 @@
 """A `jax.distributed` job's failures as one line, through the real command: a malformed
 coordinator, no cluster to join, a process that never comes (a bounded, stated wait)."""
 
-import socket
 import time
 
 import pytest
 
 from tests.helpers import TINY_RUN_FLAGS as TINY
-from tests.launch import in_process_error, jaxppo, one_line_error, start
+from tests.launch import free_port, in_process_error, jaxppo, one_line_error, start
 
 
 def train(*args, timeout=120):
@@ -33,9 +32,7 @@ def test_distributed_without_a_cluster_is_one_line(tmp_path):
 
 @pytest.mark.integration
 def test_a_process_that_never_joins_is_a_bounded_wait(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     began = time.monotonic()
     proc = train("--out", tmp_path / "run", "--coordinator", f"127.0.0.1:{port}",
                  "--num-processes", "2", "--process-id", "0", "--join-timeout", "3")  # fmt: skip
@@ -46,9 +43,7 @@ def test_a_process_that_never_joins_is_a_bounded_wait(tmp_path):
 
 @pytest.mark.integration
 def test_processes_started_with_different_flags_all_refuse(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     procs = [
         start(
             "train",

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tests.launch import one_line_error, start
+from tests.launch import free_port, one_line_error, start
 
 pytestmark = pytest.mark.integration
 
@@ -17,12 +17,6 @@ pytestmark = pytest.mark.integration
 FLAGS = ["--preset", "article", "--total-steps", "153600", "--num-envs", "8", "--num-steps",
          "32", "--minibatch-size", "64", "--num-epochs", "8", "--hidden-sizes", "64,64",
          "--num-seeds", "2", "--no-progress"]  # fmt: skip
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def join(out, port, index, *extra) -> subprocess.Popen:

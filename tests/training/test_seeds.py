@@ -16,7 +16,7 @@ from jaxppo.training.trainer import train
 from tests.helpers import SEEDS_FLAGS as FLAGS
 from tests.helpers import SLOW_SEEDS_FLAGS as SLOW
 from tests.helpers import SMALL, copy_run, share_pid
-from tests.launch import in_process_error, jaxppo, start
+from tests.launch import free_port, in_process_error, jaxppo, start
 
 TINY = dataclasses.replace(SMALL, total_steps=8 * 256)  # 8 updates of 256 steps
 
@@ -128,11 +128,7 @@ def test_seeds_over_two_processes_equal_one_process(tmp_path, sixteen):
 
 @pytest.mark.integration
 def test_two_process_jax_distributed_job_on_loopback(tmp_path, sixteen):
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     out = tmp_path / "job"
     procs = [
         start(
