@@ -50,15 +50,16 @@ def main() -> None:
         "",
         f"The article's workload (16 envs x 128 steps, {args.total_steps:,} env steps per "
         "agent), each row one whole cold process (compile cache off). *= one device* compares "
-        "every agent's final parameters with the same agents trained on one device; data "
-        "parallel sums its gradients in another order, so it is compared by its largest "
-        "parameter difference instead. A CPU's forced devices share its cores (and jaxppo "
-        "gives each process a one-thread compute pool), so on a CPU the devices take turns: "
-        "these rows measure correctness and the split's cost, not an accelerator's speed-up.",
+        "every agent's final parameters with the same agents trained on one device. Data "
+        "parallel sums its gradients in another order: its parameters part from one "
+        "device's by float32 rounding at first, and the parting grows over a run as any "
+        "reordering's does, so it is compared by its largest parameter difference and its "
+        "return. A CPU's forced devices share its cores: these rows say what a CPU does "
+        "with them, not what accelerators would.",
         "",
         device_table(rows),
         "",
-        "![whole process seconds](devices.png)",
+        "![steady SPS](devices.png)",
         "",
     ]
     labels = [f"{r['layout']}, {r['agents']} agent(s), {r['devices']} dev" for r in rows]
@@ -67,8 +68,9 @@ def main() -> None:
         "devices",
         lines,
         {"machine": info, "child_xla_flags": flags, "total_steps": args.total_steps, "rows": rows},
-        (labels, [r["wall_s"] for r in rows]),
-        f"article workload, {args.total_steps:,} steps per agent, whole process",
+        (labels, [r["steady_sps"] for r in rows]),
+        f"article workload, {args.total_steps:,} steps per agent: steady SPS, all agents",
+        "env steps / s after compiling",
     )
     print("\n".join(lines))
 

@@ -78,15 +78,18 @@ def device_rows(
                     "agents_per_s": count / wall,
                     "bit_identical": bool(np.array_equal(params, same)),
                     "max_abs_diff": float(np.max(np.abs(params - same))),
+                    "final_return": summary["final_return"],
                 }
             )
     return rows
 
 
 def device_table(rows: list[dict]) -> str:
-    """The rows as Markdown."""
+    """The rows as Markdown (a parameter difference in two significant digits: it spans
+    orders of magnitude)."""
+    shown = [{**r, "max_abs_diff": f"{r['max_abs_diff']:.2g}"} for r in rows]
     return report.table(
-        rows,
+        shown,
         [
             ("layout", "layout"),
             ("devices", "devices"),
@@ -95,7 +98,8 @@ def device_table(rows: list[dict]) -> str:
             ("compile_s", "compile s"),
             ("steady_sps", "steady SPS"),
             ("agents_per_s", "agents / s"),
+            ("final_return", "final return (IQM)"),
             ("bit_identical", "= one device, bit for bit"),
-            ("max_abs_diff", "max |Δ param|"),
+            ("max_abs_diff", "max abs Δ param"),
         ],
     )

@@ -39,14 +39,24 @@ def _pyplot():
 
 
 def bar_chart(
-    labels: Sequence[str], values: Sequence[float], path: Path, title: str, ylabel: str
+    labels: Sequence[str],
+    values: Sequence[float],
+    path: Path,
+    title: str,
+    ylabel: str,
+    log: bool = True,
 ) -> Path:
+    """Bars of `values`, on a log axis, or (`log` False) a linear one from zero: for values
+    of one order, where a log axis would magnify their differences."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.2), dpi=120)
     colors = ["tab:blue" if label.startswith("jaxppo") else "tab:gray" for label in labels]
     bars = ax.bar(range(len(values)), values, color=colors)
     ax.set_xticks(range(len(values)), labels, rotation=25, ha="right", fontsize=8)
-    ax.set_yscale("log")
+    if log:
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(bottom=0)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     for bar, value in zip(bars, values, strict=True):
@@ -92,13 +102,20 @@ def line_chart(
 
 
 def write_result_files(
-    folder: Path, name: str, lines: Sequence[str], payload: dict, bars: tuple, title: str
+    folder: Path,
+    name: str,
+    lines: Sequence[str],
+    payload: dict,
+    bars: tuple,
+    title: str,
+    ylabel: str = "seconds (log)",
 ) -> None:
     """A benchmark script's outputs: `NAME.md` (`lines`), `NAME.json` (`payload`) and
-    `NAME.png`, a bar chart of `bars` = `(labels, seconds)` on a log scale."""
+    `NAME.png`, a bar chart of `bars` = `(labels, values)`, on a log scale when `ylabel`
+    says "(log)", else on a linear one from zero."""
     import json
 
     folder.mkdir(exist_ok=True)
     (folder / f"{name}.md").write_text("\n".join(lines))
     (folder / f"{name}.json").write_text(json.dumps(payload, indent=1) + "\n")
-    bar_chart(*bars, folder / f"{name}.png", title, "seconds (log)")
+    bar_chart(*bars, folder / f"{name}.png", title, ylabel, log="(log)" in ylabel)

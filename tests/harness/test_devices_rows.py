@@ -17,6 +17,7 @@ def test_each_row_is_compared_with_the_same_agents_on_one_device(monkeypatch):
         if "--data-parallel" in args:
             params[0, 0] += 1e-7  # another order of sums
         summary = {"compile_s": 1.0, "steady_sps": 10.0, "total_env_steps": 100 * count}
+        summary["final_return"] = -150.0
         return summary, params, 2.0 * where
 
     monkeypatch.setattr(devices, "_train", fake_train)
