@@ -91,10 +91,8 @@ def train(
         if devices is not None:
             spec = dataclasses.replace(spec, config=spec.config.replace(devices=devices))
     else:
-        if isinstance(config, Config) and devices is not None:
-            config = config.replace(devices=devices)
         folder, spec, choice = _new_run(
-            config, hparams, seed, num_seeds, tuple(sweep), out_dir, processes, bool(sinks)
+            config, hparams, seed, num_seeds, tuple(sweep), out_dir, processes, bool(sinks), devices
         )
     if sinks and spec.processes != 1:
         raise ConfigError(
@@ -130,9 +128,10 @@ def train(
             ) from None
 
 
-def _new_run(config, hparams, seed, num_seeds, sweep, out_dir, processes, has_sinks):
+def _new_run(config, hparams, seed, num_seeds, sweep, out_dir, processes, has_sinks, devices):
     """`train`'s new run: `(folder, spec, choice)`, `choice` saying the processes the run chose
-    itself ("" when the caller chose). Validated, nothing written."""
+    itself ("" when the caller chose); `devices` (None: the config's) replaces the config's,
+    a preset's named one included. Validated, nothing written."""
     if config is None:
         raise ConfigError("train needs a config (or resume=True with an existing run)")
     if isinstance(config, str):
@@ -142,6 +141,8 @@ def _new_run(config, hparams, seed, num_seeds, sweep, out_dir, processes, has_si
         raise ConfigError(
             f"config must be a Config, a preset's name or an env id, got {type(config).__name__}"
         )
+    if devices is not None:
+        config = config.replace(devices=devices)
     hparams = hparams if hparams is not None else HyperParams()
     # The env's defaults made explicit, once: what config.json records and compiles.
     spec = RunSpec(config.resolved(), hparams, seed, num_seeds, sweep).validate()

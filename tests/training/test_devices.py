@@ -6,7 +6,6 @@ Forced devices exist only in a process started with `XLA_FLAGS`, so these run as
 subprocesses (`integration`); one probe process trains every layout the comparisons need.
 """
 
-import csv
 import json
 import signal
 import subprocess
@@ -16,6 +15,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import TINY_RUN_FLAGS as TINY
+from tests.helpers import timeless_rows
 from tests.launch import (
     ROOT,
     environment,
@@ -89,9 +89,9 @@ def one_device(tmp_path_factory):
 
 
 def _rows(run) -> list[dict]:
-    """metrics.csv's rows without their wall-clock column, in a stable order."""
-    with (run / "metrics.csv").open() as f:
-        rows = [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+    """metrics.csv's rows without their wall-clock column, by agent then update (a merged
+    job's file is in its own order)."""
+    rows = timeless_rows(run)
     return sorted(rows, key=lambda r: (int(r["combo"]), int(r["seed"]), int(r["update"])))
 
 
@@ -199,3 +199,14 @@ def test_each_device_must_hold_its_share_of_the_run():
     with pytest.raises(ConfigError, match="each of the 2 devices needs about .* GiB but has"):
         devices._check_device_memory(TINY_RUN, 4, 2, SmallGpu())
     devices._check_device_memory(TINY_RUN, 4, 2, object())  # no statistics: nothing to check
+
+
+@pytest.mark.parametrize("config", ["fast", "CartPole-v1"])
+def test_train_takes_devices_for_a_preset_or_env_named_too(tmp_path, config):
+    # This process has one device: the refusal shows that `devices` reached the run.
+    from jaxppo.errors import ConfigError
+    from jaxppo.training.trainer import train
+
+    with pytest.raises(ConfigError, match="devices: 2 asked for, but this process has 1"):
+        train(config, out_dir=tmp_path / "run", devices=2, progress=False)
+    assert not (tmp_path / "run").exists()
