@@ -71,6 +71,7 @@ def main() -> None:
         (labels, [r["steady_sps"] for r in rows]),
         f"article workload, {args.total_steps:,} steps per agent: steady SPS, all agents",
         "env steps / s after compiling",
+        log=False,
     )
     print("\n".join(lines))
 

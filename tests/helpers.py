@@ -182,6 +182,13 @@ def metric_updates(run: Path) -> list[int]:
         return [int(r["update"]) for r in csv.DictReader(f)]
 
 
+def timeless_rows(run: Path) -> list[dict]:
+    """`run`'s metrics.csv rows, in file order, without their wall-clock column: what an
+    uninterrupted run and a resumed one must agree on."""
+    with (run / "metrics.csv").open() as f:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+
 def checkpoint_update(run: Path) -> int:
     """The update `run`'s checkpoint holds."""
     from jaxppo.analysis.policy import load_run

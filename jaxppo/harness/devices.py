@@ -12,7 +12,6 @@ record what a CPU does with them, not what accelerators would.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -22,6 +21,7 @@ import time
 import numpy as np
 
 from jaxppo.harness import report
+from jaxppo.harness.scale import json_summary
 
 
 def _flags(total_steps: int) -> list[str]:
@@ -46,8 +46,7 @@ def _train(args: list[str], devices: int, out: str) -> tuple[dict, np.ndarray, f
     wall = time.perf_counter() - start
     if proc.returncode:
         raise RuntimeError(f"jaxppo train failed: {proc.stderr.strip().splitlines()[-1:]}")
-    summary = json.loads([line for line in proc.stdout.splitlines() if line.startswith("{")][-1])
-    return summary, np.asarray(load_run(out).state.params), wall
+    return json_summary(proc.stdout), np.asarray(load_run(out).state.params), wall
 
 
 def device_rows(

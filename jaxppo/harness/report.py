@@ -109,13 +109,13 @@ def write_result_files(
     bars: tuple,
     title: str,
     ylabel: str = "seconds (log)",
+    log: bool = True,
 ) -> None:
     """A benchmark script's outputs: `NAME.md` (`lines`), `NAME.json` (`payload`) and
-    `NAME.png`, a bar chart of `bars` = `(labels, values)`, on a log scale when `ylabel`
-    says "(log)", else on a linear one from zero."""
+    `NAME.png`, a bar chart of `bars` = `(labels, values)` (`bar_chart`'s `log`)."""
     import json
 
     folder.mkdir(exist_ok=True)
     (folder / f"{name}.md").write_text("\n".join(lines))
     (folder / f"{name}.json").write_text(json.dumps(payload, indent=1) + "\n")
-    bar_chart(*bars, folder / f"{name}.png", title, ylabel, log="(log)" in ylabel)
+    bar_chart(*bars, folder / f"{name}.png", title, ylabel, log)

@@ -177,7 +177,7 @@ def distributed_rows(total_steps: int, num_seeds: int = 4) -> list[dict]:
         stdout, err = proc.communicate(timeout=3600)
         if proc.returncode:
             raise RuntimeError(f"jaxppo train failed: {err.strip().splitlines()[-1:]}")
-        rows.append(_row("1 process", time.perf_counter() - start, _summary(stdout)))
+        rows.append(_row("1 process", time.perf_counter() - start, json_summary(stdout)))
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -192,13 +192,13 @@ def distributed_rows(total_steps: int, num_seeds: int = 4) -> list[dict]:
             raise RuntimeError(f"distributed job failed: {outputs[1][1].strip()[-300:]}")
         rows.append(
             _row("2 processes, jax.distributed on 127.0.0.1", time.perf_counter() - start,
-                 _summary(outputs[1][0]))
+                 json_summary(outputs[1][0]))
         )  # fmt: skip
     rows[1]["vs_one_process"] = rows[0]["wall_s"] / rows[1]["wall_s"]
     return rows
 
 
-def _summary(stdout: str) -> dict:
+def json_summary(stdout: str) -> dict:
     """The `--json` summary line (JAX's distributed runtime may print lines of its own)."""
     return json.loads([line for line in stdout.splitlines() if line.startswith("{")][-1])
 

@@ -8,6 +8,7 @@ import jax
 from jaxppo.config import ALL_DEVICES, Config
 from jaxppo.errors import ConfigError
 from jaxppo.ppo.memory import GIB, estimate_training
+from jaxppo.ppo.placement import device_count
 from jaxppo.store.spec import RunSpec
 
 # Platforms whose devices one jitted program can span with jax.sharding.
@@ -28,7 +29,7 @@ def check_devices(spec: RunSpec, hosts: bool = False) -> None:
             f"splits over {spec.processes} processes, not both; drop --processes"
         )
     present = jax.local_devices()
-    count = config.devices or len(present)
+    count = device_count(config)
     if count > len(present):
         raise ConfigError(
             f"devices: {count} asked for, but this process has {len(present)} "

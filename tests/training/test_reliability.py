@@ -7,7 +7,6 @@ signal during import) runs the real command as a subprocess (`integration`); a r
 comes before any work runs the same `main` in this process.
 """
 
-import csv
 import json
 import signal
 import time
@@ -16,7 +15,7 @@ import pytest
 
 from tests.helpers import TINY_RUN_FLAGS as TINY
 from tests.helpers import TINY_RUN_UPDATES as UPDATES
-from tests.helpers import checkpoint_update, copy_run, metric_updates
+from tests.helpers import checkpoint_update, copy_run, metric_updates, timeless_rows
 from tests.launch import in_process_error, jaxppo, one_line_error, start
 
 # A run that trains for several seconds (so that a second process meets it mid-run).
@@ -107,12 +106,7 @@ def test_kill_between_metrics_and_checkpoint_loses_nothing_covered(tmp_path, tra
     proc = jaxppo("train", "--resume", run)
     assert proc.returncode == 0, proc.stderr
     assert metric_updates(run) == list(range(1, UPDATES + 1))
-    with (run / "metrics.csv").open() as f, (trained / "metrics.csv").open() as g:
-        ours, ref = list(csv.DictReader(f)), list(csv.DictReader(g))
-    for a, b in zip(ours, ref, strict=True):  # the resumed run is the uninterrupted run
-        assert {k: v for k, v in a.items() if k != "wall_s"} == {
-            k: v for k, v in b.items() if k != "wall_s"
-        }
+    assert timeless_rows(run) == timeless_rows(trained)  # the resumed run is the uninterrupted
 
 
 @pytest.mark.integration
@@ -169,13 +163,8 @@ def test_a_recurrent_run_killed_mid_checkpoint_resumes_to_the_uninterrupted_run(
     assert checkpoint_update(killed) < UPDATES
     proc = jaxppo("train", "--resume", killed)
     assert proc.returncode == 0, proc.stderr
-    with (killed / "metrics.csv").open() as f, (whole / "metrics.csv").open() as g:
-        ours, ref = list(csv.DictReader(f)), list(csv.DictReader(g))
-    assert len(ours) == UPDATES
-    for a, b in zip(ours, ref, strict=True):
-        assert {k: v for k, v in a.items() if k != "wall_s"} == {
-            k: v for k, v in b.items() if k != "wall_s"
-        }
+    rows = timeless_rows(killed)
+    assert len(rows) == UPDATES and rows == timeless_rows(whole)
 
 
 def test_a_checkpoint_of_another_memory_is_refused_in_one_line(tmp_path, trained, capsys):
